@@ -1,0 +1,7 @@
+//! One module per subcommand.
+
+pub mod bench;
+pub mod collect;
+pub mod doctor;
+pub mod gate;
+pub mod tasks;

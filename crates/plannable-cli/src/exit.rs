@@ -1,0 +1,55 @@
+//! Exit codes and error text: 2 for a usage or input error (a bad flag, an
+//! unknown task, a missing or mismatched file), 1 for a runtime failure.
+
+use plannable_sim::SimError;
+
+/// A mistake in what the user asked for; exits with status 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// The exit status for an error.
+pub fn code(err: &anyhow::Error) -> i32 {
+    for cause in err.chain() {
+        if cause.is::<UsageError>() {
+            return 2;
+        }
+        if let Some(e) = cause.downcast_ref::<SimError>() {
+            return match e {
+                SimError::UnknownTask { .. }
+                | SimError::EmptyTaskList(_)
+                | SimError::MissingPython { .. }
+                | SimError::MissingPackage(_)
+                | SimError::ProtocolVersion { .. } => 2,
+                _ => 1,
+            };
+        }
+        if let Some(e) = cause.downcast_ref::<plannable_data::DataError>() {
+            return if e.is_input_error() { 2 } else { 1 };
+        }
+    }
+    1
+}
+
+/// The error and its causes as one message (`outer: inner: innermost`),
+/// without repeating a cause that the outer text already contains.
+pub fn describe(err: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in err.chain() {
+        let s = cause.to_string();
+        if !text.contains(&s) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&s);
+        }
+    }
+    text
+}

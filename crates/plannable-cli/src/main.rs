@@ -1,0 +1,54 @@
+//! `plannable`: the command-line face of the toolkit. Argument parsing,
+//! progress and error reporting only; the work happens in the library crates.
+
+mod commands;
+mod exit;
+mod progress;
+
+use clap::{Parser, Subcommand};
+use std::path::PathBuf;
+
+/// Latent world models on frozen visual encoders: collect Meta-World episodes,
+/// encode them, train a predictor, measure its plannable range, and plan.
+#[derive(Parser)]
+#[command(name = "plannable", version, about, long_about = None)]
+struct Cli {
+    /// The Python virtualenv holding Meta-World (default: $PLANNABLE_VENV, else
+    /// the checkout's .venv/).
+    #[arg(long, global = true, value_name = "DIR")]
+    venv: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Check the installation: Python, Meta-World, MuJoCo, rendering, libtorch, CUDA.
+    Doctor,
+    /// List the 50 Meta-World v3 tasks and the named task sets.
+    Tasks,
+    /// Run the expert gate: the scripted expert's success rate per task.
+    Gate(commands::gate::GateArgs),
+    /// Collect rendered episodes (scripted expert or random actions) into a LeRobot v3 dataset.
+    Collect(commands::collect::CollectArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    progress::init_logging();
+    let venv = cli.venv.as_deref();
+    let result = match cli.command {
+        Command::Doctor => commands::doctor::run(venv),
+        Command::Tasks => commands::tasks::run(),
+        Command::Gate(args) => commands::gate::run(venv, args),
+        Command::Collect(args) => commands::collect::run(venv, args),
+        Command::Bench(cmd) => commands::bench::run(venv, cmd),
+    };
+    if let Err(err) = result {
+        eprintln!("error: {}", exit::describe(&err));
+        std::process::exit(exit::code(&err));
+    }
+}

@@ -1,0 +1,103 @@
+//! PNG encoding and decoding of RGB frames (image features store one PNG per frame).
+
+use std::io::Cursor;
+
+use super::error::{DatasetError, Result};
+
+/// An 8-bit RGB image, row-major, 3 bytes per pixel.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `height * width * 3` bytes: row by row, pixel by pixel, R then G then B.
+    pub data: Vec<u8>,
+}
+
+/// Decodes PNG bytes to 8-bit RGB, whatever the PNG's colour type (grey, palette and alpha
+/// are converted the way PIL's `convert("RGB")`, which LeRobot uses, does: alpha is dropped).
+pub fn decode_png_rgb(png_bytes: &[u8]) -> Result<RgbImage> {
+    let fail = |reason: String| DatasetError::Png {
+        what: "the image".into(),
+        reason,
+    };
+    let mut decoder = png::Decoder::new(Cursor::new(png_bytes));
+    decoder.set_transformations(png::Transformations::normalize_to_color8());
+    let mut reader = decoder.read_info().map_err(|e| fail(e.to_string()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| fail("the image is too large".into()))?;
+    let mut buffer = vec![0; size];
+    let frame = reader.next_frame(&mut buffer).map_err(|e| fail(e.to_string()))?;
+    buffer.truncate(frame.buffer_size());
+    let data = to_rgb(buffer, frame.color_type);
+    Ok(RgbImage {
+        width: frame.width,
+        height: frame.height,
+        data,
+    })
+}
+
+/// Encodes an 8-bit RGB image (`height * width * 3` bytes) as PNG.
+pub fn encode_png_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
+    let fail = |reason: String| DatasetError::Png {
+        what: format!("a {width}x{height} RGB frame"),
+        reason,
+    };
+    if rgb.len() as u64 != u64::from(width) * u64::from(height) * 3 {
+        return Err(fail(format!("it has {} bytes instead of width * height * 3", rgb.len())));
+    }
+    let mut out = Vec::new();
+    let mut encoder = png::Encoder::new(&mut out, width, height);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| fail(e.to_string()))?;
+    writer.write_image_data(rgb).map_err(|e| fail(e.to_string()))?;
+    writer.finish().map_err(|e| fail(e.to_string()))?;
+    Ok(out)
+}
+
+/// Converts decoded 8-bit samples of the given colour type to RGB.
+fn to_rgb(samples: Vec<u8>, color: png::ColorType) -> Vec<u8> {
+    match color {
+        png::ColorType::Rgb => samples,
+        png::ColorType::Rgba => samples.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        png::ColorType::Grayscale => samples.iter().flat_map(|&g| [g, g, g]).collect(),
+        png::ColorType::GrayscaleAlpha => samples.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
+        // normalize_to_color8 expands palettes, so this arm only guards against a decoder change.
+        png::ColorType::Indexed => samples,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rgb_round_trips_through_png() {
+        let rgb: Vec<u8> = (0..4 * 3 * 3).map(|i| (i * 7) as u8).collect();
+        let png = encode_png_rgb(4, 3, &rgb).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        let image = decode_png_rgb(&png).unwrap();
+        assert_eq!((image.width, image.height), (4, 3));
+        assert_eq!(image.data, rgb);
+    }
+
+    #[test]
+    fn grey_and_alpha_pngs_decode_to_rgb() {
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, 2, 1);
+        encoder.set_color(png::ColorType::GrayscaleAlpha);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_image_data(&[10, 255, 20, 0]).unwrap();
+        writer.finish().unwrap();
+        assert_eq!(decode_png_rgb(&out).unwrap().data, vec![10, 10, 10, 20, 20, 20]);
+    }
+
+    #[test]
+    fn garbage_and_wrong_sizes_are_errors() {
+        assert!(decode_png_rgb(b"not a png").is_err());
+        assert!(encode_png_rgb(2, 2, &[0; 5]).is_err());
+    }
+}

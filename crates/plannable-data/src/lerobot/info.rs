@@ -1,0 +1,538 @@
+//! `meta/info.json`: the dataset schema (features, fps, robot type) and totals.
+//!
+//! The on-disk form follows `create_empty_dataset_info` and `LeRobotDatasetMetadata.save_episode`
+//! in LeRobot's `src/lerobot/datasets/utils.py` / `feature_utils.py` / `dataset_metadata.py`.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::de::{MapAccess, Visitor};
+use serde::ser::SerializeMap;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use super::error::{DatasetError, Result};
+
+/// The LeRobot dataset format version this module reads and writes.
+pub const CODEBASE_VERSION: &str = "v3.0";
+/// LeRobot's `DEFAULT_CHUNK_SIZE`: the most files in one `chunk-XXX` folder.
+pub const DEFAULT_CHUNK_SIZE: u64 = 1000;
+/// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB` (recorded in info.json; see the module docs).
+pub const DEFAULT_DATA_FILE_SIZE_IN_MB: u64 = 100;
+/// LeRobot's `DEFAULT_VIDEO_FILE_SIZE_IN_MB` (recorded in info.json; no videos are written).
+pub const DEFAULT_VIDEO_FILE_SIZE_IN_MB: u64 = 200;
+/// LeRobot's `DEFAULT_DATA_PATH` template.
+pub const DATA_PATH_TEMPLATE: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+/// The names LeRobot gives the three axes of an image feature of shape `[height, width, 3]`.
+pub const IMAGE_AXIS_NAMES: [&str; 3] = ["height", "width", "channels"];
+
+/// The per-frame bookkeeping columns every LeRobot dataset has (LeRobot's `DEFAULT_FEATURES`),
+/// in the order LeRobot lists them after the dataset's own features.
+pub const DEFAULT_FEATURE_NAMES: [&str; 5] = [
+    "timestamp",
+    "frame_index",
+    "episode_index",
+    "index",
+    "task_index",
+];
+
+/// The element type of a feature, spelled as in LeRobot's `info.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dtype {
+    /// 32-bit floats.
+    Float32,
+    /// 64-bit floats.
+    Float64,
+    /// 64-bit signed integers.
+    Int64,
+    /// Booleans.
+    Bool,
+    /// An RGB image stored in the parquet file as PNG bytes.
+    Image,
+    /// Frames stored in MP4 files beside the parquet data; listed when reading LeRobot datasets,
+    /// but neither written nor decoded here.
+    Video,
+}
+
+impl fmt::Display for Dtype {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let name = match self {
+            Dtype::Float32 => "float32",
+            Dtype::Float64 => "float64",
+            Dtype::Int64 => "int64",
+            Dtype::Bool => "bool",
+            Dtype::Image => "image",
+            Dtype::Video => "video",
+        };
+        f.write_str(name)
+    }
+}
+
+/// One feature (column) of a dataset: its name, element type, shape and optional axis names.
+///
+/// Numeric features have shape `[width]` (`[1]` for a scalar); image features have shape
+/// `[height, width, 3]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FeatureSpec {
+    /// The column name, e.g. `"observation.state"`; must not contain `/`.
+    pub name: String,
+    /// The element type.
+    pub dtype: Dtype,
+    /// The shape of one frame's value.
+    pub shape: Vec<usize>,
+    /// Names of the vector's entries (or of the image axes), if any.
+    pub names: Option<Vec<String>>,
+}
+
+impl FeatureSpec {
+    /// A numeric feature holding `width` values per frame (`width == 1` for a scalar).
+    pub fn vector(name: impl Into<String>, dtype: Dtype, width: usize) -> Self {
+        FeatureSpec {
+            name: name.into(),
+            dtype,
+            shape: vec![width],
+            names: None,
+        }
+    }
+
+    /// A numeric feature holding one value per frame (shape `[1]`).
+    pub fn scalar(name: impl Into<String>, dtype: Dtype) -> Self {
+        Self::vector(name, dtype, 1)
+    }
+
+    /// An RGB image feature of `height` x `width` pixels, stored as PNG.
+    pub fn image(name: impl Into<String>, height: usize, width: usize) -> Self {
+        FeatureSpec {
+            name: name.into(),
+            dtype: Dtype::Image,
+            shape: vec![height, width, 3],
+            names: Some(IMAGE_AXIS_NAMES.iter().map(|s| s.to_string()).collect()),
+        }
+    }
+
+    /// The same feature with entry names (one per vector entry).
+    pub fn with_names<S: Into<String>>(mut self, names: impl IntoIterator<Item = S>) -> Self {
+        self.names = Some(names.into_iter().map(Into::into).collect());
+        self
+    }
+
+    /// The number of values one frame holds: the product of the shape.
+    pub fn width(&self) -> usize {
+        self.shape.iter().product()
+    }
+
+    /// Checks that the writer supports this feature.
+    fn validate(&self) -> Result<()> {
+        let fail = |reason: String| DatasetError::InvalidFeature {
+            name: self.name.clone(),
+            reason,
+        };
+        if self.name.is_empty() || self.name.contains('/') {
+            return Err(fail("a feature name must be non-empty and must not contain '/'".into()));
+        }
+        if DEFAULT_FEATURE_NAMES.contains(&self.name.as_str()) {
+            return Err(fail("this name is reserved for LeRobot's bookkeeping columns".into()));
+        }
+        let expected_names = match self.dtype {
+            Dtype::Video => return Err(fail("video features cannot be written; use dtype image".into())),
+            Dtype::Image if self.shape.len() != 3 || self.shape[2] != 3 || self.width() == 0 => {
+                return Err(fail(format!("an image must have shape [height, width, 3], not {:?}", self.shape)));
+            }
+            Dtype::Image => 3,
+            _ if self.shape.len() != 1 || self.shape[0] == 0 => {
+                return Err(fail(format!("a numeric feature must have shape [width >= 1], not {:?}", self.shape)));
+            }
+            _ => self.shape[0],
+        };
+        match &self.names {
+            Some(names) if names.len() != expected_names => Err(fail(format!(
+                "it has {} names but {expected_names} entries",
+                names.len()
+            ))),
+            Some(names) if self.dtype == Dtype::Image && names != &IMAGE_AXIS_NAMES => Err(fail(
+                "image axis names must be [height, width, channels], which tells LeRobot the shape is HWC".into(),
+            )),
+            _ => Ok(()),
+        }
+    }
+
+    /// The feature with LeRobot's default axis names filled in for images.
+    fn normalized(mut self) -> Self {
+        if self.dtype == Dtype::Image && self.names.is_none() {
+            self.names = Some(IMAGE_AXIS_NAMES.iter().map(|s| s.to_string()).collect());
+        }
+        self
+    }
+}
+
+/// What a dataset holds and how it was collected: fps, robot type, the dataset's own features
+/// (not LeRobot's bookkeeping columns) and free-form collection settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetInfo {
+    /// Frames per second; `timestamp = frame_index / fps`.
+    pub fps: u32,
+    /// The robot, e.g. `"sawyer"`; LeRobot allows none.
+    pub robot_type: Option<String>,
+    /// The dataset's own features in column order.
+    pub features: Vec<FeatureSpec>,
+    /// Collection settings (render settings, seeds, versions...), stored in `meta/plannable.json`.
+    pub plannable: serde_json::Value,
+}
+
+impl DatasetInfo {
+    /// An info with the given fps and robot type, no features and no collection settings.
+    pub fn new(fps: u32, robot_type: Option<String>) -> Self {
+        DatasetInfo {
+            fps,
+            robot_type,
+            features: Vec::new(),
+            plannable: serde_json::Value::Null,
+        }
+    }
+
+    /// The same info with one more feature.
+    pub fn with_feature(mut self, feature: FeatureSpec) -> Self {
+        self.features.push(feature);
+        self
+    }
+
+    /// The same info with the given collection settings.
+    pub fn with_plannable(mut self, plannable: serde_json::Value) -> Self {
+        self.plannable = plannable;
+        self
+    }
+
+    /// The feature called `name`, if any.
+    pub fn feature(&self, name: &str) -> Option<&FeatureSpec> {
+        self.features.iter().find(|f| f.name == name)
+    }
+
+    /// Checks that the writer supports every feature and fps.
+    pub(crate) fn validate(&self) -> Result<()> {
+        if self.fps == 0 {
+            return Err(DatasetError::InvalidFeature {
+                name: "timestamp".into(),
+                reason: "fps must be at least 1".into(),
+            });
+        }
+        for (i, feature) in self.features.iter().enumerate() {
+            feature.validate()?;
+            if self.features[..i].iter().any(|f| f.name == feature.name) {
+                return Err(DatasetError::InvalidFeature {
+                    name: feature.name.clone(),
+                    reason: "it is declared twice".into(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The info with LeRobot's defaults filled in (image axis names), as it is stored.
+    pub(crate) fn normalized(mut self) -> Self {
+        self.features = self.features.into_iter().map(FeatureSpec::normalized).collect();
+        self
+    }
+
+    /// Describes how `self` (found on disk) differs from `expected`, or `None` if it does not.
+    pub(crate) fn difference(&self, expected: &DatasetInfo) -> Option<String> {
+        if self.fps != expected.fps {
+            return Some(format!("fps (found {}, expected {})", self.fps, expected.fps));
+        }
+        if self.robot_type != expected.robot_type {
+            return Some(format!(
+                "robot_type (found {:?}, expected {:?})",
+                self.robot_type, expected.robot_type
+            ));
+        }
+        if self.features != expected.features {
+            return Some(format!(
+                "features (found {}, expected {})",
+                describe_features(&self.features),
+                describe_features(&expected.features)
+            ));
+        }
+        if self.plannable != expected.plannable {
+            return Some(format!(
+                "plannable settings in meta/plannable.json (found {}, expected {})",
+                self.plannable, expected.plannable
+            ));
+        }
+        None
+    }
+}
+
+/// A compact listing of features for error messages: `name:dtype[shape]`.
+fn describe_features(features: &[FeatureSpec]) -> String {
+    let parts: Vec<String> = features
+        .iter()
+        .map(|f| format!("{}:{}{:?}", f.name, f.dtype, f.shape))
+        .collect();
+    format!("[{}]", parts.join(", "))
+}
+
+/// One feature as LeRobot writes it in `info.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct FeatureJson {
+    dtype: Dtype,
+    shape: Vec<usize>,
+    #[serde(default, deserialize_with = "lenient_names")]
+    names: Option<Vec<String>>,
+}
+
+/// Accepts `names` as a list of strings, a legacy `{"axes": [...]}`-style map with one list, or
+/// anything else (read as no names), so that published datasets open.
+fn lenient_names<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<String>>, D::Error> {
+    let value = serde_json::Value::deserialize(d)?;
+    let list = match &value {
+        serde_json::Value::Object(map) if map.len() == 1 => map.values().next(),
+        other => Some(other),
+    };
+    Ok(list.and_then(|v| serde_json::from_value(v.clone()).ok()))
+}
+
+/// The `features` object of `info.json`, keeping the order of its keys (the column order).
+#[derive(Debug, Clone, Default)]
+struct OrderedFeatures(Vec<(String, FeatureJson)>);
+
+impl Serialize for OrderedFeatures {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for (name, feature) in &self.0 {
+            map.serialize_entry(name, feature)?;
+        }
+        map.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for OrderedFeatures {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct OrderedVisitor;
+        impl<'de> Visitor<'de> for OrderedVisitor {
+            type Value = OrderedFeatures;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("an object mapping feature names to {dtype, shape, names}")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+                let mut entries = Vec::new();
+                while let Some(entry) = map.next_entry()? {
+                    entries.push(entry);
+                }
+                Ok(OrderedFeatures(entries))
+            }
+        }
+        d.deserialize_map(OrderedVisitor)
+    }
+}
+
+/// `meta/info.json` as LeRobot writes it (field order as in `create_empty_dataset_info`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct InfoJson {
+    codebase_version: String,
+    robot_type: Option<String>,
+    pub(crate) total_episodes: u64,
+    pub(crate) total_frames: u64,
+    pub(crate) total_tasks: u64,
+    pub(crate) chunks_size: u64,
+    #[serde(default)]
+    data_files_size_in_mb: u64,
+    #[serde(default)]
+    video_files_size_in_mb: u64,
+    #[serde(deserialize_with = "integral_fps")]
+    fps: u32,
+    #[serde(default)]
+    splits: std::collections::BTreeMap<String, String>,
+    pub(crate) data_path: String,
+    #[serde(default)]
+    video_path: Option<String>,
+    features: OrderedFeatures,
+}
+
+/// Accepts fps written as `30` or `30.0` (some converted datasets carry the latter).
+fn integral_fps<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    let fps = f64::deserialize(d)?;
+    if fps >= 1.0 && fps.fract() == 0.0 && fps <= f64::from(u32::MAX) {
+        Ok(fps as u32)
+    } else {
+        Err(serde::de::Error::custom(format!("fps must be a positive integer, not {fps}")))
+    }
+}
+
+impl InfoJson {
+    /// The info.json of `info` with the given totals.
+    pub(crate) fn new(info: &DatasetInfo, total_episodes: u64, total_frames: u64, total_tasks: u64) -> Self {
+        let mut features: Vec<(String, FeatureJson)> = info
+            .features
+            .iter()
+            .map(|f| {
+                let json = FeatureJson {
+                    dtype: f.dtype,
+                    shape: f.shape.clone(),
+                    names: f.names.clone(),
+                };
+                (f.name.clone(), json)
+            })
+            .collect();
+        features.extend(default_features().into_iter().map(|f| {
+            let json = FeatureJson {
+                dtype: f.dtype,
+                shape: f.shape,
+                names: None,
+            };
+            (f.name, json)
+        }));
+        let splits = match total_episodes {
+            0 => Default::default(),
+            n => [("train".to_string(), format!("0:{n}"))].into(),
+        };
+        InfoJson {
+            codebase_version: CODEBASE_VERSION.into(),
+            robot_type: info.robot_type.clone(),
+            total_episodes,
+            total_frames,
+            total_tasks,
+            chunks_size: DEFAULT_CHUNK_SIZE,
+            data_files_size_in_mb: DEFAULT_DATA_FILE_SIZE_IN_MB,
+            video_files_size_in_mb: DEFAULT_VIDEO_FILE_SIZE_IN_MB,
+            fps: info.fps,
+            splits,
+            data_path: DATA_PATH_TEMPLATE.into(),
+            video_path: None,
+            features: OrderedFeatures(features),
+        }
+    }
+
+    /// Parses `meta/info.json` text, checking the codebase version before anything else.
+    pub(crate) fn parse(path: &Path, text: &str) -> Result<Self> {
+        let json_err = |source| DatasetError::Json {
+            path: path.to_path_buf(),
+            source,
+        };
+        let value: serde_json::Value = serde_json::from_str(text).map_err(json_err)?;
+        let version = value.get("codebase_version").and_then(|v| v.as_str()).unwrap_or("");
+        if version != CODEBASE_VERSION {
+            return Err(DatasetError::WrongVersion {
+                path: path.to_path_buf(),
+                found: version.to_string(),
+            });
+        }
+        serde_json::from_value(value).map_err(json_err)
+    }
+
+    /// The dataset's own features and settings (without LeRobot's bookkeeping columns).
+    pub(crate) fn dataset_info(&self, plannable: serde_json::Value) -> DatasetInfo {
+        let features = self
+            .features
+            .0
+            .iter()
+            .filter(|(name, _)| !DEFAULT_FEATURE_NAMES.contains(&name.as_str()))
+            .map(|(name, f)| FeatureSpec {
+                name: name.clone(),
+                dtype: f.dtype,
+                shape: f.shape.clone(),
+                names: f.names.clone(),
+            })
+            .collect();
+        DatasetInfo {
+            fps: self.fps,
+            robot_type: self.robot_type.clone(),
+            features,
+            plannable,
+        }
+    }
+
+    /// Every feature including the bookkeeping columns, in column order.
+    pub(crate) fn all_features(&self) -> Vec<FeatureSpec> {
+        self.features
+            .0
+            .iter()
+            .map(|(name, f)| FeatureSpec {
+                name: name.clone(),
+                dtype: f.dtype,
+                shape: f.shape.clone(),
+                names: f.names.clone(),
+            })
+            .collect()
+    }
+
+    /// The relative path of a data file, from the `data_path` template.
+    pub(crate) fn data_file(&self, chunk_index: u64, file_index: u64) -> String {
+        self.data_path
+            .replace("{chunk_index:03d}", &format!("{chunk_index:03}"))
+            .replace("{file_index:03d}", &format!("{file_index:03}"))
+    }
+}
+
+/// LeRobot's `DEFAULT_FEATURES`: timestamp (float32) and four int64 index columns.
+pub(crate) fn default_features() -> Vec<FeatureSpec> {
+    DEFAULT_FEATURE_NAMES
+        .iter()
+        .map(|name| {
+            let dtype = if *name == "timestamp" { Dtype::Float32 } else { Dtype::Int64 };
+            FeatureSpec::scalar(*name, dtype)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn info() -> DatasetInfo {
+        DatasetInfo::new(10, Some("sawyer".into()))
+            .with_feature(FeatureSpec::image("observation.image", 8, 8))
+            .with_feature(FeatureSpec::vector("action", Dtype::Float32, 4).with_names(["x", "y", "z", "g"]))
+    }
+
+    #[test]
+    fn info_json_keeps_feature_order_and_appends_defaults() {
+        let json = serde_json::to_string(&InfoJson::new(&info(), 2, 30, 1)).unwrap();
+        let order: Vec<usize> = ["observation.image", "action", "timestamp", "task_index"]
+            .iter()
+            .map(|k| json.find(&format!("\"{k}\"")).unwrap())
+            .collect();
+        assert!(order.windows(2).all(|w| w[0] < w[1]), "{json}");
+        assert!(json.contains("\"splits\":{\"train\":\"0:2\"}"));
+        let parsed = InfoJson::parse(Path::new("info.json"), &json).unwrap();
+        assert_eq!(parsed.dataset_info(serde_json::Value::Null), info());
+    }
+
+    #[test]
+    fn wrong_version_is_reported_before_other_fields() {
+        let err = InfoJson::parse(Path::new("meta/info.json"), r#"{"codebase_version": "v2.1"}"#).unwrap_err();
+        assert!(matches!(err, DatasetError::WrongVersion { .. }), "{err}");
+        assert!(err.to_string().contains("meta/info.json"));
+    }
+
+    #[test]
+    fn invalid_features_are_rejected() {
+        let bad = [
+            FeatureSpec::scalar("a/b", Dtype::Float32),
+            FeatureSpec::scalar("index", Dtype::Int64),
+            FeatureSpec::vector("v", Dtype::Float32, 0),
+            FeatureSpec::vector("v", Dtype::Float32, 2).with_names(["only-one"]),
+            FeatureSpec {
+                shape: vec![8, 8, 4],
+                ..FeatureSpec::image("img", 8, 8)
+            },
+        ];
+        for feature in bad {
+            let err = DatasetInfo::new(10, None).with_feature(feature.clone()).validate();
+            assert!(err.is_err(), "{feature:?} was accepted");
+        }
+        let twice = info().with_feature(FeatureSpec::scalar("action", Dtype::Float32));
+        assert!(twice.validate().is_err());
+    }
+
+    #[test]
+    fn legacy_names_and_float_fps_are_read() {
+        let text = r#"{"codebase_version": "v3.0", "robot_type": null, "total_episodes": 0,
+            "total_frames": 0, "total_tasks": 0, "chunks_size": 1000, "fps": 30.0,
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "features": {"s": {"dtype": "float32", "shape": [2], "names": {"motors": ["a", "b"]}}}}"#;
+        let parsed = InfoJson::parse(Path::new("info.json"), text).unwrap();
+        let info = parsed.dataset_info(serde_json::Value::Null);
+        assert_eq!(info.fps, 30);
+        assert_eq!(info.features[0].names, Some(vec!["a".into(), "b".into()]));
+        assert_eq!(parsed.data_file(1, 23), "data/chunk-001/file-023.parquet");
+    }
+}

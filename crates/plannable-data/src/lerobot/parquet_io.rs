@@ -1,0 +1,165 @@
+//! Reading and writing whole parquet files, and typed access to Arrow columns.
+
+use std::fs::File;
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, Float64Type, Int32Type, Int64Type};
+use arrow_array::{Array, ArrayRef, RecordBatch};
+use arrow_schema::{DataType, Schema};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::ArrowWriter;
+use parquet::basic::Compression;
+use parquet::file::properties::WriterProperties;
+use parquet::file::metadata::KeyValue;
+
+use super::error::{io_err, DatasetError, Result};
+
+/// A parquet file read into memory: its schema, key-value metadata and record batches.
+pub(crate) struct ParquetFile {
+    /// The Arrow schema of the file.
+    pub schema: Arc<Schema>,
+    /// The file-level key-value metadata (`huggingface`, `pandas`, ...).
+    pub metadata: Vec<(String, String)>,
+    /// The data.
+    pub batches: Vec<RecordBatch>,
+}
+
+impl ParquetFile {
+    /// The value of a key-value metadata entry.
+    pub fn metadata_value(&self, key: &str) -> Option<&str> {
+        self.metadata.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
+    }
+
+    /// The total number of rows.
+    pub fn num_rows(&self) -> usize {
+        self.batches.iter().map(RecordBatch::num_rows).sum()
+    }
+
+    /// The column `name` of every batch, or a [`DatasetError::MissingColumn`] naming `path`.
+    pub fn column(&self, path: &Path, name: &str) -> Result<Vec<ArrayRef>> {
+        if self.schema.index_of(name).is_err() {
+            return Err(DatasetError::MissingColumn {
+                path: path.to_path_buf(),
+                column: name.to_string(),
+            });
+        }
+        let column = |batch: &RecordBatch| Arc::clone(batch.column_by_name(name).expect("in schema"));
+        Ok(self.batches.iter().map(column).collect())
+    }
+}
+
+/// Reads a whole parquet file; a truncated or corrupt file is a [`DatasetError::Parquet`].
+pub(crate) fn read_parquet(path: &Path) -> Result<ParquetFile> {
+    let parquet_err = |source| DatasetError::Parquet {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = File::open(path).map_err(io_err("open", path))?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    let metadata = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .map(|kvs| {
+            kvs.iter()
+                .map(|kv| (kv.key.clone(), kv.value.clone().unwrap_or_default()))
+                .collect()
+        })
+        .unwrap_or_default();
+    let schema = Arc::clone(builder.schema());
+    let reader = builder.build().map_err(parquet_err)?;
+    let batches = reader
+        .collect::<std::result::Result<Vec<_>, _>>()
+        .map_err(|e| parquet_err(parquet::errors::ParquetError::ArrowError(e.to_string())))?;
+    Ok(ParquetFile {
+        schema,
+        metadata,
+        batches,
+    })
+}
+
+/// Writes `batch` as a snappy-compressed parquet file at `path` (the caller makes it atomic),
+/// with the given key-value metadata, and fsyncs it.
+pub(crate) fn write_parquet(path: &Path, batch: &RecordBatch, metadata: Vec<(String, String)>) -> Result<()> {
+    let parquet_err = |source| DatasetError::Parquet {
+        path: path.to_path_buf(),
+        source,
+    };
+    let key_values = metadata.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect();
+    let props = WriterProperties::builder()
+        .set_compression(Compression::SNAPPY)
+        .set_key_value_metadata(Some(key_values))
+        .build();
+    let file = File::create(path).map_err(io_err("create", path))?;
+    let mut writer = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
+    writer.write(batch).map_err(parquet_err)?;
+    let file = writer.into_inner().map_err(parquet_err)?;
+    file.sync_all().map_err(io_err("fsync", path))
+}
+
+/// A [`DatasetError::ColumnType`] for `column` of `path`.
+pub(crate) fn type_error(path: &Path, column: &str, expected: &str, found: &DataType) -> DatasetError {
+    DatasetError::ColumnType {
+        path: path.to_path_buf(),
+        column: column.to_string(),
+        expected: expected.to_string(),
+        found: found.to_string(),
+    }
+}
+
+/// Row `row` of an integer column (int64 or int32).
+pub(crate) fn int_at(array: &dyn Array, row: usize) -> Option<i64> {
+    if array.is_null(row) {
+        return None;
+    }
+    match array.data_type() {
+        DataType::Int64 => Some(array.as_primitive::<Int64Type>().value(row)),
+        DataType::Int32 => Some(i64::from(array.as_primitive::<Int32Type>().value(row))),
+        _ => None,
+    }
+}
+
+/// Row `row` of a string column (utf8 or large utf8).
+pub(crate) fn str_at(array: &dyn Array, row: usize) -> Option<&str> {
+    if array.is_null(row) {
+        return None;
+    }
+    match array.data_type() {
+        DataType::Utf8 => Some(array.as_string::<i32>().value(row)),
+        DataType::LargeUtf8 => Some(array.as_string::<i64>().value(row)),
+        DataType::Utf8View => Some(array.as_string_view().value(row)),
+        _ => None,
+    }
+}
+
+/// Every number in row `row` of a (possibly nested) list column, flattened in order; integers
+/// and booleans are converted to `f64`. `None` if the row is null or not numeric.
+pub(crate) fn flat_numbers_at(array: &dyn Array, row: usize) -> Option<Vec<f64>> {
+    if array.is_null(row) {
+        return None;
+    }
+    match array.data_type() {
+        DataType::List(_) => flat_numbers(array.as_list::<i32>().value(row).as_ref()),
+        DataType::LargeList(_) => flat_numbers(array.as_list::<i64>().value(row).as_ref()),
+        DataType::FixedSizeList(_, _) => flat_numbers(array.as_fixed_size_list().value(row).as_ref()),
+        _ => flat_numbers(array.slice(row, 1).as_ref()),
+    }
+}
+
+/// Every number of an array, recursing into lists; `None` for other types.
+fn flat_numbers(array: &dyn Array) -> Option<Vec<f64>> {
+    let rows = 0..array.len();
+    match array.data_type() {
+        DataType::Float64 => Some(array.as_primitive::<Float64Type>().values().to_vec()),
+        DataType::Float32 => Some(array.as_primitive::<Float32Type>().values().iter().map(|&v| f64::from(v)).collect()),
+        DataType::Int64 | DataType::Int32 => rows.map(|r| int_at(array, r).map(|v| v as f64)).collect(),
+        DataType::Boolean => Some(array.as_boolean().iter().map(|b| f64::from(u8::from(b.unwrap_or(false)))).collect()),
+        DataType::List(_) | DataType::LargeList(_) | DataType::FixedSizeList(_, _) => {
+            let parts: Option<Vec<Vec<f64>>> = rows.map(|r| flat_numbers_at(array, r)).collect();
+            Some(parts?.concat())
+        }
+        _ => None,
+    }
+}
