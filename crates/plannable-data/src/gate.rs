@@ -111,7 +111,10 @@ pub fn run_gate(
 }
 
 fn summarise(task: Task, outcomes: &[Option<Option<usize>>], pass_rate: f64) -> GateResult {
-    let steps: Vec<Option<usize>> = outcomes.iter().map(|o| o.expect("every episode ran")).collect();
+    let steps: Vec<Option<usize>> = outcomes
+        .iter()
+        .map(|o| o.expect("every episode ran"))
+        .collect();
     let mut solved: Vec<usize> = steps.iter().flatten().copied().collect();
     solved.sort_unstable();
     let successes = solved.len() as u64;

@@ -82,5 +82,7 @@ fn suggestion_text(suggestions: &[String]) -> String {
 }
 
 fn task_text(task: &Option<String>) -> String {
-    task.as_ref().map(|t| format!(", task {t}")).unwrap_or_default()
+    task.as_ref()
+        .map(|t| format!(", task {t}"))
+        .unwrap_or_default()
 }

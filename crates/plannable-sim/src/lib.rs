@@ -17,7 +17,7 @@ pub use env::{
     SimState, State7, StepOutcome,
 };
 pub use error::SimError;
-pub use pool::{default_jobs, Pool, PoolItem};
+pub use pool::{default_jobs, JobError, Pool, PoolItem};
 pub use python::PythonEnv;
 pub use tasks::{parse_task_list, Task, TaskGroup};
 pub use worker::{MetaWorld, WorkerInfo};

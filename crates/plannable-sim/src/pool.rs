@@ -46,16 +46,17 @@ impl Pool {
     /// calling thread as it arrives (in completion order, with the item's
     /// index). `on_result` returning `Break` stops the pool from starting
     /// further items; items already running finish first.
-    pub fn run<I, R, W, C>(&self, items: Vec<I>, work: W, mut on_result: C)
+    pub fn run<I, R, E, W, C>(&self, items: Vec<I>, work: W, mut on_result: C)
     where
         I: PoolItem + Send + Sync,
         R: Send,
-        W: Fn(&mut MetaWorld, &I) -> Result<R, SimError> + Sync,
-        C: FnMut(usize, &I, Result<R, SimError>) -> ControlFlow<()>,
+        E: JobError + Send,
+        W: Fn(&mut MetaWorld, &I) -> Result<R, E> + Sync,
+        C: FnMut(usize, &I, Result<R, E>) -> ControlFlow<()>,
     {
         let queue: Mutex<VecDeque<usize>> = Mutex::new((0..items.len()).collect());
         let stop = AtomicBool::new(false);
-        let (tx, rx) = mpsc::channel::<(usize, Result<R, SimError>)>();
+        let (tx, rx) = mpsc::channel::<(usize, Result<R, E>)>();
         let workers = self.jobs.min(items.len().max(1));
         std::thread::scope(|scope| {
             for _ in 0..workers {
@@ -88,18 +89,21 @@ impl Pool {
 
     /// One item on this thread's worker, retried once on a fresh worker if
     /// the first one dies.
-    fn run_one<I: PoolItem, R>(
+    fn run_one<I: PoolItem, R, E: JobError>(
         &self,
         slot: &mut Option<MetaWorld>,
         item: &I,
-        work: &impl Fn(&mut MetaWorld, &I) -> Result<R, SimError>,
-    ) -> Result<R, SimError> {
+        work: &impl Fn(&mut MetaWorld, &I) -> Result<R, E>,
+    ) -> Result<R, E> {
         let mut attempt = 0;
         loop {
             attempt += 1;
-            let result = self.env_for(slot, item.task()).and_then(|env| work(env, item));
+            let result = match self.env_for(slot, item.task()) {
+                Ok(env) => work(env, item),
+                Err(e) => Err(E::from(e)),
+            };
             match result {
-                Err(e @ SimError::WorkerDied { .. }) => {
+                Err(e) if e.worker_died() => {
                     *slot = None;
                     if attempt >= 2 {
                         return Err(e);
@@ -122,6 +126,19 @@ impl Pool {
             None => *slot = Some(MetaWorld::open(&self.python, task, self.render.as_ref())?),
         }
         Ok(slot.as_mut().expect("slot filled above"))
+    }
+}
+
+/// The error of a pool job: anything a simulator error converts into, that
+/// can tell whether the job failed because its worker died.
+pub trait JobError: From<SimError> + std::fmt::Display {
+    /// Whether the worker process died (the job is then retried once).
+    fn worker_died(&self) -> bool;
+}
+
+impl JobError for SimError {
+    fn worker_died(&self) -> bool {
+        matches!(self, SimError::WorkerDied { .. })
     }
 }
 

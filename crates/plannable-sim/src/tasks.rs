@@ -94,7 +94,10 @@ pub const NEW4: [&str; 4] = ["soccer", "lever-pull", "hammer", "basketball"];
 pub const TASK_SETS: [(&str, &str); 8] = [
     ("train13", "the thirteen training tasks"),
     ("heldout3", "the three held-out tasks"),
-    ("diagnostic4", "door-open, door-close, drawer-open, drawer-close"),
+    (
+        "diagnostic4",
+        "door-open, door-close, drawer-open, drawer-close",
+    ),
     ("near4", "near variants of training tasks"),
     ("new4", "new tasks"),
     ("main16", "train13 + heldout3"),

@@ -349,7 +349,10 @@ impl Env for MetaWorld {
             render: render.wire_name(),
         })?;
         let obs = observations(&reply.obs, n, "obs")?;
-        let reward = reply.reward.to_f64("reward").map_err(|m| protocol("step", m))?;
+        let reward = reply
+            .reward
+            .to_f64("reward")
+            .map_err(|m| protocol("step", m))?;
         let success = flags(reply.success, n, "success")?;
         let frames = match reply.frames {
             Some(f) => self.frame_of(f, "frames")?,
@@ -412,7 +415,10 @@ impl Env for MetaWorld {
             .states
             .expect_shape("states", &[n, steps, STATE_DIM])
             .map_err(|m| protocol("branch", m))?;
-        let values = reply.states.to_f64("states").map_err(|m| protocol("branch", m))?;
+        let values = reply
+            .states
+            .to_f64("states")
+            .map_err(|m| protocol("branch", m))?;
         let states = values
             .chunks_exact(STATE_DIM)
             .map(|c| c.try_into().expect("7 values"))
@@ -591,7 +597,10 @@ fn observations(array: &NdArray, n: usize, field: &str) -> Result<Vec<Observatio
     if values.len() != n * OBS_DIM {
         return Err(protocol(
             field,
-            format!("expected {n} observations of {OBS_DIM} values, got {} values", values.len()),
+            format!(
+                "expected {n} observations of {OBS_DIM} values, got {} values",
+                values.len()
+            ),
         ));
     }
     Ok(values
@@ -603,7 +612,10 @@ fn observations(array: &NdArray, n: usize, field: &str) -> Result<Vec<Observatio
 fn flags(array: NdArray, n: usize, field: &str) -> Result<Vec<bool>, SimError> {
     let bytes = array.into_u8(field).map_err(|m| protocol(field, m))?;
     if bytes.len() != n {
-        return Err(protocol(field, format!("expected {n} flags, got {}", bytes.len())));
+        return Err(protocol(
+            field,
+            format!("expected {n} flags, got {}", bytes.len()),
+        ));
     }
     Ok(bytes.into_iter().map(|b| b != 0).collect())
 }

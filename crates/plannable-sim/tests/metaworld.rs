@@ -51,8 +51,14 @@ fn an_episode_seed_always_gives_the_same_initial_state() {
         let (again, _) = a.reset(10_000, false).unwrap();
         let (other_worker, _) = b.reset(10_000, false).unwrap();
         let (next_seed, _) = b.reset(10_001, false).unwrap();
-        assert!(first.bit_eq(&again), "{task}: reset after an episode differs");
-        assert!(first.bit_eq(&other_worker), "{task}: another worker differs");
+        assert!(
+            first.bit_eq(&again),
+            "{task}: reset after an episode differs"
+        );
+        assert!(
+            first.bit_eq(&other_worker),
+            "{task}: another worker differs"
+        );
         assert!(!first.bit_eq(&next_seed), "{task}: seed 10001 equals 10000");
     }
 }
@@ -82,10 +88,7 @@ fn restoring_a_snapshot_replays_bit_exactly_on_every_protocol_task() {
             let (actions, first_pass) = expert_steps(env, 15);
             env.restore_state(&snapshot)?;
             let replay = env.step(&actions, RenderWhen::Never)?;
-            Ok(first_pass
-                .iter()
-                .zip(&replay.obs)
-                .all(|(a, b)| a.bit_eq(b)))
+            Ok(first_pass.iter().zip(&replay.obs).all(|(a, b)| a.bit_eq(b)))
         },
         |_, item, result| {
             checked.push((item.0, result.unwrap()));
@@ -126,7 +129,10 @@ fn branch_rollouts_equal_real_stepping_and_leave_the_env_unchanged() {
                     .iter()
                     .zip(&real_states)
                     .all(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()));
-                assert!(same, "{task} candidate {c}: branch states differ from stepping");
+                assert!(
+                    same,
+                    "{task} candidate {c}: branch states differ from stepping"
+                );
             }
             env.restore_state(&before).unwrap();
         }
@@ -142,20 +148,29 @@ fn branch_rollouts_equal_real_stepping_and_leave_the_env_unchanged() {
 
 #[test]
 fn frames_are_upright_256_rgb() {
-    let mut env =
-        MetaWorld::open(&python(), Task::parse("reach").unwrap(), Some(&RenderSettings::default()))
-            .unwrap();
+    let mut env = MetaWorld::open(
+        &python(),
+        Task::parse("reach").unwrap(),
+        Some(&RenderSettings::default()),
+    )
+    .unwrap();
     let applied = env.applied_render().unwrap().clone();
     assert!(applied.fast && !applied.shadows && !applied.reflections);
     assert_eq!(applied.flip, "both");
     let (_, frame) = env.reset(10_000, true).unwrap();
     let frame = frame.unwrap();
-    assert_eq!((frame.width, frame.height, frame.rgb.len()), (256, 256, 256 * 256 * 3));
+    assert_eq!(
+        (frame.width, frame.height, frame.rgb.len()),
+        (256, 256, 256 * 256 * 3)
+    );
     let out = env
         .step(&[[0.0; 4], [1.0, 0.0, 0.0, 0.0]], RenderWhen::Every)
         .unwrap();
     assert_eq!(out.frames.len(), 2);
-    assert_ne!(out.frames[1].rgb, frame.rgb, "moving the arm changes the frame");
+    assert_ne!(
+        out.frames[1].rgb, frame.rgb,
+        "moving the arm changes the frame"
+    );
 }
 
 #[test]
@@ -226,5 +241,8 @@ fn a_virtualenv_without_metaworld_is_named_with_the_fix() {
     let err = MetaWorld::spawn(&py).err().expect("spawn must fail");
     let msg = err.to_string();
     assert!(matches!(err, SimError::MissingPackage(_)), "{msg}");
-    assert!(msg.contains("not installed") && msg.contains("make setup"), "{msg}");
+    assert!(
+        msg.contains("not installed") && msg.contains("make setup"),
+        "{msg}"
+    );
 }

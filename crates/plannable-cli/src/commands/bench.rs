@@ -49,7 +49,10 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
                 render: RenderSettings::default(),
             };
             let report = bench_sim(&python, &cfg)?;
-            println!("Meta-World throughput on {} (one worker, one core each):", report.task);
+            println!(
+                "Meta-World throughput on {} (one worker, one core each):",
+                report.task
+            );
             println!("| what | rate | unit/s |");
             println!("|---|---:|---|");
             for r in &report.rows {

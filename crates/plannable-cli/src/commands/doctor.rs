@@ -6,7 +6,10 @@ use std::path::Path;
 
 /// One line of the report.
 fn line(ok: bool, what: &str, detail: &str) {
-    println!("{} {what:<12} {detail}", if ok { "ok     " } else { "MISSING" });
+    println!(
+        "{} {what:<12} {detail}",
+        if ok { "ok     " } else { "MISSING" }
+    );
 }
 
 /// Prints what was found; fails when anything needed is missing.
@@ -47,7 +50,7 @@ pub fn run(venv: Option<&Path>) -> anyhow::Result<()> {
 
 /// Checks the worker's packages and each GL backend; returns how many are missing.
 fn check_worker(python: &PythonEnv) -> usize {
-    let mut env = match MetaWorld::spawn(python) {
+    let env = match MetaWorld::spawn(python) {
         Ok(env) => env,
         Err(e) => {
             line(false, "worker", &e.to_string());
@@ -65,7 +68,11 @@ fn check_worker(python: &PythonEnv) -> usize {
     for gl in ["egl", "osmesa"] {
         match render_once(&python.with_gl(gl)) {
             Ok(()) => {
-                line(true, &format!("gl {gl}"), "renders 256x256 from the corner camera");
+                line(
+                    true,
+                    &format!("gl {gl}"),
+                    "renders 256x256 from the corner camera",
+                );
                 working.push(gl);
             }
             Err(e) => line(
@@ -74,7 +81,11 @@ fn check_worker(python: &PythonEnv) -> usize {
                 &format!(
                     "{} (fix: apt-get install {})",
                     first_line(&e.to_string()),
-                    if gl == "egl" { "libegl1 libgl1" } else { "libosmesa6" }
+                    if gl == "egl" {
+                        "libegl1 libgl1"
+                    } else {
+                        "libosmesa6"
+                    }
                 ),
             ),
         }
@@ -82,7 +93,11 @@ fn check_worker(python: &PythonEnv) -> usize {
     if working.is_empty() {
         1
     } else {
-        line(true, "gl backend", &format!("{} (set MUJOCO_GL to choose)", python.gl));
+        line(
+            true,
+            "gl backend",
+            &format!("{} (set MUJOCO_GL to choose)", python.gl),
+        );
         0
     }
 }

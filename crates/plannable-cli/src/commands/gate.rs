@@ -61,13 +61,19 @@ pub fn run(venv: Option<&Path>, args: GateArgs) -> anyhow::Result<()> {
             r.task,
             r.successes,
             r.episodes,
-            r.median_steps.map(|m| format!("{m:.0}")).unwrap_or("-".into()),
+            r.median_steps
+                .map(|m| format!("{m:.0}"))
+                .unwrap_or("-".into()),
             if r.passed { "pass" } else { "FAIL" },
             r.failed_episodes
         );
     }
     let passed = results.iter().filter(|r| r.passed).count();
-    println!("{passed}/{} tasks pass the gate at {:.0}%", results.len(), 100.0 * args.pass_rate);
+    println!(
+        "{passed}/{} tasks pass the gate at {:.0}%",
+        results.len(),
+        100.0 * args.pass_rate
+    );
     if let Some(out) = &args.out {
         plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&results)?)?;
         println!("wrote {}", out.display());

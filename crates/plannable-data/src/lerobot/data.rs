@@ -14,15 +14,15 @@ use std::sync::Arc;
 use arrow_array::cast::AsArray;
 use arrow_array::types::{ArrowPrimitiveType, Float32Type, Float64Type, Int64Type};
 use arrow_array::{
-    Array, ArrayRef, BinaryArray, BooleanArray, FixedSizeListArray, Float32Array, Int64Array, PrimitiveArray,
-    RecordBatch, StringArray, StructArray,
+    Array, ArrayRef, BinaryArray, BooleanArray, FixedSizeListArray, Float32Array, Float64Array,
+    Int64Array, RecordBatch, StringArray, StructArray,
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
 
 use super::episode::ColumnData;
 use super::error::{DatasetError, Result};
 use super::info::{Dtype, FeatureSpec};
-use super::parquet_io::{int_at, read_parquet, type_error, write_parquet, ParquetFile};
+use super::parquet_io::{int_at, read_parquet_where, type_error, write_parquet, ParquetFile};
 
 /// The per-frame bookkeeping values LeRobot stores with every frame.
 pub(crate) struct FrameIndices {
@@ -37,28 +37,35 @@ pub(crate) struct FrameIndices {
 }
 
 impl FrameIndices {
-    /// The five bookkeeping columns for `length` frames, in LeRobot's order.
-    fn columns(&self, length: usize) -> Vec<(String, ColumnData)> {
+    /// The five bookkeeping columns for `length` frames, in LeRobot's order
+    /// (timestamp, frame_index, episode_index, index, task_index).
+    pub(crate) fn columns(&self, length: usize) -> Vec<ColumnData> {
         let int = |values: Vec<i64>| ColumnData::Int64 { width: 1, values };
         let frames = 0..length as i64;
-        let timestamp = frames.clone().map(|t| (t as f64 / f64::from(self.fps)) as f32).collect();
+        let timestamp = frames
+            .clone()
+            .map(|t| (t as f64 / f64::from(self.fps)) as f32)
+            .collect();
         vec![
-            ("timestamp".into(), ColumnData::Float32 { width: 1, values: timestamp }),
-            ("frame_index".into(), int(frames.clone().collect())),
-            ("episode_index".into(), int(vec![self.episode_index as i64; length])),
-            ("index".into(), int(frames.map(|t| self.first_index as i64 + t).collect())),
-            ("task_index".into(), int(vec![self.task_index as i64; length])),
+            ColumnData::Float32 {
+                width: 1,
+                values: timestamp,
+            },
+            int(frames.clone().collect()),
+            int(vec![self.episode_index as i64; length]),
+            int(frames.map(|t| self.first_index as i64 + t).collect()),
+            int(vec![self.task_index as i64; length]),
         ]
     }
 }
 
-/// The Arrow element type of a numeric dtype.
+/// The Arrow element type of a numeric dtype (bool; images and videos never get here).
 fn element_type(dtype: Dtype) -> DataType {
     match dtype {
         Dtype::Float32 => DataType::Float32,
         Dtype::Float64 => DataType::Float64,
         Dtype::Int64 => DataType::Int64,
-        _ => DataType::Boolean,
+        Dtype::Bool | Dtype::Image | Dtype::Video => DataType::Boolean,
     }
 }
 
@@ -75,9 +82,10 @@ pub(crate) fn arrow_type(feature: &FeatureSpec) -> DataType {
     match (feature.dtype, feature.width()) {
         (Dtype::Image, _) => DataType::Struct(image_fields()),
         (dtype, 1) => element_type(dtype),
-        (dtype, width) => {
-            DataType::FixedSizeList(Arc::new(Field::new_list_field(element_type(dtype), true)), width as i32)
-        }
+        (dtype, width) => DataType::FixedSizeList(
+            Arc::new(Field::new_list_field(element_type(dtype), true)),
+            width as i32,
+        ),
     }
 }
 
@@ -87,7 +95,9 @@ fn hf_feature_json(feature: &FeatureSpec) -> serde_json::Value {
     match (feature.dtype, feature.width()) {
         (Dtype::Image, _) => serde_json::json!({"_type": "Image"}),
         (dtype, 1) => value(dtype),
-        (dtype, width) => serde_json::json!({"feature": value(dtype), "length": width, "_type": "Sequence"}),
+        (dtype, width) => {
+            serde_json::json!({"feature": value(dtype), "length": width, "_type": "Sequence"})
+        }
     }
 }
 
@@ -95,7 +105,13 @@ fn hf_feature_json(feature: &FeatureSpec) -> serde_json::Value {
 pub(crate) fn hf_metadata(features: &[FeatureSpec]) -> String {
     let entries: Vec<String> = features
         .iter()
-        .map(|f| format!("{}: {}", serde_json::Value::from(f.name.as_str()), hf_feature_json(f)))
+        .map(|f| {
+            format!(
+                "{}: {}",
+                serde_json::Value::from(f.name.as_str()),
+                hf_feature_json(f)
+            )
+        })
         .collect();
     format!("{{\"info\": {{\"features\": {{{}}}}}}}", entries.join(", "))
 }
@@ -105,7 +121,7 @@ fn to_array(column: &ColumnData) -> ArrayRef {
     let width = column.width();
     let flat: ArrayRef = match column {
         ColumnData::Float32 { values, .. } => Arc::new(Float32Array::from(values.clone())),
-        ColumnData::Float64 { values, .. } => Arc::new(PrimitiveArray::<Float64Type>::from(values.clone())),
+        ColumnData::Float64 { values, .. } => Arc::new(Float64Array::from(values.clone())),
         ColumnData::Int64 { values, .. } => Arc::new(Int64Array::from(values.clone())),
         ColumnData::Bool { values, .. } => Arc::new(BooleanArray::from(values.clone())),
         ColumnData::Image(images) => {
@@ -122,30 +138,22 @@ fn to_array(column: &ColumnData) -> ArrayRef {
     Arc::new(FixedSizeListArray::new(item, width as i32, flat, None))
 }
 
-/// Writes one episode's frames (dataset features plus bookkeeping columns) to `path`.
-pub(crate) fn write_data_file(
-    path: &Path,
-    features: &[FeatureSpec],
-    columns: &BTreeMap<String, ColumnData>,
-    length: usize,
-    indices: &FrameIndices,
-) -> Result<()> {
-    let mut all: Vec<(String, ColumnData)> = features
+/// Writes one episode's frames to `path`: every feature (the dataset's own, then the
+/// bookkeeping columns) with its column, in column order.
+pub(crate) fn write_data_file(path: &Path, columns: &[(&FeatureSpec, &ColumnData)]) -> Result<()> {
+    let fields: Vec<Field> = columns
         .iter()
-        .map(|f| (f.name.clone(), columns[&f.name].clone()))
+        .map(|(f, _)| Field::new(f.name.as_str(), arrow_type(f), true))
         .collect();
-    all.extend(indices.columns(length));
-    let all_features: Vec<FeatureSpec> = features.iter().cloned().chain(super::info::default_features()).collect();
-    let fields: Vec<Field> = all_features
-        .iter()
-        .map(|f| Field::new(f.name.as_str(), arrow_type(f), true))
-        .collect();
-    let arrays: Vec<ArrayRef> = all.iter().map(|(_, c)| to_array(c)).collect();
-    let batch = RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays).map_err(|source| DatasetError::Arrow {
-        path: path.to_path_buf(),
-        source,
+    let arrays: Vec<ArrayRef> = columns.iter().map(|(_, c)| to_array(c)).collect();
+    let batch = RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays).map_err(|source| {
+        DatasetError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
-    let metadata = vec![("huggingface".to_string(), hf_metadata(&all_features))];
+    let features: Vec<FeatureSpec> = columns.iter().map(|(f, _)| (*f).clone()).collect();
+    let metadata = vec![("huggingface".to_string(), hf_metadata(&features))];
     write_parquet(path, &batch, metadata)
 }
 
@@ -157,13 +165,18 @@ pub(crate) fn read_episode_rows(
     episode_index: u64,
     length: u64,
 ) -> Result<BTreeMap<String, ColumnData>> {
-    let file = read_parquet(path)?;
-    let stored: Vec<&FeatureSpec> = features.iter().filter(|f| f.dtype != Dtype::Video).collect();
+    let file = read_parquet_where(path, Some(("episode_index", episode_index as i64)))?;
+    let stored: Vec<&FeatureSpec> = features
+        .iter()
+        .filter(|f| f.dtype != Dtype::Video)
+        .collect();
     let (start, rows) = episode_rows(path, &file, episode_index)?;
     if rows as u64 != length {
         return Err(DatasetError::Inconsistent {
             path: path.to_path_buf(),
-            reason: format!("it holds {rows} frames of episode {episode_index}, but its metadata says {length}"),
+            reason: format!(
+                "it holds {rows} frames of episode {episode_index}, but its metadata says {length}"
+            ),
         });
     }
     let mut out = BTreeMap::new();
@@ -173,7 +186,12 @@ pub(crate) fn read_episode_rows(
         for array in file.column(path, &feature.name)? {
             let (offset, len) = overlap(start, rows, batch_start, array.len());
             if len > 0 {
-                append(&mut column, array.slice(offset, len).as_ref(), feature, path)?;
+                append(
+                    &mut column,
+                    array.slice(offset, len).as_ref(),
+                    feature,
+                    path,
+                )?;
             }
             batch_start += array.len();
         }
@@ -220,18 +238,33 @@ fn overlap(start: usize, rows: usize, batch_start: usize, batch_len: usize) -> (
 }
 
 /// Appends the values of `array` (rows of `feature`) to `column`, checking the Arrow type.
-fn append(column: &mut ColumnData, array: &dyn Array, feature: &FeatureSpec, path: &Path) -> Result<()> {
+fn append(
+    column: &mut ColumnData,
+    array: &dyn Array,
+    feature: &FeatureSpec,
+    path: &Path,
+) -> Result<()> {
     let expected = arrow_type(feature).to_string();
     let wrong_type = || type_error(path, &feature.name, &expected, array.data_type());
-    if array.null_count() > 0 {
+    let image_bytes = array
+        .as_struct_opt()
+        .and_then(|s| s.column_by_name("bytes"));
+    if array.null_count() > 0 || image_bytes.is_some_and(|b| b.null_count() > 0) {
         return Err(DatasetError::Inconsistent {
             path: path.to_path_buf(),
-            reason: format!("column {:?} has missing (null) values", feature.name),
+            reason: format!(
+                "column {:?} has missing values (null cells or images without embedded bytes)",
+                feature.name
+            ),
         });
     }
     match column {
-        ColumnData::Float32 { width, values } => extend_primitive::<Float32Type>(values, array, *width),
-        ColumnData::Float64 { width, values } => extend_primitive::<Float64Type>(values, array, *width),
+        ColumnData::Float32 { width, values } => {
+            extend_primitive::<Float32Type>(values, array, *width)
+        }
+        ColumnData::Float64 { width, values } => {
+            extend_primitive::<Float64Type>(values, array, *width)
+        }
         ColumnData::Int64 { width, values } => extend_primitive::<Int64Type>(values, array, *width),
         ColumnData::Bool { width, values } => extend_bool(values, array, *width),
         ColumnData::Image(images) => extend_images(images, array),
@@ -245,7 +278,10 @@ fn list_values(array: &dyn Array, width: usize) -> Option<ArrayRef> {
     match array.data_type() {
         DataType::FixedSizeList(_, size) if *size as usize == width => {
             let list = array.as_fixed_size_list();
-            Some(list.values().slice(list.value_offset(0) as usize, list.len() * width))
+            Some(
+                list.values()
+                    .slice(list.value_offset_at(0), list.len() * width),
+            )
         }
         DataType::List(_) => {
             let list = array.as_list::<i32>();
@@ -260,7 +296,11 @@ fn list_values(array: &dyn Array, width: usize) -> Option<ArrayRef> {
 }
 
 /// Appends a primitive (or list of primitive) array's values.
-fn extend_primitive<T: ArrowPrimitiveType>(out: &mut Vec<T::Native>, array: &dyn Array, width: usize) -> Option<()> {
+fn extend_primitive<T: ArrowPrimitiveType>(
+    out: &mut Vec<T::Native>,
+    array: &dyn Array,
+    width: usize,
+) -> Option<()> {
     let values = list_values(array, width)?;
     let values = values.as_primitive_opt::<T>()?;
     out.extend_from_slice(values.values());
@@ -277,12 +317,19 @@ fn extend_bool(out: &mut Vec<bool>, array: &dyn Array, width: usize) -> Option<(
 /// Appends the PNG bytes of an `Image()` struct array.
 fn extend_images(out: &mut Vec<Vec<u8>>, array: &dyn Array) -> Option<()> {
     let bytes = array.as_struct_opt()?.column_by_name("bytes")?;
-    if bytes.null_count() > 0 {
-        return None;
-    }
     match bytes.data_type() {
-        DataType::Binary => out.extend(bytes.as_binary::<i32>().iter().map(|b| b.unwrap_or_default().to_vec())),
-        DataType::LargeBinary => out.extend(bytes.as_binary::<i64>().iter().map(|b| b.unwrap_or_default().to_vec())),
+        DataType::Binary => out.extend(
+            bytes
+                .as_binary::<i32>()
+                .iter()
+                .map(|b| b.unwrap_or_default().to_vec()),
+        ),
+        DataType::LargeBinary => out.extend(
+            bytes
+                .as_binary::<i64>()
+                .iter()
+                .map(|b| b.unwrap_or_default().to_vec()),
+        ),
         _ => return None,
     }
     Some(())

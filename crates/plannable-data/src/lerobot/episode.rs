@@ -48,10 +48,22 @@ impl ColumnData {
     pub fn empty_for(feature: &FeatureSpec) -> Self {
         let width = feature.width();
         match feature.dtype {
-            Dtype::Float32 => ColumnData::Float32 { width, values: Vec::new() },
-            Dtype::Float64 => ColumnData::Float64 { width, values: Vec::new() },
-            Dtype::Int64 => ColumnData::Int64 { width, values: Vec::new() },
-            Dtype::Bool => ColumnData::Bool { width, values: Vec::new() },
+            Dtype::Float32 => ColumnData::Float32 {
+                width,
+                values: Vec::new(),
+            },
+            Dtype::Float64 => ColumnData::Float64 {
+                width,
+                values: Vec::new(),
+            },
+            Dtype::Int64 => ColumnData::Int64 {
+                width,
+                values: Vec::new(),
+            },
+            Dtype::Bool => ColumnData::Bool {
+                width,
+                values: Vec::new(),
+            },
             Dtype::Image | Dtype::Video => ColumnData::Image(Vec::new()),
         }
     }
@@ -132,7 +144,11 @@ impl ColumnData {
 
     /// Checks that the column has the feature's type and width and holds `frames` frames.
     fn check(&self, feature: &FeatureSpec, frames: usize) -> Result<()> {
-        let expected_width = if feature.dtype == Dtype::Image { 1 } else { feature.width() };
+        let expected_width = if feature.dtype == Dtype::Image {
+            1
+        } else {
+            feature.width()
+        };
         if self.dtype() != feature.dtype || self.width() != expected_width {
             return Err(mismatch(format!(
                 "column {:?} holds {} x {}, but the feature is {} x {}",
@@ -247,8 +263,14 @@ impl Episode {
                 .ok_or_else(|| mismatch(format!("it has no column {:?}", feature.name)))?;
             column.check(feature, self.length)?;
         }
-        if let Some(extra) = self.columns.keys().find(|name| info.feature(name).is_none()) {
-            return Err(mismatch(format!("column {extra:?} is not a feature of the dataset")));
+        if let Some(extra) = self
+            .columns
+            .keys()
+            .find(|name| info.feature(name).is_none())
+        {
+            return Err(mismatch(format!(
+                "column {extra:?} is not a feature of the dataset"
+            )));
         }
         Ok(())
     }
@@ -338,8 +360,15 @@ impl EpisodeBuffer {
     /// Finishes the current frame; every feature must have received exactly one value.
     pub fn end_frame(&mut self) -> Result<()> {
         let length = self.episode.length;
-        if let Some((name, _)) = self.episode.columns.iter().find(|(_, c)| c.frames() != length + 1) {
-            return Err(mismatch(format!("frame {length} has no value for {name:?}")));
+        if let Some((name, _)) = self
+            .episode
+            .columns
+            .iter()
+            .find(|(_, c)| c.frames() != length + 1)
+        {
+            return Err(mismatch(format!(
+                "frame {length} has no value for {name:?}"
+            )));
         }
         self.episode.length += 1;
         Ok(())
@@ -353,8 +382,15 @@ impl EpisodeBuffer {
     /// The finished episode; fails if a frame was started but not ended.
     pub fn finish(self) -> Result<Episode> {
         let length = self.episode.length;
-        if let Some((name, _)) = self.episode.columns.iter().find(|(_, c)| c.frames() != length) {
-            return Err(mismatch(format!("frame {length} was started ({name:?}) but not ended")));
+        if let Some((name, _)) = self
+            .episode
+            .columns
+            .iter()
+            .find(|(_, c)| c.frames() != length)
+        {
+            return Err(mismatch(format!(
+                "frame {length} was started ({name:?}) but not ended"
+            )));
         }
         Ok(self.episode)
     }
@@ -366,7 +402,11 @@ impl EpisodeBuffer {
             .iter()
             .find(|f| f.name == name)
             .ok_or_else(|| mismatch(format!("{name:?} is not a feature of the dataset")))?;
-        let expected_width = if dtype == Dtype::Image { 1 } else { feature.width() };
+        let expected_width = if dtype == Dtype::Image {
+            1
+        } else {
+            feature.width()
+        };
         if feature.dtype != dtype || width != expected_width {
             return Err(mismatch(format!(
                 "{name:?} is {} x {expected_width}, but {dtype} x {width} was pushed",
@@ -374,9 +414,15 @@ impl EpisodeBuffer {
             )));
         }
         let length = self.episode.length;
-        let column = self.episode.columns.get_mut(name).expect("one column per feature");
+        let column = self
+            .episode
+            .columns
+            .get_mut(name)
+            .expect("one column per feature");
         if column.frames() != length {
-            return Err(mismatch(format!("{name:?} was pushed twice in frame {length}")));
+            return Err(mismatch(format!(
+                "{name:?} was pushed twice in frame {length}"
+            )));
         }
         Ok(column)
     }
@@ -413,7 +459,10 @@ mod tests {
         buffer.set_extra("plannable/seed", 10_000_i64);
         let episode = buffer.finish().unwrap();
         assert_eq!(episode.length, 2);
-        assert_eq!(episode.columns["action"].as_f32(), Some(&[0.0, -0.0, 1.0, -1.0][..]));
+        assert_eq!(
+            episode.columns["action"].as_f32(),
+            Some(&[0.0, -0.0, 1.0, -1.0][..])
+        );
         assert_eq!(episode.columns["done"].as_bool(), Some(&[false, true][..]));
         assert_eq!(episode.columns["cam"].frames(), 2);
         assert_eq!(episode.extras["plannable/seed"], ExtraValue::Int64(10_000));
@@ -424,10 +473,16 @@ mod tests {
     fn buffer_rejects_wrong_pushes() {
         let mut buffer = EpisodeBuffer::new(&info(), "reach");
         assert!(buffer.push_f32("action", &[1.0]).is_err(), "wrong width");
-        assert!(buffer.push_f64("action", &[1.0, 2.0]).is_err(), "wrong dtype");
+        assert!(
+            buffer.push_f64("action", &[1.0, 2.0]).is_err(),
+            "wrong dtype"
+        );
         assert!(buffer.push_f32("nope", &[1.0]).is_err(), "unknown feature");
         buffer.push_f32("action", &[1.0, 2.0]).unwrap();
-        assert!(buffer.push_f32("action", &[1.0, 2.0]).is_err(), "pushed twice");
+        assert!(
+            buffer.push_f32("action", &[1.0, 2.0]).is_err(),
+            "pushed twice"
+        );
         assert!(buffer.end_frame().is_err(), "missing values");
         assert!(buffer.finish().is_err(), "unfinished frame");
     }
@@ -441,7 +496,9 @@ mod tests {
         missing.columns.remove("done");
         assert!(missing.check(&info()).is_err());
         let mut unknown = episode.clone();
-        unknown.columns.insert("extra".into(), ColumnData::Image(vec![vec![]]));
+        unknown
+            .columns
+            .insert("extra".into(), ColumnData::Image(vec![vec![]]));
         assert!(unknown.check(&info()).is_err());
         let mut short = episode;
         short.length = 2;

@@ -20,6 +20,10 @@ pub enum DatasetError {
         source: std::io::Error,
     },
 
+    /// A durable write through [`crate::fsutil`] failed; the message names the file.
+    #[error(transparent)]
+    Write(std::io::Error),
+
     /// The folder holds no `meta/info.json`, so it is not a LeRobot dataset.
     #[error("{} does not exist; expected a LeRobot v3.0 dataset folder with meta/info.json", path.display())]
     MissingInfo {
@@ -50,6 +54,16 @@ pub enum DatasetError {
     #[error("{} is not a readable parquet file (truncated or corrupt?): {source}", path.display())]
     Parquet {
         /// The parquet file.
+        path: PathBuf,
+        /// The parquet error.
+        #[source]
+        source: parquet::errors::ParquetError,
+    },
+
+    /// Encoding a parquet file failed.
+    #[error("could not encode the parquet file {}: {source}", path.display())]
+    ParquetWrite {
+        /// The parquet file being written.
         path: PathBuf,
         /// The parquet error.
         #[source]
@@ -151,6 +165,18 @@ pub enum DatasetError {
 }
 
 /// Shorthand for results in this module.
+impl DatasetError {
+    /// Whether the user can fix this by changing what they asked for (a wrong
+    /// or mismatched folder or file) rather than a failed write.
+    pub fn is_input_error(&self) -> bool {
+        !matches!(
+            self,
+            DatasetError::Io { .. } | DatasetError::Write(_) | DatasetError::ParquetWrite { .. }
+        )
+    }
+}
+
+/// Result alias of the dataset module.
 pub type Result<T, E = DatasetError> = std::result::Result<T, E>;
 
 /// Builds a closure that wraps an `io::Error` with the action and path it concerns.

@@ -29,7 +29,9 @@ pub fn decode_png_rgb(png_bytes: &[u8]) -> Result<RgbImage> {
         .output_buffer_size()
         .ok_or_else(|| fail("the image is too large".into()))?;
     let mut buffer = vec![0; size];
-    let frame = reader.next_frame(&mut buffer).map_err(|e| fail(e.to_string()))?;
+    let frame = reader
+        .next_frame(&mut buffer)
+        .map_err(|e| fail(e.to_string()))?;
     buffer.truncate(frame.buffer_size());
     let data = to_rgb(buffer, frame.color_type);
     Ok(RgbImage {
@@ -46,14 +48,19 @@ pub fn encode_png_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
         reason,
     };
     if rgb.len() as u64 != u64::from(width) * u64::from(height) * 3 {
-        return Err(fail(format!("it has {} bytes instead of width * height * 3", rgb.len())));
+        return Err(fail(format!(
+            "it has {} bytes instead of width * height * 3",
+            rgb.len()
+        )));
     }
     let mut out = Vec::new();
     let mut encoder = png::Encoder::new(&mut out, width, height);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
     let mut writer = encoder.write_header().map_err(|e| fail(e.to_string()))?;
-    writer.write_image_data(rgb).map_err(|e| fail(e.to_string()))?;
+    writer
+        .write_image_data(rgb)
+        .map_err(|e| fail(e.to_string()))?;
     writer.finish().map_err(|e| fail(e.to_string()))?;
     Ok(out)
 }
@@ -62,9 +69,15 @@ pub fn encode_png_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
 fn to_rgb(samples: Vec<u8>, color: png::ColorType) -> Vec<u8> {
     match color {
         png::ColorType::Rgb => samples,
-        png::ColorType::Rgba => samples.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
+        png::ColorType::Rgba => samples
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect(),
         png::ColorType::Grayscale => samples.iter().flat_map(|&g| [g, g, g]).collect(),
-        png::ColorType::GrayscaleAlpha => samples.chunks_exact(2).flat_map(|p| [p[0], p[0], p[0]]).collect(),
+        png::ColorType::GrayscaleAlpha => samples
+            .chunks_exact(2)
+            .flat_map(|p| [p[0], p[0], p[0]])
+            .collect(),
         // normalize_to_color8 expands palettes, so this arm only guards against a decoder change.
         png::ColorType::Indexed => samples,
     }
@@ -92,7 +105,10 @@ mod tests {
         let mut writer = encoder.write_header().unwrap();
         writer.write_image_data(&[10, 255, 20, 0]).unwrap();
         writer.finish().unwrap();
-        assert_eq!(decode_png_rgb(&out).unwrap().data, vec![10, 10, 10, 20, 20, 20]);
+        assert_eq!(
+            decode_png_rgb(&out).unwrap().data,
+            vec![10, 10, 10, 20, 20, 20]
+        );
     }
 
     #[test]

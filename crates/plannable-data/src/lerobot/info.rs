@@ -15,13 +15,14 @@ use super::error::{DatasetError, Result};
 /// The LeRobot dataset format version this module reads and writes.
 pub const CODEBASE_VERSION: &str = "v3.0";
 /// LeRobot's `DEFAULT_CHUNK_SIZE`: the most files in one `chunk-XXX` folder.
-pub const DEFAULT_CHUNK_SIZE: u64 = 1000;
+pub(crate) const DEFAULT_CHUNK_SIZE: u64 = 1000;
 /// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB` (recorded in info.json; see the module docs).
-pub const DEFAULT_DATA_FILE_SIZE_IN_MB: u64 = 100;
+pub(crate) const DEFAULT_DATA_FILE_SIZE_IN_MB: u64 = 100;
 /// LeRobot's `DEFAULT_VIDEO_FILE_SIZE_IN_MB` (recorded in info.json; no videos are written).
-pub const DEFAULT_VIDEO_FILE_SIZE_IN_MB: u64 = 200;
+pub(crate) const DEFAULT_VIDEO_FILE_SIZE_IN_MB: u64 = 200;
 /// LeRobot's `DEFAULT_DATA_PATH` template.
-pub const DATA_PATH_TEMPLATE: &str = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+pub(crate) const DATA_PATH_TEMPLATE: &str =
+    "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
 /// The names LeRobot gives the three axes of an image feature of shape `[height, width, 3]`.
 pub const IMAGE_AXIS_NAMES: [&str; 3] = ["height", "width", "channels"];
 
@@ -128,19 +129,33 @@ impl FeatureSpec {
             reason,
         };
         if self.name.is_empty() || self.name.contains('/') {
-            return Err(fail("a feature name must be non-empty and must not contain '/'".into()));
+            return Err(fail(
+                "a feature name must be non-empty and must not contain '/'".into(),
+            ));
         }
         if DEFAULT_FEATURE_NAMES.contains(&self.name.as_str()) {
-            return Err(fail("this name is reserved for LeRobot's bookkeeping columns".into()));
+            return Err(fail(
+                "this name is reserved for LeRobot's bookkeeping columns".into(),
+            ));
         }
         let expected_names = match self.dtype {
-            Dtype::Video => return Err(fail("video features cannot be written; use dtype image".into())),
+            Dtype::Video => {
+                return Err(fail(
+                    "video features cannot be written; use dtype image".into(),
+                ))
+            }
             Dtype::Image if self.shape.len() != 3 || self.shape[2] != 3 || self.width() == 0 => {
-                return Err(fail(format!("an image must have shape [height, width, 3], not {:?}", self.shape)));
+                return Err(fail(format!(
+                    "an image must have shape [height, width, 3], not {:?}",
+                    self.shape
+                )));
             }
             Dtype::Image => 3,
             _ if self.shape.len() != 1 || self.shape[0] == 0 => {
-                return Err(fail(format!("a numeric feature must have shape [width >= 1], not {:?}", self.shape)));
+                return Err(fail(format!(
+                    "a numeric feature must have shape [width >= 1], not {:?}",
+                    self.shape
+                )));
             }
             _ => self.shape[0],
         };
@@ -150,7 +165,7 @@ impl FeatureSpec {
                 names.len()
             ))),
             Some(names) if self.dtype == Dtype::Image && names != &IMAGE_AXIS_NAMES => Err(fail(
-                "image axis names must be [height, width, channels], which tells LeRobot the shape is HWC".into(),
+                "image axis names must be [height, width, channels] (LeRobot reads the shape as HWC)".into(),
             )),
             _ => Ok(()),
         }
@@ -229,14 +244,21 @@ impl DatasetInfo {
 
     /// The info with LeRobot's defaults filled in (image axis names), as it is stored.
     pub(crate) fn normalized(mut self) -> Self {
-        self.features = self.features.into_iter().map(FeatureSpec::normalized).collect();
+        self.features = self
+            .features
+            .into_iter()
+            .map(FeatureSpec::normalized)
+            .collect();
         self
     }
 
     /// Describes how `self` (found on disk) differs from `expected`, or `None` if it does not.
     pub(crate) fn difference(&self, expected: &DatasetInfo) -> Option<String> {
         if self.fps != expected.fps {
-            return Some(format!("fps (found {}, expected {})", self.fps, expected.fps));
+            return Some(format!(
+                "fps (found {}, expected {})",
+                self.fps, expected.fps
+            ));
         }
         if self.robot_type != expected.robot_type {
             return Some(format!(
@@ -353,13 +375,20 @@ fn integral_fps<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
     if fps >= 1.0 && fps.fract() == 0.0 && fps <= f64::from(u32::MAX) {
         Ok(fps as u32)
     } else {
-        Err(serde::de::Error::custom(format!("fps must be a positive integer, not {fps}")))
+        Err(serde::de::Error::custom(format!(
+            "fps must be a positive integer, not {fps}"
+        )))
     }
 }
 
 impl InfoJson {
     /// The info.json of `info` with the given totals.
-    pub(crate) fn new(info: &DatasetInfo, total_episodes: u64, total_frames: u64, total_tasks: u64) -> Self {
+    pub(crate) fn new(
+        info: &DatasetInfo,
+        total_episodes: u64,
+        total_frames: u64,
+        total_tasks: u64,
+    ) -> Self {
         let mut features: Vec<(String, FeatureJson)> = info
             .features
             .iter()
@@ -407,15 +436,19 @@ impl InfoJson {
             path: path.to_path_buf(),
             source,
         };
+        // Parsed twice: a `Value` would sort the feature keys, which carry the column order.
         let value: serde_json::Value = serde_json::from_str(text).map_err(json_err)?;
-        let version = value.get("codebase_version").and_then(|v| v.as_str()).unwrap_or("");
+        let version = value
+            .get("codebase_version")
+            .and_then(|v| v.as_str())
+            .unwrap_or("");
         if version != CODEBASE_VERSION {
             return Err(DatasetError::WrongVersion {
                 path: path.to_path_buf(),
                 found: version.to_string(),
             });
         }
-        serde_json::from_value(value).map_err(json_err)
+        serde_json::from_str(text).map_err(json_err)
     }
 
     /// The dataset's own features and settings (without LeRobot's bookkeeping columns).
@@ -467,7 +500,11 @@ pub(crate) fn default_features() -> Vec<FeatureSpec> {
     DEFAULT_FEATURE_NAMES
         .iter()
         .map(|name| {
-            let dtype = if *name == "timestamp" { Dtype::Float32 } else { Dtype::Int64 };
+            let dtype = if *name == "timestamp" {
+                Dtype::Float32
+            } else {
+                Dtype::Int64
+            };
             FeatureSpec::scalar(*name, dtype)
         })
         .collect()
@@ -480,7 +517,9 @@ mod tests {
     fn info() -> DatasetInfo {
         DatasetInfo::new(10, Some("sawyer".into()))
             .with_feature(FeatureSpec::image("observation.image", 8, 8))
-            .with_feature(FeatureSpec::vector("action", Dtype::Float32, 4).with_names(["x", "y", "z", "g"]))
+            .with_feature(
+                FeatureSpec::vector("action", Dtype::Float32, 4).with_names(["x", "y", "z", "g"]),
+            )
     }
 
     #[test]
@@ -498,7 +537,11 @@ mod tests {
 
     #[test]
     fn wrong_version_is_reported_before_other_fields() {
-        let err = InfoJson::parse(Path::new("meta/info.json"), r#"{"codebase_version": "v2.1"}"#).unwrap_err();
+        let err = InfoJson::parse(
+            Path::new("meta/info.json"),
+            r#"{"codebase_version": "v2.1"}"#,
+        )
+        .unwrap_err();
         assert!(matches!(err, DatasetError::WrongVersion { .. }), "{err}");
         assert!(err.to_string().contains("meta/info.json"));
     }
@@ -516,7 +559,9 @@ mod tests {
             },
         ];
         for feature in bad {
-            let err = DatasetInfo::new(10, None).with_feature(feature.clone()).validate();
+            let err = DatasetInfo::new(10, None)
+                .with_feature(feature.clone())
+                .validate();
             assert!(err.is_err(), "{feature:?} was accepted");
         }
         let twice = info().with_feature(FeatureSpec::scalar("action", Dtype::Float32));

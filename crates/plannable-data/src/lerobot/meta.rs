@@ -28,7 +28,9 @@ use arrow_schema::{DataType, Field, Schema};
 
 use super::episode::ExtraValue;
 use super::error::{DatasetError, Result};
-use super::parquet_io::{flat_numbers_at, int_at, read_parquet, str_at, write_parquet, ParquetFile};
+use super::parquet_io::{
+    flat_numbers_at, int_at, read_parquet, str_at, write_parquet, ParquetFile,
+};
 use super::stats::FeatureStats;
 
 /// What the dataset records about one complete episode.
@@ -74,7 +76,12 @@ const META_LOCATION_COLUMNS: [&str; 2] = ["meta/episodes/chunk_index", "meta/epi
 /// A column of `list<item>` built from one flat value array and per-row lengths.
 fn list_array(item: ArrayRef, lengths: impl IntoIterator<Item = usize>) -> ArrayRef {
     let field = Arc::new(Field::new_list_field(item.data_type().clone(), true));
-    Arc::new(ListArray::new(field, OffsetBuffer::from_lengths(lengths), item, None))
+    Arc::new(ListArray::new(
+        field,
+        OffsetBuffer::from_lengths(lengths),
+        item,
+        None,
+    ))
 }
 
 /// A stats column: one vector per row, nested `[n, 1, 1]` when `image`.
@@ -99,7 +106,8 @@ fn extra_arrays(episodes: &[EpisodeMeta]) -> Result<Vec<(String, ArrayRef)>> {
     names
         .into_iter()
         .map(|name| {
-            let values: Vec<Option<&ExtraValue>> = episodes.iter().map(|e| e.extras.get(name)).collect();
+            let values: Vec<Option<&ExtraValue>> =
+                episodes.iter().map(|e| e.extras.get(name)).collect();
             extra_array(name, &values).map(|array| (name.clone(), array))
         })
         .collect()
@@ -107,8 +115,15 @@ fn extra_arrays(episodes: &[EpisodeMeta]) -> Result<Vec<(String, ArrayRef)>> {
 
 /// One extra column; all non-null values must have the type of the first one.
 fn extra_array(name: &str, values: &[Option<&ExtraValue>]) -> Result<ArrayRef> {
-    let first = values.iter().flatten().next().expect("a name comes from some row");
-    let conflict = values.iter().flatten().find(|v| v.type_name() != first.type_name());
+    let first = values
+        .iter()
+        .flatten()
+        .next()
+        .expect("a name comes from some row");
+    let conflict = values
+        .iter()
+        .flatten()
+        .find(|v| v.type_name() != first.type_name());
     if let Some(other) = conflict {
         return Err(DatasetError::EpisodeMismatch {
             reason: format!(
@@ -131,10 +146,12 @@ fn extra_array(name: &str, values: &[Option<&ExtraValue>]) -> Result<ArrayRef> {
             Some(ExtraValue::Bool(b)) => Some(*b),
             _ => None,
         }))),
-        ExtraValue::Float64(_) => Arc::new(Float64Array::from_iter(values.iter().map(|v| match v {
-            Some(ExtraValue::Float64(f)) => Some(*f),
-            _ => None,
-        }))),
+        ExtraValue::Float64(_) => {
+            Arc::new(Float64Array::from_iter(values.iter().map(|v| match v {
+                Some(ExtraValue::Float64(f)) => Some(*f),
+                _ => None,
+            })))
+        }
     };
     Ok(array)
 }
@@ -150,21 +167,39 @@ fn stats_arrays(
         let per_row: Vec<&FeatureStats> = episodes
             .iter()
             .map(|e| {
-                e.stats.get(feature).ok_or_else(|| DatasetError::Inconsistent {
-                    path: path.to_path_buf(),
-                    reason: format!("episode {} has no statistics of {feature:?}", e.episode_index),
-                })
+                e.stats
+                    .get(feature)
+                    .ok_or_else(|| DatasetError::Inconsistent {
+                        path: path.to_path_buf(),
+                        reason: format!(
+                            "episode {} has no statistics of {feature:?}",
+                            e.episode_index
+                        ),
+                    })
             })
             .collect::<Result<_>>()?;
         for (name, _) in per_row[0].named_vectors() {
             let rows: Vec<&[f64]> = per_row
                 .iter()
-                .map(|s| s.named_vectors().into_iter().find(|(n, _)| *n == name).map_or(&[][..], |(_, v)| v))
+                .map(|s| {
+                    s.named_vectors()
+                        .into_iter()
+                        .find(|(n, _)| *n == name)
+                        .map_or(&[][..], |(_, v)| v)
+                })
                 .collect();
-            columns.push((format!("stats/{feature}/{name}"), stats_array(&rows, *image)));
+            columns.push((
+                format!("stats/{feature}/{name}"),
+                stats_array(&rows, *image),
+            ));
             if name == "std" {
-                let counts: ArrayRef = Arc::new(Int64Array::from_iter_values(per_row.iter().map(|s| s.count as i64)));
-                columns.push((format!("stats/{feature}/count"), list_array(counts, vec![1; per_row.len()])));
+                let counts: ArrayRef = Arc::new(Int64Array::from_iter_values(
+                    per_row.iter().map(|s| s.count as i64),
+                ));
+                columns.push((
+                    format!("stats/{feature}/count"),
+                    list_array(counts, vec![1; per_row.len()]),
+                ));
             }
         }
     }
@@ -173,43 +208,77 @@ fn stats_arrays(
 
 /// Writes the episodes-metadata file `path` holding `episodes` (in order); `feature_order`
 /// lists every feature with statistics and whether it is an image.
-pub(crate) fn write_episodes_file(path: &Path, episodes: &[EpisodeMeta], feature_order: &[(String, bool)]) -> Result<()> {
+pub(crate) fn write_episodes_file(
+    path: &Path,
+    episodes: &[EpisodeMeta],
+    feature_order: &[(String, bool)],
+) -> Result<()> {
     let int_column = |get: &dyn Fn(&EpisodeMeta) -> u64| -> ArrayRef {
-        Arc::new(Int64Array::from_iter_values(episodes.iter().map(|e| get(e) as i64)))
+        Arc::new(Int64Array::from_iter_values(
+            episodes.iter().map(|e| get(e) as i64),
+        ))
     };
     let tasks = StringArray::from_iter_values(episodes.iter().flat_map(|e| e.tasks.iter()));
     let mut columns: Vec<(String, ArrayRef)> = vec![
         ("episode_index".into(), int_column(&|e| e.episode_index)),
-        ("tasks".into(), list_array(Arc::new(tasks), episodes.iter().map(|e| e.tasks.len()))),
+        (
+            "tasks".into(),
+            list_array(Arc::new(tasks), episodes.iter().map(|e| e.tasks.len())),
+        ),
         ("length".into(), int_column(&|e| e.length)),
-        ("data/chunk_index".into(), int_column(&|e| e.data_chunk_index)),
+        (
+            "data/chunk_index".into(),
+            int_column(&|e| e.data_chunk_index),
+        ),
         ("data/file_index".into(), int_column(&|e| e.data_file_index)),
-        ("dataset_from_index".into(), int_column(&|e| e.dataset_from_index)),
-        ("dataset_to_index".into(), int_column(&|e| e.dataset_to_index)),
+        (
+            "dataset_from_index".into(),
+            int_column(&|e| e.dataset_from_index),
+        ),
+        (
+            "dataset_to_index".into(),
+            int_column(&|e| e.dataset_to_index),
+        ),
     ];
     columns.extend(stats_arrays(path, episodes, feature_order)?);
-    columns.push((META_LOCATION_COLUMNS[0].into(), int_column(&|e| e.meta_chunk_index)));
-    columns.push((META_LOCATION_COLUMNS[1].into(), int_column(&|e| e.meta_file_index)));
+    columns.push((
+        META_LOCATION_COLUMNS[0].into(),
+        int_column(&|e| e.meta_chunk_index),
+    ));
+    columns.push((
+        META_LOCATION_COLUMNS[1].into(),
+        int_column(&|e| e.meta_file_index),
+    ));
     columns.extend(extra_arrays(episodes)?);
     write_table(path, columns, Vec::new())
 }
 
 /// Writes named columns as one parquet file with the given key-value metadata.
-fn write_table(path: &Path, columns: Vec<(String, ArrayRef)>, metadata: Vec<(String, String)>) -> Result<()> {
+fn write_table(
+    path: &Path,
+    columns: Vec<(String, ArrayRef)>,
+    metadata: Vec<(String, String)>,
+) -> Result<()> {
     let fields: Vec<Field> = columns
         .iter()
         .map(|(name, array)| Field::new(name.as_str(), array.data_type().clone(), true))
         .collect();
     let arrays = columns.into_iter().map(|(_, array)| array).collect();
-    let batch = RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays).map_err(|source| DatasetError::Arrow {
-        path: path.to_path_buf(),
-        source,
+    let batch = RecordBatch::try_new(Arc::new(Schema::new(fields)), arrays).map_err(|source| {
+        DatasetError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        }
     })?;
     write_parquet(path, &batch, metadata)
 }
 
 /// Reads every episode record of an episodes-metadata file at `meta/episodes/chunk-C/file-F.parquet`.
-pub(crate) fn read_episodes_file(path: &Path, chunk_index: u64, file_index: u64) -> Result<Vec<EpisodeMeta>> {
+pub(crate) fn read_episodes_file(
+    path: &Path,
+    chunk_index: u64,
+    file_index: u64,
+) -> Result<Vec<EpisodeMeta>> {
     let file = read_parquet(path)?;
     let mut integer_columns = Vec::new();
     for name in INDEX_COLUMNS {
@@ -219,8 +288,13 @@ pub(crate) fn read_episodes_file(path: &Path, chunk_index: u64, file_index: u64)
     let mut episodes = Vec::new();
     for (b, batch) in file.batches.iter().enumerate() {
         for row in 0..batch.num_rows() {
-            let get = |c: usize| integer_at(path, INDEX_COLUMNS[c], integer_columns[c][b].as_ref(), row);
-            let location = |c: &str| batch.column_by_name(c).and_then(|a| int_at(a.as_ref(), row));
+            let get =
+                |c: usize| integer_at(path, INDEX_COLUMNS[c], integer_columns[c][b].as_ref(), row);
+            let location = |c: &str| {
+                batch
+                    .column_by_name(c)
+                    .and_then(|a| int_at(a.as_ref(), row))
+            };
             episodes.push(EpisodeMeta {
                 episode_index: get(0)?,
                 tasks: tasks_at(path, tasks[b].as_ref(), row)?,
@@ -229,8 +303,10 @@ pub(crate) fn read_episodes_file(path: &Path, chunk_index: u64, file_index: u64)
                 data_file_index: get(3)?,
                 dataset_from_index: get(4)?,
                 dataset_to_index: get(5)?,
-                meta_chunk_index: location(META_LOCATION_COLUMNS[0]).map_or(chunk_index, |v| v as u64),
-                meta_file_index: location(META_LOCATION_COLUMNS[1]).map_or(file_index, |v| v as u64),
+                meta_chunk_index: location(META_LOCATION_COLUMNS[0])
+                    .map_or(chunk_index, |v| v as u64),
+                meta_file_index: location(META_LOCATION_COLUMNS[1])
+                    .map_or(file_index, |v| v as u64),
                 stats: stats_at(batch, row),
                 extras: extras_at(batch, row),
             });
@@ -266,7 +342,11 @@ fn tasks_at(path: &Path, array: &dyn Array, row: usize) -> Result<Vec<String>> {
         _ => return Err(wrong()),
     };
     (0..values.len())
-        .map(|i| str_at(values.as_ref(), i).map(str::to_string).ok_or_else(wrong))
+        .map(|i| {
+            str_at(values.as_ref(), i)
+                .map(str::to_string)
+                .ok_or_else(wrong)
+        })
         .collect()
 }
 
@@ -274,7 +354,11 @@ fn tasks_at(path: &Path, array: &dyn Array, row: usize) -> Result<Vec<String>> {
 fn stats_at(batch: &RecordBatch, row: usize) -> BTreeMap<String, FeatureStats> {
     let mut named: BTreeMap<String, (u64, BTreeMap<String, Vec<f64>>)> = BTreeMap::new();
     for (field, array) in batch.schema().fields().iter().zip(batch.columns()) {
-        let Some((feature, stat)) = field.name().strip_prefix("stats/").and_then(|s| s.rsplit_once('/')) else {
+        let Some((feature, stat)) = field
+            .name()
+            .strip_prefix("stats/")
+            .and_then(|s| s.rsplit_once('/'))
+        else {
             continue;
         };
         let Some(values) = flat_numbers_at(array.as_ref(), row) else {
@@ -290,7 +374,9 @@ fn stats_at(batch: &RecordBatch, row: usize) -> BTreeMap<String, FeatureStats> {
     }
     named
         .into_iter()
-        .filter_map(|(feature, (count, stats))| FeatureStats::from_named(count, stats).map(|s| (feature, s)))
+        .filter_map(|(feature, (count, stats))| {
+            FeatureStats::from_named(count, stats).map(|s| (feature, s))
+        })
         .collect()
 }
 
@@ -298,7 +384,10 @@ fn stats_at(batch: &RecordBatch, row: usize) -> BTreeMap<String, FeatureStats> {
 /// scalar type (string, integer, boolean or float); nulls are left out.
 fn extras_at(batch: &RecordBatch, row: usize) -> BTreeMap<String, ExtraValue> {
     let standard = |name: &str| {
-        INDEX_COLUMNS.contains(&name) || META_LOCATION_COLUMNS.contains(&name) || name == "tasks" || name.starts_with("stats/")
+        INDEX_COLUMNS.contains(&name)
+            || META_LOCATION_COLUMNS.contains(&name)
+            || name == "tasks"
+            || name.starts_with("stats/")
     };
     let mut extras = BTreeMap::new();
     for (field, array) in batch.schema().fields().iter().zip(batch.columns()) {
@@ -307,7 +396,9 @@ fn extras_at(batch: &RecordBatch, row: usize) -> BTreeMap<String, ExtraValue> {
         }
         let value = match array.data_type() {
             DataType::Boolean => Some(ExtraValue::Bool(array.as_boolean().value(row))),
-            DataType::Float64 => Some(ExtraValue::Float64(array.as_primitive::<Float64Type>().value(row))),
+            DataType::Float64 => Some(ExtraValue::Float64(
+                array.as_primitive::<Float64Type>().value(row),
+            )),
             DataType::Float32 => Some(ExtraValue::Float64(f64::from(
                 array.as_primitive::<Float32Type>().value(row),
             ))),
@@ -328,8 +419,14 @@ const TASKS_PANDAS_METADATA: &str = r#"{"index_columns": ["task"], "column_index
 /// Writes `meta/tasks.parquet`: task `i` of `tasks` has `task_index == i`.
 pub(crate) fn write_tasks_file(path: &Path, tasks: &[String]) -> Result<()> {
     let columns: Vec<(String, ArrayRef)> = vec![
-        ("task_index".into(), Arc::new(Int64Array::from_iter_values(0..tasks.len() as i64))),
-        ("task".into(), Arc::new(StringArray::from_iter_values(tasks))),
+        (
+            "task_index".into(),
+            Arc::new(Int64Array::from_iter_values(0..tasks.len() as i64)),
+        ),
+        (
+            "task".into(),
+            Arc::new(StringArray::from_iter_values(tasks)),
+        ),
     ];
     let metadata = vec![("pandas".to_string(), TASKS_PANDAS_METADATA.to_string())];
     write_table(path, columns, metadata)
@@ -346,12 +443,13 @@ pub(crate) fn read_tasks_file(path: &Path) -> Result<Vec<String>> {
     for (index_array, text_array) in indices.iter().zip(&texts) {
         for row in 0..index_array.len() {
             let index = integer_at(path, "task_index", index_array.as_ref(), row)?;
-            let text = str_at(text_array.as_ref(), row).ok_or_else(|| DatasetError::ColumnType {
-                path: path.to_path_buf(),
-                column: text_column.clone(),
-                expected: "non-null string".into(),
-                found: text_array.data_type().to_string(),
-            })?;
+            let text =
+                str_at(text_array.as_ref(), row).ok_or_else(|| DatasetError::ColumnType {
+                    path: path.to_path_buf(),
+                    column: text_column.clone(),
+                    expected: "non-null string".into(),
+                    found: text_array.data_type().to_string(),
+                })?;
             tasks.insert(index, text.to_string());
         }
     }
@@ -372,7 +470,12 @@ fn task_text_column(file: &ParquetFile) -> String {
         .and_then(|m| m["index_columns"][0].as_str().map(str::to_string));
     declared
         .filter(|c| file.schema.index_of(c).is_ok())
-        .or_else(|| ["task", "__index_level_0__"].into_iter().find(|c| file.schema.index_of(c).is_ok()).map(str::to_string))
+        .or_else(|| {
+            ["task", "__index_level_0__"]
+                .into_iter()
+                .find(|c| file.schema.index_of(c).is_ok())
+                .map(str::to_string)
+        })
         .unwrap_or_else(|| "task".to_string())
 }
 
@@ -402,7 +505,11 @@ mod tests {
             dataset_to_index: 3 * index + 3,
             meta_chunk_index: 0,
             meta_file_index: 0,
-            stats: [("cam".to_string(), stats(0.25, 3)), ("x".to_string(), stats(index as f64, 2))].into(),
+            stats: [
+                ("cam".to_string(), stats(0.25, 3)),
+                ("x".to_string(), stats(index as f64, 2)),
+            ]
+            .into(),
             extras,
         }
     }
@@ -411,8 +518,14 @@ mod tests {
     fn episodes_file_round_trips_with_nullable_extras() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("file-000.parquet");
-        let first = episode(0, [("plannable/seed".to_string(), ExtraValue::Int64(10_000))].into());
-        let second = episode(1, [("plannable/mode".to_string(), ExtraValue::from("expert"))].into());
+        let first = episode(
+            0,
+            [("plannable/seed".to_string(), ExtraValue::Int64(10_000))].into(),
+        );
+        let second = episode(
+            1,
+            [("plannable/mode".to_string(), ExtraValue::from("expert"))].into(),
+        );
         let order = vec![("x".to_string(), false), ("cam".to_string(), true)];
         write_episodes_file(&path, &[first.clone(), second.clone()], &order).unwrap();
         let read = read_episodes_file(&path, 0, 0).unwrap();

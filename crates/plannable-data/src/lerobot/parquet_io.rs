@@ -11,10 +11,12 @@ use arrow_schema::{DataType, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
+use parquet::file::metadata::{KeyValue, RowGroupMetaData};
 use parquet::file::properties::WriterProperties;
-use parquet::file::metadata::KeyValue;
+use parquet::file::statistics::Statistics;
 
 use super::error::{io_err, DatasetError, Result};
+use super::layout::replace_file;
 
 /// A parquet file read into memory: its schema, key-value metadata and record batches.
 pub(crate) struct ParquetFile {
@@ -29,12 +31,10 @@ pub(crate) struct ParquetFile {
 impl ParquetFile {
     /// The value of a key-value metadata entry.
     pub fn metadata_value(&self, key: &str) -> Option<&str> {
-        self.metadata.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
-    }
-
-    /// The total number of rows.
-    pub fn num_rows(&self) -> usize {
-        self.batches.iter().map(RecordBatch::num_rows).sum()
+        self.metadata
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
     }
 
     /// The column `name` of every batch, or a [`DatasetError::MissingColumn`] naming `path`.
@@ -45,19 +45,34 @@ impl ParquetFile {
                 column: name.to_string(),
             });
         }
-        let column = |batch: &RecordBatch| Arc::clone(batch.column_by_name(name).expect("in schema"));
+        let column =
+            |batch: &RecordBatch| Arc::clone(batch.column_by_name(name).expect("in schema"));
         Ok(self.batches.iter().map(column).collect())
     }
 }
 
 /// Reads a whole parquet file; a truncated or corrupt file is a [`DatasetError::Parquet`].
 pub(crate) fn read_parquet(path: &Path) -> Result<ParquetFile> {
+    read_parquet_where(path, None)
+}
+
+/// Reads a parquet file, skipping the row groups whose statistics show that the int64 column
+/// `filter.0` never equals `filter.1` (LeRobot packs many episodes per data file).
+pub(crate) fn read_parquet_where(path: &Path, filter: Option<(&str, i64)>) -> Result<ParquetFile> {
     let parquet_err = |source| DatasetError::Parquet {
         path: path.to_path_buf(),
         source,
     };
     let file = File::open(path).map_err(io_err("open", path))?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    let mut builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    if let Some((column, value)) = filter {
+        let row_groups = builder.metadata().row_groups().iter().enumerate();
+        let keep = row_groups
+            .filter(|(_, rg)| may_hold(rg, column, value))
+            .map(|(i, _)| i)
+            .collect();
+        builder = builder.with_row_groups(keep);
+    }
     let metadata = builder
         .metadata()
         .file_metadata()
@@ -80,27 +95,71 @@ pub(crate) fn read_parquet(path: &Path) -> Result<ParquetFile> {
     })
 }
 
-/// Writes `batch` as a snappy-compressed parquet file at `path` (the caller makes it atomic),
-/// with the given key-value metadata, and fsyncs it.
-pub(crate) fn write_parquet(path: &Path, batch: &RecordBatch, metadata: Vec<(String, String)>) -> Result<()> {
-    let parquet_err = |source| DatasetError::Parquet {
+/// Whether a row group may hold rows where the int64 column `column` equals `value`
+/// (true when the column has no statistics).
+fn may_hold(row_group: &RowGroupMetaData, column: &str, value: i64) -> bool {
+    let chunk = row_group
+        .columns()
+        .iter()
+        .find(|c| c.column_path().string() == column);
+    match chunk.and_then(|c| c.statistics()) {
+        Some(Statistics::Int64(stats)) => {
+            stats.min_opt().is_none_or(|&min| min <= value)
+                && stats.max_opt().is_none_or(|&max| max >= value)
+        }
+        _ => true,
+    }
+}
+
+/// Writes `batch` durably (temporary file, fsync, rename) as a snappy-compressed parquet file
+/// at `path`, with the given metadata both as parquet key-value metadata and in the embedded
+/// Arrow schema (pyarrow takes `schema.metadata` from the latter), as pyarrow writes it.
+pub(crate) fn write_parquet(
+    path: &Path,
+    batch: &RecordBatch,
+    metadata: Vec<(String, String)>,
+) -> Result<()> {
+    let parquet_err = |source| DatasetError::ParquetWrite {
         path: path.to_path_buf(),
         source,
     };
-    let key_values = metadata.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect();
+    let schema = batch.schema().as_ref().clone().with_metadata(
+        metadata
+            .iter()
+            .cloned()
+            .collect::<std::collections::HashMap<_, _>>(),
+    );
+    let batch = batch
+        .clone()
+        .with_schema(Arc::new(schema))
+        .map_err(|source| DatasetError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    let key_values = metadata
+        .into_iter()
+        .map(|(k, v)| KeyValue::new(k, v))
+        .collect();
     let props = WriterProperties::builder()
         .set_compression(Compression::SNAPPY)
         .set_key_value_metadata(Some(key_values))
         .build();
-    let file = File::create(path).map_err(io_err("create", path))?;
-    let mut writer = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
-    writer.write(batch).map_err(parquet_err)?;
-    let file = writer.into_inner().map_err(parquet_err)?;
-    file.sync_all().map_err(io_err("fsync", path))
+    replace_file(path, |file| {
+        let mut writer =
+            ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(parquet_err)?;
+        writer.write(&batch).map_err(parquet_err)?;
+        writer.close().map_err(parquet_err)?;
+        Ok(())
+    })
 }
 
 /// A [`DatasetError::ColumnType`] for `column` of `path`.
-pub(crate) fn type_error(path: &Path, column: &str, expected: &str, found: &DataType) -> DatasetError {
+pub(crate) fn type_error(
+    path: &Path,
+    column: &str,
+    expected: &str,
+    found: &DataType,
+) -> DatasetError {
     DatasetError::ColumnType {
         path: path.to_path_buf(),
         column: column.to_string(),
@@ -143,7 +202,9 @@ pub(crate) fn flat_numbers_at(array: &dyn Array, row: usize) -> Option<Vec<f64>>
     match array.data_type() {
         DataType::List(_) => flat_numbers(array.as_list::<i32>().value(row).as_ref()),
         DataType::LargeList(_) => flat_numbers(array.as_list::<i64>().value(row).as_ref()),
-        DataType::FixedSizeList(_, _) => flat_numbers(array.as_fixed_size_list().value(row).as_ref()),
+        DataType::FixedSizeList(_, _) => {
+            flat_numbers(array.as_fixed_size_list().value(row).as_ref())
+        }
         _ => flat_numbers(array.slice(row, 1).as_ref()),
     }
 }
@@ -153,9 +214,24 @@ fn flat_numbers(array: &dyn Array) -> Option<Vec<f64>> {
     let rows = 0..array.len();
     match array.data_type() {
         DataType::Float64 => Some(array.as_primitive::<Float64Type>().values().to_vec()),
-        DataType::Float32 => Some(array.as_primitive::<Float32Type>().values().iter().map(|&v| f64::from(v)).collect()),
-        DataType::Int64 | DataType::Int32 => rows.map(|r| int_at(array, r).map(|v| v as f64)).collect(),
-        DataType::Boolean => Some(array.as_boolean().iter().map(|b| f64::from(u8::from(b.unwrap_or(false)))).collect()),
+        DataType::Float32 => Some(
+            array
+                .as_primitive::<Float32Type>()
+                .values()
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect(),
+        ),
+        DataType::Int64 | DataType::Int32 => {
+            rows.map(|r| int_at(array, r).map(|v| v as f64)).collect()
+        }
+        DataType::Boolean => Some(
+            array
+                .as_boolean()
+                .iter()
+                .map(|b| f64::from(u8::from(b.unwrap_or(false))))
+                .collect(),
+        ),
         DataType::List(_) | DataType::LargeList(_) | DataType::FixedSizeList(_, _) => {
             let parts: Option<Vec<Vec<f64>>> = rows.map(|r| flat_numbers_at(array, r)).collect();
             Some(parts?.concat())

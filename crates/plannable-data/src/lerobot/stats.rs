@@ -80,7 +80,10 @@ impl FeatureStats {
             mean: Vec::new(),
             std: Vec::new(),
             count,
-            quantiles: QUANTILES.iter().map(|(k, _)| (k.to_string(), Vec::new())).collect(),
+            quantiles: QUANTILES
+                .iter()
+                .map(|(k, _)| (k.to_string(), Vec::new()))
+                .collect(),
         };
         for entry in &mut samples {
             entry.sort_by(f64::total_cmp);
@@ -93,7 +96,11 @@ impl FeatureStats {
             stats.std.push(var.sqrt());
             for (key, q) in QUANTILES {
                 let value = quantile(entry.len(), q, |i| entry[i]);
-                stats.quantiles.get_mut(key).expect("all keys inserted").push(value);
+                stats
+                    .quantiles
+                    .get_mut(key)
+                    .expect("all keys inserted")
+                    .push(value);
             }
         }
         stats
@@ -107,12 +114,20 @@ impl FeatureStats {
             mean: Vec::new(),
             std: Vec::new(),
             count: frames,
-            quantiles: QUANTILES.iter().map(|(k, _)| (k.to_string(), Vec::new())).collect(),
+            quantiles: QUANTILES
+                .iter()
+                .map(|(k, _)| (k.to_string(), Vec::new()))
+                .collect(),
         };
         for histogram in histograms {
             let level = |v: usize| v as f64 / 255.0;
             let n: u64 = histogram.iter().sum();
-            let mean = histogram.iter().enumerate().map(|(v, &c)| level(v) * c as f64).sum::<f64>() / n as f64;
+            let mean = histogram
+                .iter()
+                .enumerate()
+                .map(|(v, &c)| level(v) * c as f64)
+                .sum::<f64>()
+                / n as f64;
             let var = histogram
                 .iter()
                 .enumerate()
@@ -133,7 +148,11 @@ impl FeatureStats {
             stats.std.push(var.sqrt());
             for (key, q) in QUANTILES {
                 let value = quantile(n as usize, q, at_rank);
-                stats.quantiles.get_mut(key).expect("all keys inserted").push(value);
+                stats
+                    .quantiles
+                    .get_mut(key)
+                    .expect("all keys inserted")
+                    .push(value);
             }
         }
         stats
@@ -159,11 +178,21 @@ pub(crate) fn column_stats(feature: &FeatureSpec, column: &ColumnData) -> Result
             .collect()
     };
     let stats = match column {
-        ColumnData::Float32 { values, .. } => FeatureStats::of_samples(samples(&|i| f64::from(values[i])), frames),
-        ColumnData::Float64 { values, .. } => FeatureStats::of_samples(samples(&|i| values[i]), frames),
-        ColumnData::Int64 { values, .. } => FeatureStats::of_samples(samples(&|i| values[i] as f64), frames),
-        ColumnData::Bool { values, .. } => FeatureStats::of_samples(samples(&|i| f64::from(u8::from(values[i]))), frames),
-        ColumnData::Image(images) => FeatureStats::of_histograms(&image_histograms(feature, images)?, frames),
+        ColumnData::Float32 { values, .. } => {
+            FeatureStats::of_samples(samples(&|i| f64::from(values[i])), frames)
+        }
+        ColumnData::Float64 { values, .. } => {
+            FeatureStats::of_samples(samples(&|i| values[i]), frames)
+        }
+        ColumnData::Int64 { values, .. } => {
+            FeatureStats::of_samples(samples(&|i| values[i] as f64), frames)
+        }
+        ColumnData::Bool { values, .. } => {
+            FeatureStats::of_samples(samples(&|i| f64::from(u8::from(values[i]))), frames)
+        }
+        ColumnData::Image(images) => {
+            FeatureStats::of_histograms(&image_histograms(feature, images)?, frames)
+        }
     };
     Ok(stats)
 }
@@ -175,7 +204,10 @@ fn image_histograms(feature: &FeatureSpec, images: &[Vec<u8>]) -> Result<[[u64; 
     for (t, png) in images.iter().enumerate() {
         let what = || format!("frame {t} of feature {:?}", feature.name);
         let image = decode_png_rgb(png).map_err(|e| match e {
-            DatasetError::Png { reason, .. } => DatasetError::Png { what: what(), reason },
+            DatasetError::Png { reason, .. } => DatasetError::Png {
+                what: what(),
+                reason,
+            },
             other => other,
         })?;
         if (image.height as usize, image.width as usize) != (height, width) {
@@ -203,19 +235,33 @@ pub(crate) fn aggregate(parts: &[&FeatureStats]) -> Option<FeatureStats> {
     let total: u64 = parts.iter().map(|s| s.count).sum();
     let weighted = |get: &dyn Fn(&FeatureStats) -> &[f64]| -> Vec<f64> {
         (0..get(first).len())
-            .map(|d| parts.iter().map(|s| get(s)[d] * s.count as f64).sum::<f64>() / total as f64)
+            .map(|d| {
+                parts
+                    .iter()
+                    .map(|s| get(s)[d] * s.count as f64)
+                    .sum::<f64>()
+                    / total as f64
+            })
             .collect()
     };
     let mean = weighted(&|s| &s.mean);
     let variance: Vec<f64> = (0..mean.len())
         .map(|d| {
-            let pooled = |s: &FeatureStats| (s.std[d].powi(2) + (s.mean[d] - mean[d]).powi(2)) * s.count as f64;
+            let pooled = |s: &FeatureStats| {
+                (s.std[d].powi(2) + (s.mean[d] - mean[d]).powi(2)) * s.count as f64
+            };
             parts.iter().map(|s| pooled(s)).sum::<f64>() / total as f64
         })
         .collect();
     let extreme = |get: &dyn Fn(&FeatureStats) -> &[f64], pick: fn(f64, f64) -> f64| -> Vec<f64> {
         (0..get(first).len())
-            .map(|d| parts.iter().map(|s| get(s)[d]).reduce(pick).expect("non-empty"))
+            .map(|d| {
+                parts
+                    .iter()
+                    .map(|s| get(s)[d])
+                    .reduce(pick)
+                    .expect("non-empty")
+            })
             .collect()
     };
     let quantiles = first
@@ -242,7 +288,8 @@ pub(crate) fn aggregate_episodes<'a>(
     features
         .iter()
         .filter_map(|f| {
-            let parts: Vec<&FeatureStats> = episodes.clone().filter_map(|e| e.get(&f.name)).collect();
+            let parts: Vec<&FeatureStats> =
+                episodes.clone().filter_map(|e| e.get(&f.name)).collect();
             aggregate(&parts).map(|stats| (f.name.clone(), stats))
         })
         .collect()
@@ -250,7 +297,10 @@ pub(crate) fn aggregate_episodes<'a>(
 
 /// The `stats.json` object: feature -> stat -> list (nested `[3, 1, 1]` for images), as LeRobot's
 /// `write_stats` serialises numpy arrays.
-pub(crate) fn stats_json(stats: &[(String, FeatureStats)], is_image: impl Fn(&str) -> bool) -> Value {
+pub(crate) fn stats_json(
+    stats: &[(String, FeatureStats)],
+    is_image: impl Fn(&str) -> bool,
+) -> Value {
     let mut object = serde_json::Map::new();
     for (name, feature_stats) in stats {
         let shape = |v: &[f64]| -> Value {
@@ -327,7 +377,10 @@ mod tests {
         assert!(close(&stats.mean, &[3.75, 37.5]));
         assert!(close(&stats.std, &[2.680951323690902, 26.80951323690902]));
         // np.quantile([1, 2, 4, 8], [0.01, 0.5, 0.99]) == [1.03, 3.0, 7.88]
-        assert!(close(&[stats.quantiles["q01"][0], stats.quantiles["q50"][0]], &[1.03, 3.0]));
+        assert!(close(
+            &[stats.quantiles["q01"][0], stats.quantiles["q50"][0]],
+            &[1.03, 3.0]
+        ));
         assert!(close(&[stats.quantiles["q99"][0]], &[7.88]));
     }
 
@@ -335,7 +388,10 @@ mod tests {
     fn image_stats_are_per_channel_in_unit_range() {
         let feature = FeatureSpec::image("cam", 1, 2);
         let frames = [[0, 51, 255, 255, 51, 0], [0, 102, 255, 255, 102, 0]];
-        let pngs = frames.iter().map(|rgb| encode_png_rgb(2, 1, rgb).unwrap()).collect();
+        let pngs = frames
+            .iter()
+            .map(|rgb| encode_png_rgb(2, 1, rgb).unwrap())
+            .collect();
         let stats = column_stats(&feature, &ColumnData::Image(pngs)).unwrap();
         assert_eq!(stats.count, 2);
         assert_eq!(stats.min, vec![0.0, 0.2, 0.0]);
@@ -350,12 +406,17 @@ mod tests {
     #[test]
     fn aggregation_equals_stats_of_the_union() {
         let feature = FeatureSpec::scalar("x", Dtype::Float64);
-        let part = |values: Vec<f64>| column_stats(&feature, &ColumnData::Float64 { width: 1, values }).unwrap();
+        let part = |values: Vec<f64>| {
+            column_stats(&feature, &ColumnData::Float64 { width: 1, values }).unwrap()
+        };
         let (a, b) = (part(vec![1.0, 2.0, 3.0]), part(vec![10.0, 20.0]));
         let all = part(vec![1.0, 2.0, 3.0, 10.0, 20.0]);
         let merged = aggregate(&[&a, &b]).unwrap();
         assert_eq!(merged.count, 5);
-        assert_eq!((merged.min.clone(), merged.max.clone()), (all.min.clone(), all.max.clone()));
+        assert_eq!(
+            (merged.min.clone(), merged.max.clone()),
+            (all.min.clone(), all.max.clone())
+        );
         assert!(close(&merged.mean, &all.mean) && close(&merged.std, &all.std));
         let q50 = (a.quantiles["q50"][0] * 3.0 + b.quantiles["q50"][0] * 2.0) / 5.0;
         assert!(close(&merged.quantiles["q50"], &[q50]));
