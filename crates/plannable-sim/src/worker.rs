@@ -306,7 +306,7 @@ impl MetaWorld {
             .ok_or_else(|| protocol("render", "a frame arrived but rendering is off"))?;
         let per = (w * h * 3) as usize;
         let bytes = array.into_u8(field).map_err(|m| protocol(field, m))?;
-        if bytes.len() % per != 0 {
+        if !bytes.len().is_multiple_of(per) {
             return Err(protocol(field, "frame bytes are not whole frames"));
         }
         Ok(bytes
@@ -401,7 +401,7 @@ impl Env for MetaWorld {
         with_success: bool,
     ) -> Result<BranchOutcome, SimError> {
         assert!(
-            steps > 0 && candidates.len() % steps == 0,
+            steps > 0 && candidates.len().is_multiple_of(steps),
             "branch: {} actions are not whole candidates of {steps} steps",
             candidates.len()
         );

@@ -90,7 +90,7 @@ fn restoring_a_snapshot_replays_bit_exactly_on_every_protocol_task() {
             let replay = env.step(&actions, RenderWhen::Never)?;
             Ok(first_pass.iter().zip(&replay.obs).all(|(a, b)| a.bit_eq(b)))
         },
-        |_, item, result| {
+        |_, item, result: Result<bool, SimError>| {
             checked.push((item.0, result.unwrap()));
             ControlFlow::Continue(())
         },

@@ -57,6 +57,9 @@ pub fn encode_png_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
     let mut encoder = png::Encoder::new(&mut out, width, height);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
+    // fdeflate's fast mode: several times faster than the default level at
+    // a slightly larger file, which matters for 80 frames/s of collection.
+    encoder.set_compression(png::Compression::Fast);
     let mut writer = encoder.write_header().map_err(|e| fail(e.to_string()))?;
     writer
         .write_image_data(rgb)
