@@ -1,0 +1,237 @@
+//! The `plannable` binary as a user meets it: exit codes and one-sentence
+//! errors for bad input, and collections that survive a kill of the whole
+//! command or of one of its workers.
+
+use plannable_data::lerobot::{ExtraValue, LeRobotDataset};
+use std::collections::HashSet;
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn plannable() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_plannable"))
+}
+
+fn run(args: &[&str]) -> Output {
+    plannable().args(args).output().unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The one `error:` line the command ended with.
+fn error_line(out: &Output) -> String {
+    let text = stderr(out);
+    let errors: Vec<&str> = text.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "expected one error line in:\n{text}");
+    errors[0].to_string()
+}
+
+#[test]
+fn an_unknown_task_is_a_usage_error_with_close_matches() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("ds");
+    let out = run(&[
+        "collect",
+        "--tasks",
+        "dor-open",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let line = error_line(&out);
+    assert!(
+        line.contains("unknown task `dor-open`") && line.contains("door-open"),
+        "{line}"
+    );
+    assert!(
+        !out_dir.exists(),
+        "nothing may be created for a bad command"
+    );
+}
+
+#[test]
+fn a_missing_virtualenv_names_the_path_and_the_fix() {
+    let out = run(&["--venv", "/nonexistent/venv", "gate", "--tasks", "reach"]);
+    assert_eq!(out.status.code(), Some(2));
+    let line = error_line(&out);
+    assert!(
+        line.contains("/nonexistent/venv/bin/python") && line.contains("make setup"),
+        "{line}"
+    );
+}
+
+#[test]
+fn a_virtualenv_without_metaworld_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("bin")).unwrap();
+    std::os::unix::fs::symlink("/usr/bin/python3", dir.path().join("bin/python")).unwrap();
+    let out = run(&[
+        "--venv",
+        dir.path().to_str().unwrap(),
+        "gate",
+        "--tasks",
+        "reach",
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let line = error_line(&out);
+    assert!(line.contains("not installed"), "{line}");
+}
+
+#[test]
+fn an_unknown_mode_and_a_bad_pass_rate_are_usage_errors() {
+    let out = run(&[
+        "collect",
+        "--tasks",
+        "reach",
+        "--mode",
+        "teleop",
+        "--out",
+        "/tmp/never",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(error_line(&out).contains("--mode `teleop`"));
+    let out = run(&["gate", "--tasks", "reach", "--pass-rate", "1.5"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(error_line(&out).contains("--pass-rate"));
+}
+
+#[test]
+fn an_unwritable_output_folder_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"not a folder").unwrap();
+    let target = file.join("ds");
+    let out = run(&[
+        "collect",
+        "--tasks",
+        "reach",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "2",
+        "--out",
+        target.to_str().unwrap(),
+    ]);
+    assert_ne!(out.status.code(), Some(0));
+    let line = error_line(&out);
+    assert!(line.contains(&file.display().to_string()), "{line}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"not a folder");
+}
+
+#[test]
+fn tasks_lists_every_task_and_set() {
+    let out = run(&["tasks"]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().filter(|l| l.starts_with("  ")).count(), 50 + 8);
+    assert!(text.contains("main16") && text.contains("window-open"));
+}
+
+fn collect_cmd(out_dir: &Path, episodes: &str) -> Command {
+    let mut cmd = plannable();
+    cmd.args([
+        "collect",
+        "--tasks",
+        "reach",
+        "--mode",
+        "random",
+        "--episodes",
+        episodes,
+        "--max-steps",
+        "40",
+        "--seed-base",
+        "0",
+        "--jobs",
+        "1",
+        "--out",
+    ])
+    .arg(out_dir)
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped());
+    cmd
+}
+
+fn committed_episodes(dir: &Path) -> u64 {
+    std::fs::read_to_string(dir.join("meta/info.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["total_episodes"].as_u64())
+        .unwrap_or(0)
+}
+
+/// Waits until the dataset has committed `n` episodes (or the child ends).
+fn wait_for_episodes(child: &mut Child, dir: &Path, n: u64) {
+    let start = Instant::now();
+    while committed_episodes(dir) < n {
+        assert!(child.try_wait().unwrap().is_none(), "collect ended early");
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Every episode once, numbered 0..n, with its data file present.
+fn assert_complete(dir: &Path, n: i64) {
+    let ds = LeRobotDataset::open(dir).unwrap();
+    let episodes: HashSet<i64> = ds
+        .episodes()
+        .iter()
+        .map(|m| match m.extras["plannable/episode"] {
+            ExtraValue::Int64(e) => e,
+            ref other => panic!("plannable/episode is {other:?}"),
+        })
+        .collect();
+    assert_eq!(
+        ds.episodes().len() as i64,
+        n,
+        "duplicated or missing episodes"
+    );
+    assert_eq!(episodes, (0..n).collect());
+    for m in ds.episodes() {
+        ds.read_episode(m.episode_index).unwrap();
+    }
+}
+
+#[test]
+fn a_killed_collection_resumes_with_nothing_lost_or_duplicated() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    let mut child = collect_cmd(&ds, "6").spawn().unwrap();
+    wait_for_episodes(&mut child, &ds, 2);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = committed_episodes(&ds);
+    assert!((2..6).contains(&partial), "killed after {partial} episodes");
+    let out = collect_cmd(&ds, "6").output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert_complete(&ds, 6);
+}
+
+#[test]
+fn a_worker_killed_mid_episode_is_restarted_and_the_episode_retried() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    let mut child = collect_cmd(&ds, "3").spawn().unwrap();
+    wait_for_episodes(&mut child, &ds, 1);
+    // The command's only worker is its child process running the worker module.
+    let status = Command::new("pkill")
+        .args([
+            "-9",
+            "-P",
+            &child.id().to_string(),
+            "-f",
+            "plannable_metaworld",
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success(), "no worker to kill");
+    let out = child.wait_with_output().unwrap();
+    let err = stderr(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("retrying once"),
+        "the restart is reported: {err}"
+    );
+    assert_complete(&ds, 3);
+}
