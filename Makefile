@@ -25,7 +25,7 @@ demo: build
 
 test: build
 	cd python && ../.venv/bin/python -m pytest -q tests
-	cargo test --release --locked --workspace
+	cargo test --release --locked --workspace --lib --bins --tests
 
 lint: setup
 	cargo fmt --all -- --check

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+import time
 import traceback
 from importlib.metadata import version
 from typing import Any, BinaryIO, Callable
@@ -150,8 +151,9 @@ class Server:
         env = self._require_env(request)
         actions = array_field(request, "actions", "f4", (None, None, 4))
         success = field(request, "success", bool, "a bool")
+        start = time.perf_counter()
         states, flags = env.branch(actions, success)
-        reply = {"states": encode_array(states, "f8")}
+        reply = {"states": encode_array(states, "f8"), "seconds": time.perf_counter() - start}
         if flags is not None:
             reply["success"] = encode_array(flags, "u1")
         return reply

@@ -188,6 +188,7 @@ def test_worker_end_to_end():
     branch = worker.call(op="branch", actions=f4([[action] * 3] * 2), success=False)
     assert np.array_equal(decode(branch["states"])[0], decode(stepped["obs"])[:, :7])
     assert "success" not in branch
+    assert branch["seconds"] > 0
     assert worker.call(op="bench", steps=10, render=True)["seconds"] > 0
     assert worker.call(op="close") == {"ok": True}
     assert worker.wait() == 0

@@ -150,6 +150,9 @@ pub struct BranchOutcome {
     pub states: Vec<State7>,
     /// `candidates * steps` success flags, when they were asked for.
     pub success: Option<Vec<bool>>,
+    /// Seconds the simulator spent on the request (the rest of its wall time
+    /// is transport).
+    pub worker_seconds: f64,
 }
 
 impl BranchOutcome {

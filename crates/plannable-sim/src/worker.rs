@@ -158,6 +158,7 @@ struct BranchReply {
     states: NdArray,
     #[serde(default)]
     success: Option<NdArray>,
+    seconds: f64,
 }
 
 #[derive(Deserialize)]
@@ -432,6 +433,7 @@ impl Env for MetaWorld {
             steps,
             states,
             success,
+            worker_seconds: reply.seconds,
         })
     }
 }

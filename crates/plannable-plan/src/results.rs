@@ -1,0 +1,462 @@
+//! Append-only JSONL results: one line per finished episode, keyed by
+//! (condition, task, episode). A rerun skips keys already present, so an
+//! interrupted run resumes with nothing lost or duplicated; `--shard i/n`
+//! splits a run deterministically and [`merge`] puts the shards together.
+
+use crate::closed_loop::EpisodeOutcome;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use std::collections::{BTreeMap, HashSet};
+use std::fs::{File, OpenOptions};
+use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// What went wrong with a results file.
+#[derive(Debug, thiserror::Error)]
+pub enum ResultsError {
+    /// The file could not be read or written.
+    #[error("cannot {action} {path}: {source}")]
+    Io {
+        /// What was attempted.
+        action: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A line is not a result record.
+    #[error("{path} line {line} is not a plannable result record ({reason}); remove or fix that line")]
+    Malformed {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The parse error.
+        reason: String,
+    },
+    /// The file holds results of another condition.
+    #[error("{path} holds results of condition {found}, not of this run's condition {expected}; write to another --out (or run `plannable merge` only on shards of one condition)")]
+    OtherCondition {
+        /// The file.
+        path: PathBuf,
+        /// The condition found in the file.
+        found: String,
+        /// The condition of this run.
+        expected: String,
+    },
+    /// Two records of the same episode disagree.
+    #[error("{path} and an earlier file both hold {task} episode {episode} with different outcomes; they are not shards of one run")]
+    Conflict {
+        /// The later file.
+        path: PathBuf,
+        /// The task.
+        task: String,
+        /// The episode.
+        episode: u64,
+    },
+    /// A `--shard` value that is not `i/n` with `0 <= i < n`.
+    #[error("--shard `{0}` is not of the form i/n with 0 <= i < n (e.g. 0/4 ... 3/4)")]
+    BadShard(String),
+    /// Nothing to work on.
+    #[error("{0}")]
+    Empty(String),
+}
+
+impl ResultsError {
+    /// Whether the user can fix this by changing what they asked for.
+    pub fn is_input_error(&self) -> bool {
+        !matches!(self, ResultsError::Io { .. })
+    }
+}
+
+type Result<T> = std::result::Result<T, ResultsError>;
+
+/// A condition: the full settings of a run, and their stable hash.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Condition {
+    /// 12 hex digits of the SHA-256 of the settings' canonical JSON.
+    pub hash: String,
+    /// The settings, as recorded.
+    pub settings: serde_json::Value,
+}
+
+impl Condition {
+    /// The condition of `settings` (any serialisable settings struct).
+    pub fn of(settings: &impl Serialize) -> Condition {
+        let settings = canonical(serde_json::to_value(settings).expect("settings serialise"));
+        let digest = Sha256::digest(settings.to_string().as_bytes());
+        let hash = digest[..6].iter().map(|b| format!("{b:02x}")).collect();
+        Condition { hash, settings }
+    }
+}
+
+/// Objects with sorted keys, so the hash does not depend on field order.
+fn canonical(v: serde_json::Value) -> serde_json::Value {
+    match v {
+        serde_json::Value::Object(map) => {
+            let sorted: BTreeMap<String, serde_json::Value> =
+                map.into_iter().map(|(k, v)| (k, canonical(v))).collect();
+            serde_json::Value::Object(sorted.into_iter().collect())
+        }
+        serde_json::Value::Array(a) => serde_json::Value::Array(a.into_iter().map(canonical).collect()),
+        other => other,
+    }
+}
+
+/// One line of a results file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRecord {
+    /// The condition's hash.
+    pub condition: String,
+    /// The condition's full settings.
+    pub settings: serde_json::Value,
+    /// The task.
+    pub task: String,
+    /// Episode number `e`.
+    pub episode: u64,
+    /// Its reset seed.
+    pub seed: u64,
+    /// What happened.
+    #[serde(flatten)]
+    pub outcome: EpisodeOutcome,
+}
+
+impl EpisodeRecord {
+    /// The (task, episode) key that pairs episodes across conditions.
+    pub fn key(&self) -> (String, u64) {
+        (self.task.clone(), self.episode)
+    }
+}
+
+/// Reads every record of a results file, checking each line.
+pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>> {
+    let file = File::open(path).map_err(|source| ResultsError::Io {
+        action: "read",
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut records = Vec::new();
+    for (i, line) in BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|source| ResultsError::Io {
+            action: "read",
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let record = serde_json::from_str(&line).map_err(|e| ResultsError::Malformed {
+            path: path.to_path_buf(),
+            line: i + 1,
+            reason: e.to_string(),
+        })?;
+        records.push(record);
+    }
+    Ok(records)
+}
+
+/// An open, append-only results file of one condition.
+pub struct ResultsFile {
+    path: PathBuf,
+    file: File,
+    condition: Condition,
+    done: HashSet<(String, u64)>,
+}
+
+impl ResultsFile {
+    /// Opens (or creates) `path` for `condition`. A final line without its
+    /// newline is the torn write of a killed run: it is cut off (the episode
+    /// reruns). Any other unreadable line, or a record of another condition,
+    /// is an error and the file is left as it is.
+    pub fn open(path: &Path, condition: Condition) -> Result<ResultsFile> {
+        let io = |action, source| ResultsError::Io {
+            action,
+            path: path.to_path_buf(),
+            source,
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| io("create the folder of", e))?;
+        }
+        let mut file = OpenOptions::new()
+            .read(true)
+            .append(true)
+            .create(true)
+            .open(path)
+            .map_err(|e| io("open", e))?;
+        cut_torn_line(&mut file).map_err(|e| io("repair", e))?;
+        let mut done = HashSet::new();
+        for r in read_records(path)? {
+            if r.condition != condition.hash {
+                return Err(ResultsError::OtherCondition {
+                    path: path.to_path_buf(),
+                    found: r.condition,
+                    expected: condition.hash,
+                });
+            }
+            done.insert(r.key());
+        }
+        Ok(ResultsFile {
+            path: path.to_path_buf(),
+            file,
+            condition,
+            done,
+        })
+    }
+
+    /// Whether the file already holds this episode.
+    pub fn contains(&self, task: &str, episode: u64) -> bool {
+        self.done.contains(&(task.to_string(), episode))
+    }
+
+    /// The number of episodes held.
+    pub fn len(&self) -> usize {
+        self.done.len()
+    }
+
+    /// Whether no episode is held yet.
+    pub fn is_empty(&self) -> bool {
+        self.done.is_empty()
+    }
+
+    /// The condition of the file.
+    pub fn condition(&self) -> &Condition {
+        &self.condition
+    }
+
+    /// Appends one finished episode durably (one line, flushed and synced).
+    pub fn append(&mut self, task: &str, episode: u64, seed: u64, outcome: EpisodeOutcome) -> Result<()> {
+        let record = EpisodeRecord {
+            condition: self.condition.hash.clone(),
+            settings: self.condition.settings.clone(),
+            task: task.to_string(),
+            episode,
+            seed,
+            outcome,
+        };
+        let mut line = serde_json::to_string(&record).expect("records serialise");
+        line.push('\n');
+        self.file
+            .write_all(line.as_bytes())
+            .and_then(|()| self.file.sync_data())
+            .map_err(|source| ResultsError::Io {
+                action: "append to",
+                path: self.path.clone(),
+                source,
+            })?;
+        self.done.insert(record.key());
+        Ok(())
+    }
+}
+
+/// Truncates a final line that lacks its newline.
+fn cut_torn_line(file: &mut File) -> std::io::Result<()> {
+    let len = file.seek(SeekFrom::End(0))?;
+    if len == 0 {
+        return Ok(());
+    }
+    let mut content = Vec::new();
+    file.seek(SeekFrom::Start(0))?;
+    std::io::Read::read_to_end(file, &mut content)?;
+    if content.last() == Some(&b'\n') {
+        return Ok(());
+    }
+    let keep = content.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    tracing::warn!("cutting an unfinished last line (an interrupted write) off the results file");
+    file.set_len(keep as u64)?;
+    Ok(())
+}
+
+/// A deterministic slice of a run: item `k` belongs to shard `k mod count`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// This shard, `0 <= index < count`.
+    pub index: usize,
+    /// Number of shards.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole run.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// Parses `i/n`.
+    pub fn parse(spec: &str) -> Result<Shard> {
+        let bad = || ResultsError::BadShard(spec.to_string());
+        let (i, n) = spec.split_once('/').ok_or_else(bad)?;
+        let index: usize = i.trim().parse().map_err(|_| bad())?;
+        let count: usize = n.trim().parse().map_err(|_| bad())?;
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The items of this shard, in order.
+    pub fn select<T>(&self, items: Vec<T>) -> Vec<T> {
+        items
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| k % self.count == self.index)
+            .map(|(_, t)| t)
+            .collect()
+    }
+}
+
+/// Combines results files of one condition (e.g. shards) into `out`, ordered
+/// by task then episode; refuses mixed conditions and conflicting duplicates.
+/// Returns the number of records written.
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
+    let mut condition: Option<String> = None;
+    let mut merged: BTreeMap<(String, u64), EpisodeRecord> = BTreeMap::new();
+    for path in inputs {
+        for r in read_records(path)? {
+            match &condition {
+                None => condition = Some(r.condition.clone()),
+                Some(c) if *c != r.condition => {
+                    return Err(ResultsError::OtherCondition {
+                        path: path.clone(),
+                        found: r.condition,
+                        expected: c.clone(),
+                    })
+                }
+                Some(_) => {}
+            }
+            match merged.get(&r.key()) {
+                Some(prev) if !same_outcome(prev, &r) => {
+                    return Err(ResultsError::Conflict {
+                        path: path.clone(),
+                        task: r.task,
+                        episode: r.episode,
+                    })
+                }
+                Some(_) => {}
+                None => {
+                    merged.insert(r.key(), r);
+                }
+            }
+        }
+    }
+    if merged.is_empty() {
+        return Err(ResultsError::Empty("the files to merge hold no results".into()));
+    }
+    let mut text = String::new();
+    for r in merged.values() {
+        text.push_str(&serde_json::to_string(r).expect("records serialise"));
+        text.push('\n');
+    }
+    plannable_data::fsutil::write_atomic(out, text.as_bytes()).map_err(|source| ResultsError::Io {
+        action: "write",
+        path: out.to_path_buf(),
+        source,
+    })?;
+    Ok(merged.len())
+}
+
+/// Two records of one episode agree on everything but timing.
+pub fn same_outcome(a: &EpisodeRecord, b: &EpisodeRecord) -> bool {
+    let (x, y) = (&a.outcome, &b.outcome);
+    a.seed == b.seed
+        && x.omitted == y.omitted
+        && x.success == y.success
+        && x.steps == y.steps
+        && x.actions == y.actions
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(success: bool) -> EpisodeOutcome {
+        EpisodeOutcome {
+            omitted: None,
+            success,
+            steps: 10,
+            decisions: 5,
+            expert_steps: 40,
+            wall_s: 1.0,
+            plan_s_per_decision: 0.1,
+            timing: vec![("simulate".into(), 0.5)],
+            actions: vec![[0.5, -0.5, 0.0, 1.0]],
+        }
+    }
+
+    #[test]
+    fn the_condition_hash_is_stable_and_sensitive() {
+        let a = Condition::of(&serde_json::json!({"b": 1, "a": {"y": 2, "x": 3}}));
+        let b = Condition::of(&serde_json::json!({"a": {"x": 3, "y": 2}, "b": 1}));
+        let c = Condition::of(&serde_json::json!({"a": {"x": 3, "y": 2}, "b": 2}));
+        assert_eq!(a.hash, b.hash, "key order does not matter");
+        assert_ne!(a.hash, c.hash);
+        assert_eq!(a.hash.len(), 12);
+    }
+
+    #[test]
+    fn reopening_skips_done_episodes_and_cuts_a_torn_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        let cond = Condition::of(&serde_json::json!({"critic": "sim"}));
+        let mut f = ResultsFile::open(&path, cond.clone()).unwrap();
+        f.append("reach", 0, 10_000, outcome(true)).unwrap();
+        drop(f);
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("{\"condition\": \"abc\", \"tas");
+        std::fs::write(&path, &text).unwrap();
+        let f = ResultsFile::open(&path, cond).unwrap();
+        assert!(f.contains("reach", 0) && !f.contains("reach", 1));
+        assert_eq!(read_records(&path).unwrap().len(), 1);
+    }
+
+    #[test]
+    fn another_condition_and_malformed_lines_are_refused_untouched() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        let a = Condition::of(&serde_json::json!({"lookahead": 5}));
+        let b = Condition::of(&serde_json::json!({"lookahead": 20}));
+        ResultsFile::open(&path, a.clone())
+            .unwrap()
+            .append("reach", 0, 1, outcome(true))
+            .unwrap();
+        let before = std::fs::read(&path).unwrap();
+        let err = ResultsFile::open(&path, b).err().unwrap();
+        assert!(matches!(err, ResultsError::OtherCondition { .. }), "{err}");
+        assert!(err.to_string().contains(&path.display().to_string()));
+        assert_eq!(std::fs::read(&path).unwrap(), before);
+
+        std::fs::write(&path, [before.clone(), b"not json\n".to_vec()].concat()).unwrap();
+        let err = ResultsFile::open(&path, a).err().unwrap();
+        assert!(err.to_string().contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn shards_partition_the_items() {
+        let items: Vec<usize> = (0..10).collect();
+        let s0 = Shard::parse("0/3").unwrap().select(items.clone());
+        let s1 = Shard::parse("1/3").unwrap().select(items.clone());
+        let s2 = Shard::parse("2/3").unwrap().select(items.clone());
+        assert_eq!(s0, vec![0, 3, 6, 9]);
+        let mut all = [s0, s1, s2].concat();
+        all.sort();
+        assert_eq!(all, items);
+        for bad in ["3/2", "2/2", "1", "a/b", "0/0"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn merge_refuses_mixed_conditions_and_conflicts() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = Condition::of(&serde_json::json!({"k": 1}));
+        let b = Condition::of(&serde_json::json!({"k": 2}));
+        let p = |n: &str| dir.path().join(n);
+        ResultsFile::open(&p("a0"), a.clone()).unwrap().append("reach", 0, 1, outcome(true)).unwrap();
+        ResultsFile::open(&p("a1"), a.clone()).unwrap().append("reach", 1, 2, outcome(false)).unwrap();
+        ResultsFile::open(&p("b"), b).unwrap().append("reach", 2, 3, outcome(true)).unwrap();
+        ResultsFile::open(&p("a_conflict"), a).unwrap().append("reach", 0, 1, outcome(false)).unwrap();
+        assert_eq!(merge(&[p("a1"), p("a0")], &p("m")).unwrap(), 2);
+        let merged = read_records(&p("m")).unwrap();
+        assert_eq!(merged.iter().map(|r| r.episode).collect::<Vec<_>>(), vec![0, 1]);
+        assert!(matches!(merge(&[p("a0"), p("b")], &p("x")), Err(ResultsError::OtherCondition { .. })));
+        assert!(matches!(merge(&[p("a0"), p("a_conflict")], &p("x")), Err(ResultsError::Conflict { .. })));
+        assert!(!p("x").exists(), "a refused merge writes nothing");
+    }
+}

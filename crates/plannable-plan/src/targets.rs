@@ -1,0 +1,124 @@
+//! Targets of closed-loop planning (PROTOCOL.md section 5): the goal (the
+//! final point of an expert rollout) or a subgoal (localise the current state
+//! on the demonstration, advance `L` control steps, cap at the final point;
+//! no distance threshold).
+
+use serde::{Deserialize, Serialize};
+
+/// Where the target comes from.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", tag = "kind")]
+pub enum TargetSpec {
+    /// The demonstration state `lookahead` control steps past the nearest one.
+    Subgoal {
+        /// Target lookahead `L` in control steps.
+        lookahead: usize,
+    },
+    /// The final point of an expert rollout.
+    Goal {
+        /// Which reset's expert rollout.
+        reset: GoalReset,
+    },
+}
+
+/// Which expert rollout a goal comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GoalReset {
+    /// The same reset as the episode.
+    Same,
+    /// Another reset of the task: the next episode's seed.
+    Other,
+}
+
+impl TargetSpec {
+    /// A short name for tables, e.g. `subgoal L=5` or `goal (other reset)`.
+    pub fn label(&self) -> String {
+        match self {
+            TargetSpec::Subgoal { lookahead } => format!("subgoal L={lookahead}"),
+            TargetSpec::Goal {
+                reset: GoalReset::Same,
+            } => "goal".into(),
+            TargetSpec::Goal {
+                reset: GoalReset::Other,
+            } => "goal (other reset)".into(),
+        }
+    }
+}
+
+/// The index of the demonstration point most similar to `current`
+/// (`similarity`: higher is closer; the earliest wins ties).
+pub fn localise<S>(demo: &[S], current: &S, similarity: impl Fn(&S, &S) -> f64) -> usize {
+    assert!(!demo.is_empty(), "a demonstration has at least its first point");
+    let mut best = 0;
+    let mut best_sim = f64::NEG_INFINITY;
+    for (i, d) in demo.iter().enumerate() {
+        let s = similarity(current, d);
+        if s > best_sim {
+            best = i;
+            best_sim = s;
+        }
+    }
+    best
+}
+
+/// The subgoal index: `lookahead` past `nearest`, capped at the final point.
+pub fn subgoal_index(nearest: usize, lookahead: usize, demo_len: usize) -> usize {
+    (nearest + lookahead).min(demo_len - 1)
+}
+
+/// The target index on `demo` for `spec` given the current state; goals
+/// always pick the final point.
+pub fn target_index<S>(
+    spec: &TargetSpec,
+    demo: &[S],
+    current: &S,
+    similarity: impl Fn(&S, &S) -> f64,
+) -> usize {
+    match spec {
+        TargetSpec::Subgoal { lookahead } => {
+            subgoal_index(localise(demo, current, similarity), *lookahead, demo.len())
+        }
+        TargetSpec::Goal { .. } => demo.len() - 1,
+    }
+}
+
+/// Negative Euclidean distance: the similarity of two states for the
+/// exact-dynamics planner.
+pub fn neg_euclidean(a: &[f64], b: &[f64]) -> f64 {
+    -a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sim(a: &f64, b: &f64) -> f64 {
+        -(a - b).abs()
+    }
+
+    #[test]
+    fn subgoals_advance_from_the_nearest_point_and_cap_at_the_end() {
+        let demo = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
+        let spec = TargetSpec::Subgoal { lookahead: 2 };
+        assert_eq!(target_index(&spec, &demo, &1.2, sim), 3);
+        assert_eq!(target_index(&spec, &demo, &4.6, sim), 5, "capped");
+        assert_eq!(target_index(&spec, &demo, &-9.0, sim), 2, "no distance threshold");
+        let goal = TargetSpec::Goal {
+            reset: GoalReset::Same,
+        };
+        assert_eq!(target_index(&goal, &demo, &0.0, sim), 5);
+    }
+
+    #[test]
+    fn ties_pick_the_earliest_point() {
+        let demo = [1.0, 0.0, 1.0];
+        assert_eq!(localise(&demo, &1.0, sim), 0);
+    }
+
+    #[test]
+    fn euclidean_similarity_orders_by_distance() {
+        assert!(neg_euclidean(&[0.0, 0.0], &[3.0, 4.0]) == -5.0);
+        assert!(neg_euclidean(&[0.0], &[1.0]) > neg_euclidean(&[0.0], &[2.0]));
+    }
+}
