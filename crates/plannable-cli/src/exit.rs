@@ -1,6 +1,8 @@
 //! Exit codes and error text: 2 for a usage or input error (a bad flag, an
 //! unknown task, a missing or mismatched file), 1 for a runtime failure.
 
+use plannable_plan::run::PlanError;
+use plannable_plan::ResultsError;
 use plannable_sim::SimError;
 
 /// A mistake in what the user asked for; exits with status 2.
@@ -22,20 +24,41 @@ pub fn code(err: &anyhow::Error) -> i32 {
             return 2;
         }
         if let Some(e) = cause.downcast_ref::<SimError>() {
-            return match e {
-                SimError::UnknownTask { .. }
-                | SimError::EmptyTaskList(_)
-                | SimError::MissingPython { .. }
-                | SimError::MissingPackage(_)
-                | SimError::ProtocolVersion { .. } => 2,
-                _ => 1,
-            };
+            return sim_code(e);
         }
         if let Some(e) = cause.downcast_ref::<plannable_data::DataError>() {
-            return if e.is_input_error() { 2 } else { 1 };
+            return input_or_runtime(e.is_input_error());
+        }
+        if let Some(e) = cause.downcast_ref::<ResultsError>() {
+            return input_or_runtime(e.is_input_error());
+        }
+        if let Some(e) = cause.downcast_ref::<PlanError>() {
+            return match e {
+                PlanError::Sim(e) => sim_code(e),
+                PlanError::Results(e) => input_or_runtime(e.is_input_error()),
+            };
         }
     }
     1
+}
+
+fn input_or_runtime(input: bool) -> i32 {
+    if input {
+        2
+    } else {
+        1
+    }
+}
+
+fn sim_code(e: &SimError) -> i32 {
+    input_or_runtime(matches!(
+        e,
+        SimError::UnknownTask { .. }
+            | SimError::EmptyTaskList(_)
+            | SimError::MissingPython { .. }
+            | SimError::MissingPackage(_)
+            | SimError::ProtocolVersion { .. }
+    ))
 }
 
 /// The error and its causes as one message (`outer: inner: innermost`),

@@ -31,6 +31,10 @@ enum Command {
     Gate(commands::gate::GateArgs),
     /// Collect rendered episodes (scripted expert or random actions) into a LeRobot v3 dataset.
     Collect(commands::collect::CollectArgs),
+    /// Plan in closed loop with CEM + MPC and append one result line per episode.
+    Plan(commands::plan::PlanArgs),
+    /// Combine results files of one condition (e.g. the shards of a run).
+    Merge(commands::merge::MergeArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -45,6 +49,8 @@ fn main() {
         Command::Tasks => commands::tasks::run(),
         Command::Gate(args) => commands::gate::run(venv, args),
         Command::Collect(args) => commands::collect::run(venv, args),
+        Command::Plan(args) => commands::plan::run(venv, args),
+        Command::Merge(args) => commands::merge::run(args),
         Command::Bench(cmd) => commands::bench::run(venv, cmd),
     };
     if let Err(err) = result {

@@ -138,7 +138,11 @@ impl Cem {
                 *x = (mean[d] + std[d] * z).clamp(-1.0, 1.0);
             }
             let scores = critic.score(&samples, cfg.horizon)?;
-            assert_eq!(scores.len(), cfg.candidates, "critic returned a score per candidate");
+            assert_eq!(
+                scores.len(),
+                cfg.candidates,
+                "critic returned a score per candidate"
+            );
             let elites = lowest(&scores, cfg.elites);
             best_score = scores[elites[0]];
             (mean, std) = elite_moments(&samples, &elites, dim);
@@ -183,7 +187,11 @@ fn elite_moments(samples: &[f32], elites: &[usize], dim: usize) -> (Vec<f32>, Ve
     }
     let mut var = vec![0.0f64; dim];
     for &e in elites {
-        for ((v, x), m) in var.iter_mut().zip(&samples[e * dim..(e + 1) * dim]).zip(&mean) {
+        for ((v, x), m) in var
+            .iter_mut()
+            .zip(&samples[e * dim..(e + 1) * dim])
+            .zip(&mean)
+        {
             *v += (f64::from(*x) - m).powi(2) / n;
         }
     }
@@ -277,13 +285,18 @@ mod tests {
     fn warm_start_shifts_the_solution_one_block_and_appends_zeros() {
         let cfg = CemConfig::default();
         let mut cem = Cem::new(cfg.clone());
-        assert!(cem.initial_mean().iter().all(|&m| m == 0.0), "zero at the first step");
+        assert!(
+            cem.initial_mean().iter().all(|&m| m == 0.0),
+            "zero at the first step"
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let d = cem.decide(&mut bowl(cfg.horizon), &mut rng).unwrap();
         let next = cem.initial_mean();
         assert_eq!(next.len(), cfg.horizon * BLOCK_DIM);
         assert_eq!(&next[..(cfg.horizon - 1) * BLOCK_DIM], &d.mean[BLOCK_DIM..]);
-        assert!(next[(cfg.horizon - 1) * BLOCK_DIM..].iter().all(|&m| m == 0.0));
+        assert!(next[(cfg.horizon - 1) * BLOCK_DIM..]
+            .iter()
+            .all(|&m| m == 0.0));
 
         let mut cold = Cem::new(CemConfig {
             warm_start: false,
@@ -300,7 +313,9 @@ mod tests {
             type Error = Infallible;
             fn score(&mut self, c: &[f32], horizon: usize) -> Result<Vec<f64>, Infallible> {
                 self.0.extend_from_slice(c);
-                Ok(c.chunks_exact(horizon * BLOCK_DIM).map(|x| f64::from(x[0])).collect())
+                Ok(c.chunks_exact(horizon * BLOCK_DIM)
+                    .map(|x| f64::from(x[0]))
+                    .collect())
             }
         }
         let run = |seed| {
@@ -315,7 +330,10 @@ mod tests {
         assert_eq!(d1, d2);
         assert_eq!(s1, s2);
         assert!(s1.iter().all(|x| (-1.0..=1.0).contains(x)));
-        assert!(s1.iter().any(|&x| x == -1.0 || x == 1.0), "std 1 must hit the clip");
+        assert!(
+            s1.iter().any(|&x| x == -1.0 || x == 1.0),
+            "std 1 must hit the clip"
+        );
         assert!(d1.block[0] < -0.5, "the critic prefers a low first value");
         assert_ne!(run(4).1, s1);
     }

@@ -73,7 +73,12 @@ pub fn record_demonstration(
     };
     let rec = run_episode(env, &spec)?;
     let last = rec.obs.len() - 1;
-    let mut points: Vec<Observation> = rec.obs.iter().step_by(ENV_STEPS_PER_BLOCK).copied().collect();
+    let mut points: Vec<Observation> = rec
+        .obs
+        .iter()
+        .step_by(ENV_STEPS_PER_BLOCK)
+        .copied()
+        .collect();
     if last % ENV_STEPS_PER_BLOCK != 0 {
         points.push(rec.obs[last]);
     }
@@ -223,7 +228,10 @@ impl SimPlanner {
             target,
             demo_states,
             goal,
-            rng: rng_for(cfg.plan_seed, &["cem", ep.task.name(), &ep.episode.to_string()]),
+            rng: rng_for(
+                cfg.plan_seed,
+                &["cem", ep.task.name(), &ep.episode.to_string()],
+            ),
             simulate: Duration::ZERO,
             branch: Duration::ZERO,
         }
@@ -285,7 +293,10 @@ pub fn run_sim_episode<E: Env>(
             let other = record_demonstration(env, ep.task, ep.seed + 1, cfg.max_steps)?;
             if !other.success {
                 return Ok(omitted(
-                    format!("the scripted expert of the other reset (seed {}) failed", ep.seed + 1),
+                    format!(
+                        "the scripted expert of the other reset (seed {}) failed",
+                        ep.seed + 1
+                    ),
                     &demo,
                 ));
             }

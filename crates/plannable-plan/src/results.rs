@@ -25,7 +25,9 @@ pub enum ResultsError {
         source: std::io::Error,
     },
     /// A line is not a result record.
-    #[error("{path} line {line} is not a plannable result record ({reason}); remove or fix that line")]
+    #[error(
+        "{path} line {line} is not a plannable result record ({reason}); remove or fix that line"
+    )]
     Malformed {
         /// The file.
         path: PathBuf,
@@ -98,7 +100,9 @@ fn canonical(v: serde_json::Value) -> serde_json::Value {
                 map.into_iter().map(|(k, v)| (k, canonical(v))).collect();
             serde_json::Value::Object(sorted.into_iter().collect())
         }
-        serde_json::Value::Array(a) => serde_json::Value::Array(a.into_iter().map(canonical).collect()),
+        serde_json::Value::Array(a) => {
+            serde_json::Value::Array(a.into_iter().map(canonical).collect())
+        }
         other => other,
     }
 }
@@ -224,7 +228,13 @@ impl ResultsFile {
     }
 
     /// Appends one finished episode durably (one line, flushed and synced).
-    pub fn append(&mut self, task: &str, episode: u64, seed: u64, outcome: EpisodeOutcome) -> Result<()> {
+    pub fn append(
+        &mut self,
+        task: &str,
+        episode: u64,
+        seed: u64,
+        outcome: EpisodeOutcome,
+    ) -> Result<()> {
         let record = EpisodeRecord {
             condition: self.condition.hash.clone(),
             settings: self.condition.settings.clone(),
@@ -260,7 +270,10 @@ fn cut_torn_line(file: &mut File) -> std::io::Result<()> {
     if content.last() == Some(&b'\n') {
         return Ok(());
     }
-    let keep = content.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let keep = content
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |i| i + 1);
     tracing::warn!("cutting an unfinished last line (an interrupted write) off the results file");
     file.set_len(keep as u64)?;
     Ok(())
@@ -337,17 +350,21 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
         }
     }
     if merged.is_empty() {
-        return Err(ResultsError::Empty("the files to merge hold no results".into()));
+        return Err(ResultsError::Empty(
+            "the files to merge hold no results".into(),
+        ));
     }
     let mut text = String::new();
     for r in merged.values() {
         text.push_str(&serde_json::to_string(r).expect("records serialise"));
         text.push('\n');
     }
-    plannable_data::fsutil::write_atomic(out, text.as_bytes()).map_err(|source| ResultsError::Io {
-        action: "write",
-        path: out.to_path_buf(),
-        source,
+    plannable_data::fsutil::write_atomic(out, text.as_bytes()).map_err(|source| {
+        ResultsError::Io {
+            action: "write",
+            path: out.to_path_buf(),
+            source,
+        }
     })?;
     Ok(merged.len())
 }
@@ -448,15 +465,36 @@ mod tests {
         let a = Condition::of(&serde_json::json!({"k": 1}));
         let b = Condition::of(&serde_json::json!({"k": 2}));
         let p = |n: &str| dir.path().join(n);
-        ResultsFile::open(&p("a0"), a.clone()).unwrap().append("reach", 0, 1, outcome(true)).unwrap();
-        ResultsFile::open(&p("a1"), a.clone()).unwrap().append("reach", 1, 2, outcome(false)).unwrap();
-        ResultsFile::open(&p("b"), b).unwrap().append("reach", 2, 3, outcome(true)).unwrap();
-        ResultsFile::open(&p("a_conflict"), a).unwrap().append("reach", 0, 1, outcome(false)).unwrap();
+        ResultsFile::open(&p("a0"), a.clone())
+            .unwrap()
+            .append("reach", 0, 1, outcome(true))
+            .unwrap();
+        ResultsFile::open(&p("a1"), a.clone())
+            .unwrap()
+            .append("reach", 1, 2, outcome(false))
+            .unwrap();
+        ResultsFile::open(&p("b"), b)
+            .unwrap()
+            .append("reach", 2, 3, outcome(true))
+            .unwrap();
+        ResultsFile::open(&p("a_conflict"), a)
+            .unwrap()
+            .append("reach", 0, 1, outcome(false))
+            .unwrap();
         assert_eq!(merge(&[p("a1"), p("a0")], &p("m")).unwrap(), 2);
         let merged = read_records(&p("m")).unwrap();
-        assert_eq!(merged.iter().map(|r| r.episode).collect::<Vec<_>>(), vec![0, 1]);
-        assert!(matches!(merge(&[p("a0"), p("b")], &p("x")), Err(ResultsError::OtherCondition { .. })));
-        assert!(matches!(merge(&[p("a0"), p("a_conflict")], &p("x")), Err(ResultsError::Conflict { .. })));
+        assert_eq!(
+            merged.iter().map(|r| r.episode).collect::<Vec<_>>(),
+            vec![0, 1]
+        );
+        assert!(matches!(
+            merge(&[p("a0"), p("b")], &p("x")),
+            Err(ResultsError::OtherCondition { .. })
+        ));
+        assert!(matches!(
+            merge(&[p("a0"), p("a_conflict")], &p("x")),
+            Err(ResultsError::Conflict { .. })
+        ));
         assert!(!p("x").exists(), "a refused merge writes nothing");
     }
 }

@@ -49,7 +49,10 @@ impl TargetSpec {
 /// The index of the demonstration point most similar to `current`
 /// (`similarity`: higher is closer; the earliest wins ties).
 pub fn localise<S>(demo: &[S], current: &S, similarity: impl Fn(&S, &S) -> f64) -> usize {
-    assert!(!demo.is_empty(), "a demonstration has at least its first point");
+    assert!(
+        !demo.is_empty(),
+        "a demonstration has at least its first point"
+    );
     let mut best = 0;
     let mut best_sim = f64::NEG_INFINITY;
     for (i, d) in demo.iter().enumerate() {
@@ -86,7 +89,11 @@ pub fn target_index<S>(
 /// Negative Euclidean distance: the similarity of two states for the
 /// exact-dynamics planner.
 pub fn neg_euclidean(a: &[f64], b: &[f64]) -> f64 {
-    -a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt()
+    -a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 #[cfg(test)]
@@ -103,7 +110,11 @@ mod tests {
         let spec = TargetSpec::Subgoal { lookahead: 2 };
         assert_eq!(target_index(&spec, &demo, &1.2, sim), 3);
         assert_eq!(target_index(&spec, &demo, &4.6, sim), 5, "capped");
-        assert_eq!(target_index(&spec, &demo, &-9.0, sim), 2, "no distance threshold");
+        assert_eq!(
+            target_index(&spec, &demo, &-9.0, sim),
+            2,
+            "no distance threshold"
+        );
         let goal = TargetSpec::Goal {
             reset: GoalReset::Same,
         };

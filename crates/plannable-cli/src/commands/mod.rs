@@ -4,4 +4,6 @@ pub mod bench;
 pub mod collect;
 pub mod doctor;
 pub mod gate;
+pub mod merge;
+pub mod plan;
 pub mod tasks;

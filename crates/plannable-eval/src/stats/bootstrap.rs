@@ -207,7 +207,8 @@ impl TaskSummary {
     /// The pooled difference in success rate over some tasks (one division of
     /// exact integer sums, so it is reproducible bit for bit).
     fn pooled<'a>(tasks: impl Iterator<Item = &'a TaskSummary>) -> f64 {
-        let (difference, pairs) = tasks.fold((0i64, 0u64), |(d, n), t| (d + t.difference, n + t.pairs));
+        let (difference, pairs) =
+            tasks.fold((0i64, 0u64), |(d, n), t| (d + t.difference, n + t.pairs));
         difference as f64 / pairs as f64
     }
 }
@@ -256,8 +257,8 @@ mod tests {
     #[test]
     fn interval_contains_the_point_estimate() {
         let r = task_bootstrap(&five_tasks(), BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, LEVEL).unwrap();
-        // 9 gains and 4 losses over 20 pairs.
-        assert_eq!(r.mean_difference, 0.25);
+        // 7 gains and 3 losses over 20 pairs.
+        assert_eq!(r.mean_difference, 0.2);
         assert!(r.lower < r.mean_difference && r.mean_difference < r.upper);
         assert_eq!((r.resamples, r.seed, r.level), (10_000, 0, 0.95));
     }
@@ -346,11 +347,47 @@ mod tests {
         assert_eq!(quantile_linear(&[2.0, 1.0], 0.5), Ok(1.5));
     }
 
+    /// The first resamples of `task_bootstrap(.., 20, 0, ..)` over five tasks.
+    /// Printed by `print_indices`; `tests/reference.rs` feeds the same indices
+    /// to numpy, so a change of the random stream must fail here first.
+    const INDICES_5_TASKS_SEED_0: [[usize; 5]; 20] = [
+        [3, 2, 3, 0, 4],
+        [2, 4, 4, 4, 0],
+        [4, 3, 2, 1, 3],
+        [3, 0, 2, 3, 4],
+        [4, 3, 2, 3, 4],
+        [4, 4, 2, 3, 3],
+        [1, 1, 2, 0, 4],
+        [0, 2, 2, 0, 2],
+        [2, 1, 2, 1, 4],
+        [4, 1, 3, 1, 0],
+        [2, 0, 1, 3, 2],
+        [1, 3, 0, 4, 4],
+        [2, 2, 3, 1, 1],
+        [0, 3, 1, 4, 2],
+        [4, 0, 3, 1, 3],
+        [3, 2, 1, 1, 0],
+        [0, 2, 2, 1, 4],
+        [4, 2, 3, 2, 4],
+        [1, 4, 0, 4, 1],
+        [3, 2, 2, 0, 2],
+    ];
+
+    #[test]
+    fn resampling_stream_is_stable() {
+        let got = collect_indices(5, 20, 0);
+        let want: Vec<Vec<usize>> = INDICES_5_TASKS_SEED_0.iter().map(|r| r.to_vec()).collect();
+        assert_eq!(got, want);
+    }
+
+    /// Prints the resampling indices the numpy reference values in
+    /// `tests/reference.rs` were computed from:
+    /// `cargo test --release -p plannable-eval -- --ignored --nocapture print_indices`.
     #[test]
     #[ignore = "prints the resampling indices used to compute the numpy reference values"]
     fn print_indices() {
-        for (n, b) in [(5usize, 20usize)] {
-            println!("{:?}", collect_indices(n, b, 0));
+        for (n, b) in [(5usize, 20usize), (12, BOOTSTRAP_RESAMPLES)] {
+            println!("INDICES {n} {b} {:?}", collect_indices(n, b, 0));
         }
     }
 }

@@ -56,7 +56,9 @@ pub enum StatsError {
     #[error("the sign test needs at least one matched-condition difference, but none were given")]
     NoDifferences,
     /// A difference given to the sign test was NaN.
-    #[error("the sign test got a NaN difference at position {index}; every difference must be a number")]
+    #[error(
+        "the sign test got a NaN difference at position {index}; every difference must be a number"
+    )]
     NanDifference {
         /// Position of the first NaN in the input.
         index: usize,

@@ -149,10 +149,7 @@ mod tests {
         assert_eq!(SuccessRate::from_counts(1, 0), Err(StatsError::NoEpisodes));
         assert_eq!(
             SuccessRate::from_counts(5, 4),
-            Err(StatsError::SuccessesExceedTrials {
-                successes: 5,
-                n: 4
-            })
+            Err(StatsError::SuccessesExceedTrials { successes: 5, n: 4 })
         );
         assert_eq!(SuccessRate::from_outcomes(&[]), Err(StatsError::NoEpisodes));
         let r = SuccessRate::from_outcomes(&[true, false, true, true]).unwrap();
