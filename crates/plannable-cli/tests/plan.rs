@@ -1,0 +1,206 @@
+//! `plannable plan --critic sim` end to end on the real Meta-World with a
+//! tiny search budget: resume after a kill, shards + merge against one run,
+//! determinism, and the refusals of bad input.
+
+use plannable_plan::results::{read_records, same_outcome};
+use plannable_plan::EpisodeRecord;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// A fast condition: 8 candidates x 2 blocks x 1 iteration.
+const TINY: [&str; 10] = [
+    "--candidates",
+    "8",
+    "--elites",
+    "2",
+    "--iterations",
+    "1",
+    "--horizon",
+    "2",
+    "--jobs",
+    "2",
+];
+
+/// `plan` with the tiny budget on reach and door-open, plus `extra`.
+fn plan(extra: &[&str], out: &Path) -> Command {
+    plan_on("reach,door-open", extra, out)
+}
+
+fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
+    cmd.arg("plan")
+        .args(TINY)
+        .args(["--tasks", tasks])
+        .args(extra)
+        .arg("--out")
+        .arg(out);
+    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+    cmd
+}
+
+fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
+    let records = read_records(path).unwrap();
+    let n = records.len();
+    let map: BTreeMap<_, _> = records.into_iter().map(|r| (r.key(), r)).collect();
+    assert_eq!(map.len(), n, "{} holds an episode twice", path.display());
+    map
+}
+
+fn assert_same_outcomes(a: &Path, b: &Path) {
+    let (a, b) = (by_key(a), by_key(b));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, ra) in &a {
+        assert!(same_outcome(ra, &b[k]), "{k:?} differs");
+    }
+}
+
+fn error_line(out: &Output) -> String {
+    let text = String::from_utf8_lossy(&out.stderr).into_owned();
+    text.lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("no error line in:\n{text}"))
+        .to_string()
+}
+
+#[test]
+fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    for name in ["one", "two"] {
+        let out = plan(&["--episodes", "2"], &p(name)).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    assert_eq!(by_key(&p("one")).len(), 4);
+    assert_same_outcomes(&p("one"), &p("two"));
+    let actions =
+        |path: &Path| -> usize { by_key(path).values().map(|r| r.outcome.actions.len()).sum() };
+    assert!(actions(&p("one")) > 0, "episodes execute actions");
+
+    for shard in ["0/3", "1/3", "2/3"] {
+        let out = plan(
+            &["--episodes", "2", "--shard", shard],
+            &p(&format!("s{}", &shard[..1])),
+        )
+        .output()
+        .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let merged = Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .args(["merge", "--out"])
+        .arg(p("merged"))
+        .args([p("s0"), p("s1"), p("s2")])
+        .output()
+        .unwrap();
+    assert!(
+        merged.status.success(),
+        "{}",
+        String::from_utf8_lossy(&merged.stderr)
+    );
+    assert_same_outcomes(&p("one"), &p("merged"));
+}
+
+#[test]
+fn a_killed_run_resumes_with_every_episode_exactly_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.jsonl");
+    let mut child = plan(&["--episodes", "6"], &out).spawn().unwrap();
+    let start = Instant::now();
+    while read_records(&out).map(|r| r.len()).unwrap_or(0) < 2 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before the kill"
+        );
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = read_records(&out).unwrap().len();
+    assert!((2..12).contains(&partial), "killed after {partial}");
+    let rerun = Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .arg("plan")
+        .args(TINY)
+        .args(["--tasks", "reach,door-open", "--episodes", "6", "--resume"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        rerun.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rerun.stderr)
+    );
+    assert_eq!(by_key(&out).len(), 12);
+    let reference = dir.path().join("ref.jsonl");
+    assert!(plan(&["--episodes", "6"], &reference)
+        .status()
+        .unwrap()
+        .success());
+    assert_same_outcomes(&out, &reference);
+}
+
+#[test]
+fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("r.jsonl");
+    assert!(plan_on("reach", &["--episodes", "1"], &out)
+        .status()
+        .unwrap()
+        .success());
+    let before = std::fs::read(&out).unwrap();
+
+    // A results file of another condition (another lookahead) passed to --resume.
+    let other = Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .arg("plan")
+        .args(TINY)
+        .args([
+            "--episodes",
+            "1",
+            "--tasks",
+            "reach",
+            "--lookahead",
+            "20",
+            "--resume",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(other.status.code(), Some(2));
+    assert!(
+        error_line(&other).contains("condition"),
+        "{}",
+        error_line(&other)
+    );
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+
+    // A malformed line.
+    let broken = dir.path().join("broken.jsonl");
+    std::fs::write(&broken, [before.clone(), b"{oops}\n".to_vec()].concat()).unwrap();
+    let bad = plan_on("reach", &["--episodes", "1"], &broken)
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(error_line(&bad).contains("line 2"), "{}", error_line(&bad));
+
+    let shard = plan(&["--shard", "3/2"], &dir.path().join("s.jsonl"))
+        .output()
+        .unwrap();
+    assert_eq!(shard.status.code(), Some(2));
+    assert!(error_line(&shard).contains("--shard `3/2`"));
+
+    let critic = plan(&["--critic", "oracle"], &dir.path().join("c.jsonl"))
+        .output()
+        .unwrap();
+    assert_eq!(critic.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&critic.stderr).contains("'oracle'"));
+    assert!(!dir.path().join("s.jsonl").exists() && !dir.path().join("c.jsonl").exists());
+}
