@@ -35,6 +35,10 @@ enum Command {
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
     Merge(commands::merge::MergeArgs),
+    /// Success per task and pooled, with Wilson 95% intervals, by task group.
+    Summary(commands::summary::SummaryArgs),
+    /// Pair two conditions episode by episode: gains/losses, McNemar, sign test, task bootstrap.
+    Compare(commands::compare::CompareArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -51,6 +55,8 @@ fn main() {
         Command::Collect(args) => commands::collect::run(venv, args),
         Command::Plan(args) => commands::plan::run(venv, args),
         Command::Merge(args) => commands::merge::run(args),
+        Command::Summary(args) => commands::summary::run(args),
+        Command::Compare(args) => commands::compare::run(args),
         Command::Bench(cmd) => commands::bench::run(venv, cmd),
     };
     if let Err(err) = result {

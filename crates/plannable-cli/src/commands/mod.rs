@@ -2,8 +2,10 @@
 
 pub mod bench;
 pub mod collect;
+pub mod compare;
 pub mod doctor;
 pub mod gate;
 pub mod merge;
 pub mod plan;
+pub mod summary;
 pub mod tasks;

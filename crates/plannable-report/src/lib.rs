@@ -1,0 +1,8 @@
+//! The report room of plannable: summaries of results files with Wilson
+//! intervals ([`summary`]), paired comparisons ([`compare`]), tables
+//! ([`table`]) and figures ([`chart`]).
+
+pub mod chart;
+pub mod compare;
+pub mod summary;
+pub mod table;

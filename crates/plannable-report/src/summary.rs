@@ -1,0 +1,210 @@
+//! `plannable summary`: per-task and pooled success with Wilson 95%
+//! intervals, split by task group, for every condition in the given results.
+
+use crate::table::{pct, Table};
+use plannable_eval::stats::SuccessRate;
+use plannable_plan::EpisodeRecord;
+use plannable_sim::{Task, TaskGroup};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// One row: a task, a group, or everything, under one condition.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SuccessRow {
+    /// The condition's hash.
+    pub condition: String,
+    /// A task name, `group:NAME`, or `all`.
+    pub scope: String,
+    /// Success over the evaluated (not omitted) episodes.
+    pub success: SuccessRate,
+    /// Episodes omitted because their expert failed.
+    pub omitted: u64,
+}
+
+/// Every row of a summary, per condition in order of first appearance.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// The settings of each condition, by hash.
+    pub conditions: BTreeMap<String, serde_json::Value>,
+    /// Per-task rows, then per-group rows, then the pooled row, per condition.
+    pub rows: Vec<SuccessRow>,
+}
+
+#[derive(Default, Clone, Copy)]
+struct Counts {
+    successes: u64,
+    episodes: u64,
+    omitted: u64,
+}
+
+impl Counts {
+    fn add(&mut self, r: &EpisodeRecord) {
+        if r.outcome.omitted.is_some() {
+            self.omitted += 1;
+        } else {
+            self.episodes += 1;
+            self.successes += u64::from(r.outcome.success);
+        }
+    }
+
+    fn merge(&mut self, o: Counts) {
+        self.successes += o.successes;
+        self.episodes += o.episodes;
+        self.omitted += o.omitted;
+    }
+}
+
+fn group_of(task: &str) -> TaskGroup {
+    Task::parse(task).map_or(TaskGroup::Other, Task::group)
+}
+
+/// Summarises `records` (of one or more conditions). Rows with no evaluated
+/// episode are left out; every task's omitted count is still reported.
+pub fn summarise(records: &[EpisodeRecord]) -> Summary {
+    let mut order: Vec<String> = Vec::new();
+    let mut conditions = BTreeMap::new();
+    let mut per_task: BTreeMap<String, Vec<(String, Counts)>> = BTreeMap::new();
+    for r in records {
+        if !conditions.contains_key(&r.condition) {
+            order.push(r.condition.clone());
+            conditions.insert(r.condition.clone(), r.settings.clone());
+        }
+        let tasks = per_task.entry(r.condition.clone()).or_default();
+        match tasks.iter_mut().find(|(t, _)| *t == r.task) {
+            Some((_, c)) => c.add(r),
+            None => {
+                let mut c = Counts::default();
+                c.add(r);
+                tasks.push((r.task.clone(), c));
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for cond in &order {
+        let tasks = &per_task[cond];
+        let mut groups: BTreeMap<TaskGroup, Counts> = BTreeMap::new();
+        let mut all = Counts::default();
+        for (task, c) in tasks {
+            push_row(&mut rows, cond, task.clone(), *c);
+            groups.entry(group_of(task)).or_default().merge(*c);
+            all.merge(*c);
+        }
+        for (g, c) in groups {
+            push_row(&mut rows, cond, format!("group:{}", g.name()), c);
+        }
+        push_row(&mut rows, cond, "all".into(), all);
+    }
+    Summary { conditions, rows }
+}
+
+fn push_row(rows: &mut Vec<SuccessRow>, cond: &str, scope: String, c: Counts) {
+    if let Ok(success) = SuccessRate::from_counts(c.successes, c.episodes) {
+        rows.push(SuccessRow {
+            condition: cond.to_string(),
+            scope,
+            success,
+            omitted: c.omitted,
+        });
+    }
+}
+
+impl Summary {
+    /// The rows as a table: condition, scope, successes/episodes, rate and
+    /// Wilson interval in percent, omitted.
+    pub fn table(&self) -> Table {
+        let mut t = Table::new(&[
+            "condition",
+            "scope",
+            "solved",
+            "success %",
+            "wilson 95% low",
+            "wilson 95% high",
+            "omitted",
+        ]);
+        for r in &self.rows {
+            let s = &r.success;
+            t.push(vec![
+                r.condition.clone(),
+                r.scope.clone(),
+                format!("{}/{}", s.successes, s.episodes),
+                pct(s.rate),
+                pct(s.lower),
+                pct(s.upper),
+                r.omitted.to_string(),
+            ]);
+        }
+        t
+    }
+
+    /// The per-task rows of one condition (no groups, no pooled row).
+    pub fn task_rows(&self, condition: &str) -> Vec<&SuccessRow> {
+        self.rows
+            .iter()
+            .filter(|r| {
+                r.condition == condition && !r.scope.starts_with("group:") && r.scope != "all"
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plannable_plan::closed_loop::EpisodeOutcome;
+
+    pub(crate) fn record(
+        cond: &str,
+        task: &str,
+        episode: u64,
+        success: bool,
+        omitted: bool,
+    ) -> EpisodeRecord {
+        EpisodeRecord {
+            condition: cond.into(),
+            settings: serde_json::json!({"c": cond}),
+            task: task.into(),
+            episode,
+            seed: 10_000 + episode,
+            outcome: EpisodeOutcome {
+                omitted: omitted.then(|| "expert failed".to_string()),
+                success,
+                steps: 10,
+                decisions: 5,
+                expert_steps: 40,
+                wall_s: 1.0,
+                plan_s_per_decision: 0.1,
+                timing: vec![],
+                actions: vec![],
+            },
+        }
+    }
+
+    #[test]
+    fn groups_pool_tasks_and_omitted_episodes_are_not_evaluated() {
+        let records = vec![
+            record("a", "reach", 0, true, false),
+            record("a", "reach", 1, false, false),
+            record("a", "push", 0, true, false),
+            record("a", "push", 1, false, true),
+            record("a", "sweep", 0, true, false),
+        ];
+        let s = summarise(&records);
+        let scope = |name: &str| s.rows.iter().find(|r| r.scope == name).unwrap();
+        assert_eq!(scope("reach").success.episodes, 2);
+        assert_eq!(
+            (scope("push").success.episodes, scope("push").omitted),
+            (1, 1)
+        );
+        assert_eq!(scope("group:held-out").success.successes, 1);
+        assert_eq!(scope("group:other").success.episodes, 1);
+        let all = scope("all");
+        assert_eq!(
+            (all.success.successes, all.success.episodes, all.omitted),
+            (3, 4, 1)
+        );
+        assert!(all.success.lower < 0.75 && all.success.upper > 0.75);
+        assert_eq!(s.task_rows("a").len(), 3);
+        let md = s.table().to_markdown();
+        assert!(md.contains("| a | all | 3/4 | 75.0 |"), "{md}");
+    }
+}
