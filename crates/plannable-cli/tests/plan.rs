@@ -107,6 +107,49 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         String::from_utf8_lossy(&merged.stderr)
     );
     assert_same_outcomes(&p("one"), &p("merged"));
+
+    let cli = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_plannable"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let one = p("one").display().to_string();
+    let summary = cli(&["summary", &one, "--plot"]);
+    assert!(
+        summary.status.success(),
+        "{}",
+        String::from_utf8_lossy(&summary.stderr)
+    );
+    let table = String::from_utf8_lossy(&summary.stdout);
+    assert!(
+        table.contains("| reach |") && table.contains("| all |"),
+        "{table}"
+    );
+    for ext in ["md", "csv", "json", "svg", "png"] {
+        assert!(p(&format!("one.summary.{ext}")).is_file(), "summary.{ext}");
+    }
+    let cmp = cli(&["compare", &one, &p("two").display().to_string()]);
+    assert!(
+        cmp.status.success(),
+        "{}",
+        String::from_utf8_lossy(&cmp.stderr)
+    );
+    assert!(String::from_utf8_lossy(&cmp.stdout).contains("gains (B solved, A not): 0, losses: 0"));
+
+    // Nothing in common with a run of other episodes: a clear refusal.
+    let other = p("other");
+    assert!(plan_on("drawer-close", &["--episodes", "1"], &other)
+        .status()
+        .unwrap()
+        .success());
+    let none = cli(&["compare", &one, &other.display().to_string()]);
+    assert_eq!(none.status.code(), Some(2));
+    assert!(
+        error_line(&none).contains("share no"),
+        "{}",
+        error_line(&none)
+    );
 }
 
 #[test]
