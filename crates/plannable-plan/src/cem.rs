@@ -64,7 +64,7 @@ impl CemConfig {
                 self.elites, self.candidates
             ));
         }
-        if !(self.init_std > 0.0) {
+        if self.init_std.is_nan() || self.init_std <= 0.0 {
             return Err(format!("--init-std {} must be positive", self.init_std));
         }
         Ok(())

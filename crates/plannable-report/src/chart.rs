@@ -160,32 +160,6 @@ pub fn describe_condition(settings: &serde_json::Value) -> String {
     format!("critic {critic}, {target}, CEM {budget}")
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::summary::summarise;
-    use crate::summary::tests::record;
-
-    #[test]
-    fn one_bar_and_error_bar_per_task_and_condition_plus_pooled() {
-        let records = vec![
-            record("a", "reach", 0, true, false),
-            record("a", "push", 0, false, false),
-            record("b", "reach", 0, true, false),
-        ];
-        let svg = success_chart(&summarise(&records), "success <per task>");
-        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
-        // a: reach, push, all; b: reach, all.
-        assert_eq!(svg.matches("<title>").count(), 5);
-        assert_eq!(svg.matches("<path").count(), 5);
-        assert!(svg.contains("success &lt;per task&gt;"));
-        assert!(
-            svg.find(">reach<").unwrap() < svg.find(">all<").unwrap(),
-            "pooled bar last"
-        );
-    }
-}
-
 /// Renders an SVG file to PNG beside it with `rsvg-convert` (Debian package
 /// `librsvg2-bin`, installed by `make setup`); returns the PNG's path.
 pub fn svg_to_png(svg: &std::path::Path) -> std::io::Result<std::path::PathBuf> {
@@ -212,4 +186,30 @@ pub fn svg_to_png(svg: &std::path::Path) -> std::io::Result<std::path::PathBuf> 
         )));
     }
     Ok(png)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::summary::summarise;
+    use crate::summary::tests::record;
+
+    #[test]
+    fn one_bar_and_error_bar_per_task_and_condition_plus_pooled() {
+        let records = vec![
+            record("a", "reach", 0, true, false),
+            record("a", "push", 0, false, false),
+            record("b", "reach", 0, true, false),
+        ];
+        let svg = success_chart(&summarise(&records), "success <per task>");
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        // a: reach, push, all; b: reach, all.
+        assert_eq!(svg.matches("<title>").count(), 5);
+        assert_eq!(svg.matches("<path").count(), 5);
+        assert!(svg.contains("success &lt;per task&gt;"));
+        assert!(
+            svg.find(">reach<").unwrap() < svg.find(">all<").unwrap(),
+            "pooled bar last"
+        );
+    }
 }

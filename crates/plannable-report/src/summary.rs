@@ -148,7 +148,7 @@ impl Summary {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use plannable_plan::closed_loop::EpisodeOutcome;
 
