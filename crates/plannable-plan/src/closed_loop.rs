@@ -237,6 +237,11 @@ impl SimPlanner {
         }
     }
 
+    /// Time the critic spent so far: simulating in the worker, and in transport.
+    pub fn critic_time(&self) -> (Duration, Duration) {
+        (self.simulate, self.branch.saturating_sub(self.simulate))
+    }
+
     fn target_state(&self, current: &State7) -> State7 {
         match self.target {
             TargetSpec::Goal { .. } => self.goal,
@@ -263,10 +268,8 @@ impl<E: Env> Controller<E> for SimPlanner {
     }
 
     fn timing(&self) -> Vec<(String, Duration)> {
-        vec![
-            ("simulate".into(), self.simulate),
-            ("ipc".into(), self.branch.saturating_sub(self.simulate)),
-        ]
+        let (simulate, ipc) = self.critic_time();
+        vec![("simulate".into(), simulate), ("ipc".into(), ipc)]
     }
 }
 

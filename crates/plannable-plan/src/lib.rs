@@ -4,6 +4,7 @@
 //! ([`sim_critic`]), append-only results with resume, shards and merge
 //! ([`results`]), and whole runs of a condition ([`run`]).
 
+pub mod bench;
 pub mod cem;
 pub mod closed_loop;
 pub mod results;

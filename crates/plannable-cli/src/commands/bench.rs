@@ -1,6 +1,9 @@
 //! `plannable bench ...`.
 
+use crate::exit::UsageError;
 use clap::{Args, Subcommand};
+use plannable_plan::bench::bench_plan;
+use plannable_plan::CemConfig;
 use plannable_sim::bench::{bench_sim, SimBenchConfig};
 use plannable_sim::{PythonEnv, RenderSettings, Task};
 use std::path::{Path, PathBuf};
@@ -10,6 +13,34 @@ use std::path::{Path, PathBuf};
 pub enum BenchCommand {
     /// Env steps/s through the worker vs plain Python, and branch-rollout throughput.
     Sim(SimArgs),
+    /// Decisions/s of the exact-dynamics planner on one and on several workers.
+    Plan(PlanBenchArgs),
+}
+
+/// Arguments of `plannable bench plan`.
+#[derive(Args)]
+pub struct PlanBenchArgs {
+    /// Task to measure on.
+    #[arg(long, default_value = "door-open")]
+    task: String,
+    /// Decisions per worker.
+    #[arg(long, default_value_t = 10)]
+    decisions: usize,
+    /// CEM candidates.
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    /// Rollout horizon K (blocks).
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    /// CEM iterations.
+    #[arg(long, default_value_t = 3)]
+    iterations: usize,
+    /// Worker counts to measure, comma-separated.
+    #[arg(long, default_value = "1,2")]
+    jobs: String,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
 }
 
 /// Arguments of `plannable bench sim`.
@@ -58,11 +89,64 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
             for r in &report.rows {
                 println!("| {} | {:.0} | {} |", r.what, r.per_second, r.unit);
             }
-            if let Some(out) = &args.out {
-                plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&report)?)?;
-                println!("wrote {}", out.display());
+            write_json(args.out.as_deref(), &report)
+        }
+        BenchCommand::Plan(args) => {
+            let python = PythonEnv::discover(venv)?;
+            let cem = CemConfig {
+                candidates: args.candidates,
+                horizon: args.horizon,
+                iterations: args.iterations,
+                ..CemConfig::default()
+            };
+            cem.validate().map_err(UsageError)?;
+            let jobs: Vec<usize> = args
+                .jobs
+                .split(',')
+                .map(|j| j.trim().parse::<usize>().ok().filter(|&j| j > 0))
+                .collect::<Option<_>>()
+                .ok_or_else(|| {
+                    UsageError(format!(
+                        "--jobs `{}` is not a list of worker counts such as 1,2",
+                        args.jobs
+                    ))
+                })?;
+            let rows = bench_plan(
+                &python,
+                Task::parse(&args.task)?,
+                &cem,
+                args.decisions,
+                &jobs,
+            )?;
+            println!(
+                "Exact-dynamics planner, CEM {} on {} (subgoal L=5):",
+                cem.budget(),
+                args.task
+            );
+            println!(
+                "| jobs | decisions | decisions/s | ms/decision (one worker) | simulate | ipc |"
+            );
+            println!("|---:|---:|---:|---:|---:|---:|");
+            for r in &rows {
+                println!(
+                    "| {} | {} | {:.2} | {:.0} | {:.1}% | {:.1}% |",
+                    r.jobs,
+                    r.decisions,
+                    r.decisions_per_second,
+                    r.ms_per_decision,
+                    100.0 * r.simulate_share,
+                    100.0 * r.ipc_share
+                );
             }
-            Ok(())
+            write_json(args.out.as_deref(), &rows)
         }
     }
+}
+
+fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    if let Some(out) = out {
+        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(value)?)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
 }

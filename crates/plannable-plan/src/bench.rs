@@ -1,0 +1,121 @@
+//! `plannable bench plan`: decisions per second of the exact-dynamics
+//! planner on one worker and on several in parallel, and the share of the
+//! critic's time spent in IPC rather than simulation.
+
+use crate::cem::CemConfig;
+use crate::closed_loop::{record_demonstration, Controller, LoopConfig, PlanEpisode, SimPlanner};
+use crate::targets::TargetSpec;
+use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, SimError, Task};
+use serde::Serialize;
+use std::ops::ControlFlow;
+use std::time::{Duration, Instant};
+
+/// One measured configuration.
+#[derive(Clone, Debug, Serialize)]
+pub struct PlanBenchRow {
+    /// Parallel workers.
+    pub jobs: usize,
+    /// Decisions made in total.
+    pub decisions: usize,
+    /// Decisions per second over all workers.
+    pub decisions_per_second: f64,
+    /// Mean wall time of one decision on one worker, ms.
+    pub ms_per_decision: f64,
+    /// Share of the critic's wall time the worker spent simulating.
+    pub simulate_share: f64,
+    /// Share spent in transport (request, reply, decoding).
+    pub ipc_share: f64,
+}
+
+struct Item(PlanEpisode);
+
+impl PoolItem for Item {
+    fn task(&self) -> Task {
+        self.0.task
+    }
+}
+
+/// Runs `decisions` consecutive decisions (executing each chosen block) from
+/// episode 0's reset on each of `jobs` workers in parallel, for each entry of
+/// `jobs_list`.
+pub fn bench_plan(
+    python: &PythonEnv,
+    task: Task,
+    cem: &CemConfig,
+    decisions: usize,
+    jobs_list: &[usize],
+) -> Result<Vec<PlanBenchRow>, SimError> {
+    let cfg = LoopConfig {
+        max_steps: 200,
+        plan_seed: 0,
+    };
+    let mut rows = Vec::new();
+    for &jobs in jobs_list {
+        let pool = Pool::new(python.clone(), None, jobs);
+        let items: Vec<Item> = (0..jobs as u64)
+            .map(|e| {
+                Item(PlanEpisode {
+                    task,
+                    episode: e,
+                    seed: 10_000 + e,
+                })
+            })
+            .collect();
+        // Each worker times its own decisions, after its start-up and demonstration.
+        let mut timings: Vec<(Duration, Duration, Duration)> = Vec::new();
+        let mut failure = None;
+        pool.run(
+            items,
+            |env, item| {
+                let demo = record_demonstration(env, task, item.0.seed, cfg.max_steps)?;
+                let target = TargetSpec::Subgoal { lookahead: 5 };
+                let mut planner = SimPlanner::new(cem.clone(), target, &demo, None, &cfg, &item.0);
+                let (mut obs, _) = env.reset(item.0.seed, false)?;
+                let t = Instant::now();
+                for _ in 0..decisions {
+                    let block = planner.decide(env, &obs)?;
+                    let a: Vec<[f32; 4]> = block
+                        .chunks_exact(4)
+                        .map(|c| c.try_into().expect("4 values"))
+                        .collect();
+                    obs = *env
+                        .step(&a, RenderWhen::Never)?
+                        .obs
+                        .last()
+                        .expect("two steps");
+                }
+                let spent = t.elapsed();
+                let (simulate, ipc) = planner.critic_time();
+                Ok::<_, SimError>((spent, simulate, ipc))
+            },
+            |_, _, r| match r {
+                Ok(t) => {
+                    timings.push(t);
+                    ControlFlow::Continue(())
+                }
+                Err(e) => {
+                    failure = Some(e);
+                    ControlFlow::Break(())
+                }
+            },
+        );
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        let total = decisions * jobs;
+        let slowest = timings.iter().map(|t| t.0).max().unwrap_or_default();
+        let simulate: Duration = timings.iter().map(|t| t.1).sum();
+        let ipc: Duration = timings.iter().map(|t| t.2).sum();
+        let critic = (simulate + ipc).as_secs_f64().max(1e-9);
+        let mean_ms = timings.iter().map(|t| t.0.as_secs_f64()).sum::<f64>() * 1e3 / total as f64;
+        rows.push(PlanBenchRow {
+            jobs,
+            decisions: total,
+            decisions_per_second: total as f64 / slowest.as_secs_f64().max(1e-9),
+            ms_per_decision: mean_ms,
+            simulate_share: simulate.as_secs_f64() / critic,
+            ipc_share: ipc.as_secs_f64() / critic,
+        });
+    }
+    Ok(rows)
+}
