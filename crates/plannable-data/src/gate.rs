@@ -5,7 +5,6 @@
 use crate::episode::{run_episode, EpisodeSpec, Mode, RandomActions};
 use plannable_sim::{Pool, PoolItem, SimError, Task};
 use serde::Serialize;
-use std::ops::ControlFlow;
 
 /// Gate settings (the protocol's defaults in [`GateConfig::default`]).
 #[derive(Clone, Debug)]
@@ -82,26 +81,11 @@ pub fn run_gate(
             })
         })
         .collect();
-    let mut outcomes: Vec<Option<Option<usize>>> = vec![None; items.len()];
-    let mut failure = None;
-    pool.run(
+    let outcomes = pool.run_all(
         items,
         |env, item| run_episode(env, &item.0).map(|rec| rec.steps_to_success()),
-        |i, _, result| match result {
-            Ok(steps) => {
-                outcomes[i] = Some(steps);
-                on_episode();
-                ControlFlow::Continue(())
-            }
-            Err(e) => {
-                failure = Some(e);
-                ControlFlow::Break(())
-            }
-        },
-    );
-    if let Some(e) = failure {
-        return Err(e);
-    }
+        &mut on_episode,
+    )?;
     let per_task = cfg.episodes as usize;
     Ok(tasks
         .iter()
@@ -110,11 +94,7 @@ pub fn run_gate(
         .collect())
 }
 
-fn summarise(task: Task, outcomes: &[Option<Option<usize>>], pass_rate: f64) -> GateResult {
-    let steps: Vec<Option<usize>> = outcomes
-        .iter()
-        .map(|o| o.expect("every episode ran"))
-        .collect();
+fn summarise(task: Task, steps: &[Option<usize>], pass_rate: f64) -> GateResult {
     let mut solved: Vec<usize> = steps.iter().flatten().copied().collect();
     solved.sort_unstable();
     let successes = solved.len() as u64;
@@ -150,7 +130,7 @@ mod tests {
     fn pass_needs_the_rate_and_failures_are_listed() {
         let task = Task::parse("reach").unwrap();
         let nine: Vec<_> = (0..10)
-            .map(|e| Some(if e == 3 { None } else { Some(40 + e) }))
+            .map(|e| if e == 3 { None } else { Some(40 + e) })
             .collect();
         let r = summarise(task, &nine, 0.95);
         assert_eq!((r.successes, r.passed), (9, false));

@@ -2,12 +2,11 @@
 //! planner on one worker and on several in parallel, and the share of the
 //! critic's time spent in IPC rather than simulation.
 
-use crate::cem::CemConfig;
+use crate::cem::{env_actions, CemConfig};
 use crate::closed_loop::{record_demonstration, Controller, LoopConfig, PlanEpisode, SimPlanner};
 use crate::targets::TargetSpec;
 use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, SimError, Task};
 use serde::Serialize;
-use std::ops::ControlFlow;
 use std::time::{Duration, Instant};
 
 /// One measured configuration.
@@ -62,9 +61,7 @@ pub fn bench_plan(
             })
             .collect();
         // Each worker times its own decisions, after its start-up and demonstration.
-        let mut timings: Vec<(Duration, Duration, Duration)> = Vec::new();
-        let mut failure = None;
-        pool.run(
+        let timings: Vec<(Duration, Duration, Duration)> = pool.run_all(
             items,
             |env, item| {
                 let demo = record_demonstration(env, task, item.0.seed, cfg.max_steps)?;
@@ -74,12 +71,8 @@ pub fn bench_plan(
                 let t = Instant::now();
                 for _ in 0..decisions {
                     let block = planner.decide(env, &obs)?;
-                    let a: Vec<[f32; 4]> = block
-                        .chunks_exact(4)
-                        .map(|c| c.try_into().expect("4 values"))
-                        .collect();
                     obs = *env
-                        .step(&a, RenderWhen::Never)?
+                        .step(&env_actions(&block), RenderWhen::Never)?
                         .obs
                         .last()
                         .expect("two steps");
@@ -88,20 +81,8 @@ pub fn bench_plan(
                 let (simulate, ipc) = planner.critic_time();
                 Ok::<_, SimError>((spent, simulate, ipc))
             },
-            |_, _, r| match r {
-                Ok(t) => {
-                    timings.push(t);
-                    ControlFlow::Continue(())
-                }
-                Err(e) => {
-                    failure = Some(e);
-                    ControlFlow::Break(())
-                }
-            },
-        );
-        if let Some(e) = failure {
-            return Err(e);
-        }
+            || {},
+        )?;
         let total = decisions * jobs;
         let slowest = timings.iter().map(|t| t.0).max().unwrap_or_default();
         let simulate: Duration = timings.iter().map(|t| t.1).sum();

@@ -161,6 +161,15 @@ impl Cem {
     }
 }
 
+/// Blocks (or whole candidates) as the env actions they are made of: every
+/// 4 consecutive values are one action, in order.
+pub fn env_actions(blocks: &[f32]) -> Vec<plannable_sim::Action> {
+    blocks
+        .chunks_exact(plannable_sim::env::ACTION_DIM)
+        .map(|a| a.try_into().expect("4 values"))
+        .collect()
+}
+
 /// The warm start: drop the first block, append a zero block.
 pub fn shift_one_block(mean: &[f32]) -> Vec<f32> {
     let mut shifted = mean[BLOCK_DIM..].to_vec();

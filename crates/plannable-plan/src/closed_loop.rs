@@ -3,7 +3,7 @@
 //! (the episode is omitted, and says so, if the expert fails), then plan and
 //! execute one block per control step until success or the step limit.
 
-use crate::cem::{Cem, CemConfig, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::cem::{env_actions, Cem, CemConfig, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use crate::sim_critic::SimCritic;
 use crate::targets::{neg_euclidean, target_index, GoalReset, TargetSpec};
 use plannable_data::episode::{run_episode, EpisodeSpec, Mode, RandomActions};
@@ -134,17 +134,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
     controller: &mut C,
 ) -> Result<EpisodeOutcome, C::Error> {
     let start = Instant::now();
-    let mut out = EpisodeOutcome {
-        omitted: None,
-        success: false,
-        steps: 0,
-        decisions: 0,
-        expert_steps: demo.steps,
-        wall_s: 0.0,
-        plan_s_per_decision: 0.0,
-        timing: Vec::new(),
-        actions: Vec::new(),
-    };
+    let mut out = EpisodeOutcome::not_started(demo);
     let (mut obs, _) = env.reset(ep.seed, false)?;
     let mut plan_time = Duration::ZERO;
     let mut exec_time = Duration::ZERO;
@@ -154,11 +144,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
         plan_time += t.elapsed();
         out.decisions += 1;
         let n = ENV_STEPS_PER_BLOCK.min(cfg.max_steps - out.steps);
-        let actions: Vec<Action> = block
-            .chunks_exact(4)
-            .take(n)
-            .map(|a| a.try_into().expect("4 values"))
-            .collect();
+        let actions = env_actions(&block[..n * 4]);
         let t = Instant::now();
         let step = env.step(&actions, RenderWhen::Never)?;
         exec_time += t.elapsed();
@@ -183,18 +169,28 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
     Ok(out)
 }
 
+impl EpisodeOutcome {
+    /// An episode with its demonstration recorded and nothing done yet.
+    fn not_started(demo: &Demonstration) -> EpisodeOutcome {
+        EpisodeOutcome {
+            omitted: None,
+            success: false,
+            steps: 0,
+            decisions: 0,
+            expert_steps: demo.steps,
+            wall_s: 0.0,
+            plan_s_per_decision: 0.0,
+            timing: Vec::new(),
+            actions: Vec::new(),
+        }
+    }
+}
+
 /// The outcome of an episode whose expert failed: omitted from every condition.
 pub fn omitted(reason: String, demo: &Demonstration) -> EpisodeOutcome {
     EpisodeOutcome {
         omitted: Some(reason),
-        success: false,
-        steps: 0,
-        decisions: 0,
-        expert_steps: demo.steps,
-        wall_s: 0.0,
-        plan_s_per_decision: 0.0,
-        timing: Vec::new(),
-        actions: Vec::new(),
+        ..EpisodeOutcome::not_started(demo)
     }
 }
 

@@ -3,9 +3,9 @@
 //! current state (one batched branch request per CEM iteration) and scored by
 //! the minimum unweighted Euclidean distance of its 7-d states to the target.
 
-use crate::cem::{Critic, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::cem::{env_actions, Critic, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use crate::targets::neg_euclidean;
-use plannable_sim::{Action, Env, SimError, State7};
+use plannable_sim::{Env, SimError, State7};
 use std::time::{Duration, Instant};
 
 /// Scores candidates by simulating them in `env`, which is left unchanged.
@@ -35,10 +35,7 @@ impl<E: Env> Critic for SimCritic<'_, E> {
 
     fn score(&mut self, candidates: &[f32], horizon: usize) -> Result<Vec<f64>, SimError> {
         // [N, K, 8] blocks are [N, 2K, 4] env actions in the same memory order.
-        let actions: Vec<Action> = candidates
-            .chunks_exact(4)
-            .map(|a| a.try_into().expect("4 values"))
-            .collect();
+        let actions = env_actions(candidates);
         let steps = horizon * ENV_STEPS_PER_BLOCK;
         debug_assert_eq!(candidates.len() % (horizon * BLOCK_DIM), 0);
         let start = Instant::now();

@@ -87,6 +87,43 @@ impl Pool {
         });
     }
 
+    /// Runs `work` on every item and returns the results in item order, or
+    /// the first error (items already running finish first);
+    /// `on_done` is called after each finished item, for progress.
+    pub fn run_all<I, R, E, W>(
+        &self,
+        items: Vec<I>,
+        work: W,
+        mut on_done: impl FnMut(),
+    ) -> Result<Vec<R>, E>
+    where
+        I: PoolItem + Send + Sync,
+        R: Send,
+        E: JobError + Send,
+        W: Fn(&mut MetaWorld, &I) -> Result<R, E> + Sync,
+    {
+        let mut results: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
+        let mut failure = None;
+        self.run(items, work, |i, _, result| match result {
+            Ok(r) => {
+                results[i] = Some(r);
+                on_done();
+                ControlFlow::Continue(())
+            }
+            Err(e) => {
+                failure = Some(e);
+                ControlFlow::Break(())
+            }
+        });
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(results
+                .into_iter()
+                .map(|r| r.expect("every item ran"))
+                .collect()),
+        }
+    }
+
     /// One item on this thread's worker, retried once on a fresh worker if
     /// the first one dies.
     fn run_one<I: PoolItem, R, E: JobError>(
