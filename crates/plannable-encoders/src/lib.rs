@@ -1,0 +1,69 @@
+//! The frozen encoder zoo of PROTOCOL.md section 1, on tch (libtorch).
+//!
+//! Every encoder takes a batch of observation histories (the last 16 env-step
+//! frames, 256x256 RGB, `uint8 [B, 16, 256, 256, 3]`) and returns latent
+//! tokens as `float32 [B, T, H, W, D]` (time, grid rows, grid columns,
+//! width); image encoders have `T = 1`. Each encoder resamples the history to
+//! its own input format (frame count, resolution, normalisation) as its
+//! reference evaluation transform does. Weights are loaded from the files
+//! users download (safetensors) and checked name by name and shape by shape.
+
+pub mod pixels;
+pub mod pooling;
+pub mod weights;
+
+pub use pixels::Pixels;
+pub use pooling::{TokenSpec, TokenSpecError};
+pub use weights::{WeightError, Weights};
+
+/// The number of env-step frames in an observation history.
+pub const HISTORY_FRAMES: usize = 16;
+/// The rendered frame size.
+pub const FRAME_SIZE: usize = 256;
+
+/// A frozen visual encoder.
+pub trait Encoder {
+    /// The encoder's name as written in manifests (e.g. `dinov2-vitl14`).
+    fn name(&self) -> &str;
+
+    /// The token grid `(T, H, W)` and width `D` of one history's output.
+    fn output_shape(&self) -> ([usize; 3], usize);
+
+    /// Encodes `uint8 [B, 16, 256, 256, 3]` histories into `float32 [B, T, H, W, D]` tokens.
+    fn encode(&self, histories: &tch::Tensor) -> Result<tch::Tensor, EncodeError>;
+}
+
+/// Errors of encoding itself (loading errors are [`WeightError`]).
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// The input is not a batch of 16-frame 256x256 RGB histories.
+    #[error("expected observation histories of shape [B, 16, 256, 256, 3] and dtype uint8, got {shape:?} {kind}")]
+    BadInput {
+        /// The shape given.
+        shape: Vec<i64>,
+        /// The dtype given.
+        kind: String,
+    },
+    /// libtorch failed.
+    #[error("libtorch failed while encoding: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// Checks the input contract of [`Encoder::encode`].
+pub fn check_histories(histories: &tch::Tensor) -> Result<(), EncodeError> {
+    let shape = histories.size();
+    let ok = histories.kind() == tch::Kind::Uint8
+        && shape.len() == 5
+        && shape[1] == HISTORY_FRAMES as i64
+        && shape[2] == FRAME_SIZE as i64
+        && shape[3] == FRAME_SIZE as i64
+        && shape[4] == 3;
+    if ok {
+        Ok(())
+    } else {
+        Err(EncodeError::BadInput {
+            shape,
+            kind: format!("{:?}", histories.kind()),
+        })
+    }
+}
