@@ -4,4 +4,6 @@
 //! bootstrap of a success-rate difference), as specified in PROTOCOL.md
 //! section 8.
 
+#![warn(missing_docs)]
+
 pub mod stats;

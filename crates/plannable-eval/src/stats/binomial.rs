@@ -46,8 +46,14 @@ const RERR: f64 = 1.0 + 1e-7;
 
 fn two_sided(k: u64, n: u64, p: f64) -> f64 {
     if p == 0.5 {
-        return two_sided_half(k, n);
+        two_sided_half(k, n)
+    } else {
+        two_sided_general(k, n, p)
     }
+}
+
+/// scipy's two-sided definition for any `p` in `[0, 1]`.
+fn two_sided_general(k: u64, n: u64, p: f64) -> f64 {
     if p == 0.0 {
         return if k == 0 { 1.0 } else { 0.0 };
     }
@@ -300,29 +306,12 @@ mod tests {
         // Run the general branch (not the p = 0.5 shortcut) with p = 0.5.
         for n in [1u64, 2, 7, 30, 101, 1000] {
             for k in 0..=n {
-                let np = 0.5 * n as f64;
-                let general = if k as f64 == np {
-                    1.0
-                } else {
-                    let d = pmf(k, n, 0.5);
-                    let no_more = |j: u64| pmf(j, n, 0.5).ratio(d) <= RERR;
-                    if (k as f64) < np {
-                        let lo = np.ceil() as u64;
-                        lower_tail(k, n, 0.5)
-                            + first_true(lo, n, no_more).map_or(0.0, |j| upper_tail(j, n, 0.5))
-                    } else {
-                        let hi = np.floor() as u64;
-                        upper_tail(k, n, 0.5)
-                            + match first_true(0, hi, |j| !no_more(j)) {
-                                Some(0) => 0.0,
-                                Some(j) => lower_tail(j - 1, n, 0.5),
-                                None => lower_tail(hi, n, 0.5),
-                            }
-                    }
-                    .min(1.0)
-                };
+                let general = two_sided_general(k, n, 0.5);
                 let half = two_sided_half(k, n);
-                assert!((general - half).abs() <= 1e-13 * half, "k={k} n={n}");
+                assert!(
+                    (general - half).abs() <= 1e-13 * half,
+                    "k={k} n={n}: {general} vs {half}"
+                );
             }
         }
     }
