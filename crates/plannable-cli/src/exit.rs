@@ -1,6 +1,9 @@
 //! Exit codes and error text: 2 for a usage or input error (a bad flag, an
 //! unknown task, a missing or mismatched file), 1 for a runtime failure.
 
+use plannable_encoders::stage::EncodeStageError;
+use plannable_encoders::TokenSpecError;
+use plannable_model::device::DeviceError;
 use plannable_plan::run::PlanError;
 use plannable_plan::ResultsError;
 use plannable_sim::SimError;
@@ -31,6 +34,12 @@ pub fn code(err: &anyhow::Error) -> i32 {
         }
         if let Some(e) = cause.downcast_ref::<ResultsError>() {
             return input_or_runtime(e.is_input_error());
+        }
+        if let Some(e) = cause.downcast_ref::<EncodeStageError>() {
+            return input_or_runtime(e.is_input_error());
+        }
+        if cause.is::<TokenSpecError>() || cause.is::<DeviceError>() {
+            return 2;
         }
         if let Some(e) = cause.downcast_ref::<PlanError>() {
             return match e {

@@ -31,6 +31,8 @@ enum Command {
     Gate(commands::gate::GateArgs),
     /// Collect rendered episodes (scripted expert or random actions) into a LeRobot v3 dataset.
     Collect(commands::collect::CollectArgs),
+    /// Encode a collected dataset with a frozen encoder into a latent cache.
+    Encode(commands::encode::EncodeArgs),
     /// Plan in closed loop with CEM + MPC and append one result line per episode.
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
@@ -53,6 +55,7 @@ fn main() {
         Command::Tasks => commands::tasks::run(),
         Command::Gate(args) => commands::gate::run(venv, args),
         Command::Collect(args) => commands::collect::run(venv, args),
+        Command::Encode(args) => commands::encode::run(args),
         Command::Plan(args) => commands::plan::run(venv, args),
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),

@@ -1,11 +1,13 @@
 //! The data room of plannable: LeRobot v3 datasets ([`lerobot`]), episode
 //! collection from an env ([`episode`], [`collect`], [`gate`]), durable file
-//! writes ([`fsutil`]) and deterministic seeding ([`seeding`]).
+//! writes ([`fsutil`]), latent caches ([`latents`]) and deterministic seeding
+//! ([`seeding`]).
 
 pub mod collect;
 pub mod episode;
 pub mod fsutil;
 pub mod gate;
+pub mod latents;
 pub mod lerobot;
 pub mod seeding;
 

@@ -8,12 +8,20 @@
 //! reference evaluation transform does. Weights are loaded from the files
 //! users download (safetensors) and checked name by name and shape by shape.
 
+pub mod dinov2;
 pub mod pixels;
 pub mod pooling;
+pub mod preprocess;
+pub mod stage;
+pub mod vit;
+pub mod vjepa2;
 pub mod weights;
 
+pub use dinov2::Dinov2;
 pub use pixels::Pixels;
 pub use pooling::{TokenSpec, TokenSpecError};
+pub use vit::LoadError;
+pub use vjepa2::Vjepa2;
 pub use weights::{WeightError, Weights};
 
 /// The number of env-step frames in an observation history.
@@ -43,6 +51,14 @@ pub enum EncodeError {
         shape: Vec<i64>,
         /// The dtype given.
         kind: String,
+    },
+    /// Model-level pixel values of the wrong rank or channel count.
+    #[error("expected pixel values of shape {expected}, got {shape:?}")]
+    BadPixels {
+        /// The layout the model takes, e.g. `[B, 3, H, W]`.
+        expected: String,
+        /// The shape given.
+        shape: Vec<i64>,
     },
     /// libtorch failed.
     #[error("libtorch failed while encoding: {0}")]

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod collect;
 pub mod compare;
 pub mod doctor;
+pub mod encode;
 pub mod gate;
 pub mod merge;
 pub mod plan;

@@ -1,0 +1,121 @@
+//! `plannable encode`.
+
+use crate::exit::UsageError;
+use crate::progress;
+use clap::{Args, ValueEnum};
+use plannable_data::latents::LatentDtype;
+use plannable_encoders::stage::{encode_dataset, EncodeConfig};
+use plannable_encoders::{Encoder, Pixels, TokenSpec};
+use std::path::PathBuf;
+
+/// Storage precision of the cache.
+#[derive(Clone, Copy, ValueEnum)]
+enum DtypeArg {
+    /// 32-bit floats.
+    F32,
+    /// 16-bit floats.
+    F16,
+}
+
+/// Arguments of `plannable encode`.
+#[derive(Args)]
+pub struct EncodeArgs {
+    /// The encoder: `pixels` (built-in, weight-free, not pretrained).
+    #[arg(long, default_value = "pixels")]
+    encoder: String,
+    /// The encoder's weights (a Hugging Face folder or a safetensors file).
+    #[arg(long, value_name = "PATH")]
+    weights: Option<PathBuf>,
+    /// The collected dataset (LeRobot v3 folder).
+    #[arg(long, value_name = "DIR")]
+    dataset: PathBuf,
+    /// The latent cache folder (created, or resumed if it holds this encoding).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Token reduction: `pooled` (one vector per state) or a grid `TxHxW` that
+    /// divides the encoder's (e.g. 2x4x4).
+    #[arg(long, default_value = "pooled")]
+    tokens: String,
+    /// Storage precision of the latents.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Histories per encoder call.
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+/// Encodes and reports where the cache went.
+pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
+    let tokens: TokenSpec = args.tokens.parse()?;
+    let device = plannable_model::parse_device(&args.device)?;
+    let (encoder, preprocessing): (Box<dyn Encoder>, &str) = match args.encoder.as_str() {
+        "pixels" => (
+            Box::new(Pixels),
+            "history frames 7 and 15, area-averaged 256 -> 32 px, 8x8 grid of 4x4 patches, values in [0, 1]",
+        ),
+        other => {
+            return Err(UsageError(format!(
+                "--encoder `{other}` is not available in this build (available: pixels)"
+            ))
+            .into())
+        }
+    };
+    if args.weights.is_some() && encoder.name() == "pixels" {
+        return Err(UsageError(
+            "--weights does not apply to the weight-free `pixels` encoder".into(),
+        )
+        .into());
+    }
+    let cfg = EncodeConfig {
+        tokens,
+        dtype: match args.dtype {
+            DtypeArg::F32 => LatentDtype::F32,
+            DtypeArg::F16 => LatentDtype::F16,
+        },
+        batch: args.batch,
+        device,
+        weights_sha256: None,
+        preprocessing: preprocessing.to_string(),
+    };
+    if encoder.name() == "pixels" {
+        eprintln!("note: `pixels` is the built-in weight-free default, not a pretrained encoder");
+    }
+    let bar = progress::bar(0, "encode");
+    let (cache, report) = encode_dataset(
+        encoder.as_ref(),
+        &args.dataset,
+        &args.out,
+        &cfg,
+        |done, total, fps| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message(format!("{fps:.0} frames/s"));
+        },
+    )?;
+    bar.finish_and_clear();
+    println!(
+        "encoded {} states of {} episodes ({} already cached) with {} ({} tokens x {} per state) in {:.1} s ({:.0} frames/s)",
+        report.states,
+        report.episodes - report.skipped,
+        report.skipped,
+        cache.manifest.encoder,
+        cache.manifest.tokens_per_state,
+        cache.manifest.dim,
+        report.seconds,
+        report.frames as f64 / report.seconds.max(1e-9)
+    );
+    let val = cache
+        .index
+        .iter()
+        .filter(|e| e.split == plannable_data::latents::Split::Validation)
+        .count();
+    println!(
+        "split: {} train, {val} validation episodes; cache in {}",
+        cache.index.len() - val,
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,214 @@
+"""Regenerates the parity fixtures of plannable-encoders (tests/fixtures/).
+
+The Rust encoders are checked against the reference implementation, Hugging
+Face transformers, on tiny random-weight models: the model classes are the
+real ones (Dinov2Model, Dinov2WithRegistersModel, VJEPA2Model), only the sizes
+in config.json are small, and the folders are written by `save_pretrained`, so
+config.json and model.safetensors have the key names of the real checkpoints
+(facebook/dinov2-large, facebook/dinov2-with-registers-large,
+facebook/vjepa2-vitl-fpc64-256). The Rust tests load these folders through the
+same loader as the real weights.
+
+What it writes:
+
+  fixtures/dinov2/                config.json, model.safetensors, reference.safetensors
+  fixtures/dinov2_with_registers/ the same
+  fixtures/vjepa2/                the same
+  fixtures/preprocess.safetensors the reference image/video processors' outputs
+
+Each reference.safetensors holds
+  `encode`         the encoder's tokens for `synthetic_histories(2)` (the full
+                   path: reference processor, then the model; DINOv2 [B,1,16,16,D]
+                   from the last frame, V-JEPA 2 [B,8,16,16,D] from all 16 frames
+                   with B = 1 to keep the file small);
+  `pixels_in`/`pixels_out`  a model-level check on a differently sized input
+                   (`last_hidden_state` for given pixel values).
+
+The observation histories are not stored: `synthetic_histories` is a 32-bit
+integer hash that tests/parity.rs computes identically.
+
+To regenerate (needs network access to PyPI only, never to a model hub):
+
+    cd /work/main   # the workspace root
+    .venv/bin/pip install transformers torchvision==0.28.0   # torchvision 0.28 pairs with torch 2.13
+    .venv/bin/python crates/plannable-encoders/tests/make_fixtures.py
+
+transformers is needed only here, never by the tests. The fixtures were made
+with transformers 5.27.1, torchvision 0.28.0 and torch 2.13.0 on an AVX512 CPU.
+"""
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import torch
+from safetensors.torch import save_file
+from transformers import (
+    BitImageProcessor,
+    Dinov2Config,
+    Dinov2Model,
+    Dinov2WithRegistersConfig,
+    Dinov2WithRegistersModel,
+    VJEPA2Config,
+    VJEPA2Model,
+    VJEPA2VideoProcessor,
+)
+from transformers.image_utils import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD, PILImageResampling
+
+FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
+HISTORY_SEED = 7
+
+
+def synthetic_histories(batch, seed=HISTORY_SEED, frames=16, size=256):
+    """uint8 [batch, frames, size, size, 3] noise from a 32-bit integer hash of the flat index.
+
+    parity.rs has the same function; keep the two in step.
+    """
+    m = np.uint64(0xFFFFFFFF)
+    h = (np.arange(batch * frames * size * size * 3, dtype=np.uint64) + np.uint64(seed) * np.uint64(0x9E3779B9)) & m
+    h = (h * np.uint64(2654435761)) & m
+    h ^= h >> np.uint64(15)
+    h = (h * np.uint64(2246822519)) & m
+    h ^= h >> np.uint64(13)
+    return (h & np.uint64(0xFF)).astype(np.uint8).reshape(batch, frames, size, size, 3)
+
+
+def randomize(model, seed):
+    """Replaces every parameter with seeded random values of a sane scale.
+
+    The default initialisation (zero biases, unit norms and layer scales, zero
+    register tokens) would let a loader that mixes those tensors up pass.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in sorted(model.named_parameters()):
+            noise = torch.randn(p.shape, generator=gen)
+            if name.endswith(("norm1.weight", "norm2.weight", "layernorm.weight", "lambda1")):
+                p.copy_(1.0 + 0.2 * noise)
+            elif p.ndim == 1:
+                p.copy_(0.2 * noise)
+            elif name.endswith(("token", "tokens", "position_embeddings")):
+                p.copy_(0.5 * noise)
+            else:
+                p.copy_(noise / math.sqrt(p[0].numel()))
+    model.eval()
+
+
+def save_folder(model, name, tensors):
+    folder = FIXTURES / name
+    model.save_pretrained(folder, safe_serialization=True)
+    save_file({k: v.contiguous() for k, v in tensors.items()}, folder / "reference.safetensors")
+    return folder
+
+
+def dinov2_processor():
+    """The processor of facebook/dinov2-large's preprocessor_config.json (the same for the registers model)."""
+    return BitImageProcessor(
+        size={"shortest_edge": 256},
+        crop_size={"height": 224, "width": 224},
+        resample=PILImageResampling.BICUBIC,
+        image_mean=IMAGENET_DEFAULT_MEAN,
+        image_std=IMAGENET_DEFAULT_STD,
+    )
+
+
+def make_dinov2(name, model_cls, config, seed):
+    model = model_cls(config)
+    randomize(model, seed)
+    histories = synthetic_histories(2)
+    pixels = dinov2_processor()(images=list(histories[:, -1]), return_tensors="pt")["pixel_values"]
+    skip = 1 + getattr(config, "num_register_tokens", 0)
+    with torch.no_grad():
+        hidden = model(pixel_values=pixels).last_hidden_state
+        encode = hidden[:, skip:].reshape(2, 1, 16, 16, config.hidden_size)
+        # a non-square input whose grid (3 x 5) differs from the config's (37 x 37)
+        pixels_in = torch.randn(2, 3, 42, 70, generator=torch.Generator().manual_seed(seed + 1))
+        pixels_out = model(pixel_values=pixels_in).last_hidden_state
+    save_folder(model, name, {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
+
+
+def make_vjepa2():
+    config = VJEPA2Config(
+        patch_size=16,
+        crop_size=256,
+        frames_per_clip=16,
+        tubelet_size=2,
+        hidden_size=64,
+        num_attention_heads=2,  # head_dim 32: RoPE segments of 10 dims, 2 dims left unrotated
+        num_hidden_layers=2,
+        mlp_ratio=4.0,
+        pred_hidden_size=32,
+        pred_num_attention_heads=2,
+        pred_num_hidden_layers=1,
+        pred_num_mask_tokens=2,
+        attn_implementation="eager",
+    )
+    model = VJEPA2Model(config)
+    randomize(model, 2)
+    histories = synthetic_histories(1)
+    processor = VJEPA2VideoProcessor(crop_size=256)
+    pixels = processor(videos=list(histories), return_tensors="pt")["pixel_values_videos"]
+    with torch.no_grad():
+        hidden = model(pixel_values_videos=pixels, skip_predictor=True).last_hidden_state
+        encode = hidden.reshape(1, 8, 16, 16, config.hidden_size)
+        # 3 frames (odd: the conv drops the last), 64 x 48 pixels
+        pixels_in = torch.randn(2, 3, 3, 64, 48, generator=torch.Generator().manual_seed(3))
+        pixels_out = model(pixel_values_videos=pixels_in, skip_predictor=True).last_hidden_state
+    save_folder(model, "vjepa2", {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
+
+
+def make_preprocess():
+    """Reference processor outputs: the two real transforms, and two small odd-sized cases."""
+    frames = synthetic_histories(1)[0]
+    small_image = synthetic_histories(1, seed=11, frames=2, size=48)[0][:, 3:40, :45]  # 2 x 37 x 45
+    small_video = synthetic_histories(1, seed=12, frames=3, size=32)[0][:, :30, :26]  # 3 x 30 x 26
+    small_image_processor = BitImageProcessor(
+        size={"shortest_edge": 32},
+        crop_size={"height": 28, "width": 28},
+        resample=PILImageResampling.BICUBIC,
+        image_mean=IMAGENET_DEFAULT_MEAN,
+        image_std=IMAGENET_DEFAULT_STD,
+    )
+    out = {
+        "dinov2": dinov2_processor()(images=[frames[-1]], return_tensors="pt")["pixel_values"],
+        "vjepa2": VJEPA2VideoProcessor(crop_size=256)(videos=[frames[-2:]], return_tensors="pt")[
+            "pixel_values_videos"
+        ][0],
+        "small_image_in": torch.from_numpy(np.ascontiguousarray(small_image)),
+        "small_image": small_image_processor(images=list(small_image), return_tensors="pt")["pixel_values"],
+        "small_video_in": torch.from_numpy(np.ascontiguousarray(small_video)),
+        "small_video": VJEPA2VideoProcessor(crop_size=20)(videos=[small_video], return_tensors="pt")[
+            "pixel_values_videos"
+        ][0],
+    }
+    save_file({k: v.contiguous() for k, v in out.items()}, FIXTURES / "preprocess.safetensors")
+
+
+def main():
+    torch.manual_seed(0)
+    FIXTURES.mkdir(exist_ok=True)
+    dinov2_sizes = dict(
+        hidden_size=32,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+        mlp_ratio=4,
+        patch_size=14,
+        image_size=518,  # as the real checkpoints: 37 x 37 positions, interpolated to 16 x 16 at 224 px
+        attn_implementation="eager",
+    )
+    make_dinov2("dinov2", Dinov2Model, Dinov2Config(**dinov2_sizes), 0)
+    make_dinov2(
+        "dinov2_with_registers",
+        Dinov2WithRegistersModel,
+        Dinov2WithRegistersConfig(num_register_tokens=4, **dinov2_sizes),
+        1,
+    )
+    make_vjepa2()
+    make_preprocess()
+    sizes = {str(p.relative_to(FIXTURES)): p.stat().st_size for p in sorted(FIXTURES.rglob("*")) if p.is_file()}
+    print(json.dumps(sizes, indent=1), "total", sum(sizes.values()))
+
+
+if __name__ == "__main__":
+    main()
