@@ -139,9 +139,18 @@ impl Dinov2 {
             qkv_bias: c.qkv_bias,
             eps: c.layer_norm_eps,
         };
-        let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i), &dims, device))
-            .collect::<Result<Vec<_>, _>>()?;
+        let patch_weight = folder.get(
+            "embeddings.patch_embeddings.projection.weight",
+            &[d, c.num_channels, patch[0], patch[1]],
+            device,
+        )?;
+        let patch_bias = folder.get("embeddings.patch_embeddings.projection.bias", &[d], device)?;
+        let cls_token = folder.get("embeddings.cls_token", &[1, 1, d], device)?;
+        let position_embeddings = folder.get(
+            "embeddings.position_embeddings",
+            &[1, 1 + grid[0] * grid[1], d],
+            device,
+        )?;
         let register_tokens = match registers {
             true => Some(folder.get(
                 "embeddings.register_tokens",
@@ -150,6 +159,9 @@ impl Dinov2 {
             )?),
             false => None,
         };
+        let blocks = (0..c.num_hidden_layers)
+            .map(|i| folder.block(&block_names(i), &dims, device))
+            .collect::<Result<Vec<_>, _>>()?;
         let prefix = if registers { "dinov2-reg" } else { "dinov2" };
         Ok(Dinov2 {
             name: format!("{prefix}-{}", vit_tag(d, c.num_hidden_layers, patch[0])),
@@ -158,18 +170,10 @@ impl Dinov2 {
             hidden: d,
             channels: c.num_channels,
             patch,
-            patch_weight: folder.get(
-                "embeddings.patch_embeddings.projection.weight",
-                &[d, c.num_channels, patch[0], patch[1]],
-                device,
-            )?,
-            patch_bias: folder.get("embeddings.patch_embeddings.projection.bias", &[d], device)?,
-            cls_token: folder.get("embeddings.cls_token", &[1, 1, d], device)?,
-            position_embeddings: folder.get(
-                "embeddings.position_embeddings",
-                &[1, 1 + grid[0] * grid[1], d],
-                device,
-            )?,
+            patch_weight,
+            patch_bias,
+            cls_token,
+            position_embeddings,
             register_tokens,
             blocks,
             layernorm: folder.layer_norm("layernorm", d, c.layer_norm_eps, device)?,

@@ -95,10 +95,16 @@ impl Vjepa2 {
             qkv_bias: c.qkv_bias,
             eps: c.layer_norm_eps,
         };
+        let proj = "encoder.embeddings.patch_embeddings.proj";
+        let patch_weight = folder.get(
+            &format!("{proj}.weight"),
+            &[d, c.in_chans, c.tubelet_size, c.patch_size, c.patch_size],
+            device,
+        )?;
+        let patch_bias = folder.get(&format!("{proj}.bias"), &[d], device)?;
         let blocks = (0..c.num_hidden_layers)
             .map(|i| folder.block(&block_names(i), &dims, device))
             .collect::<Result<Vec<_>, _>>()?;
-        let proj = "encoder.embeddings.patch_embeddings.proj";
         Ok(Vjepa2 {
             name: format!(
                 "vjepa2-{}-{}",
@@ -113,12 +119,8 @@ impl Vjepa2 {
             patch: c.patch_size,
             tubelet: c.tubelet_size,
             grid: c.crop_size / c.patch_size,
-            patch_weight: folder.get(
-                &format!("{proj}.weight"),
-                &[d, c.in_chans, c.tubelet_size, c.patch_size, c.patch_size],
-                device,
-            )?,
-            patch_bias: folder.get(&format!("{proj}.bias"), &[d], device)?,
+            patch_weight,
+            patch_bias,
             blocks,
             layernorm: folder.layer_norm("encoder.layernorm", d, c.layer_norm_eps, device)?,
         })

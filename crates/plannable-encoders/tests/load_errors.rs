@@ -26,7 +26,9 @@ fn edited_copy(
 }
 
 fn dinov2_err(dir: &Path) -> LoadError {
-    Dinov2::load(dir, Device::Cpu).err().expect("loading should fail")
+    Dinov2::load(dir, Device::Cpu)
+        .err()
+        .expect("loading should fail")
 }
 
 #[test]
@@ -58,7 +60,10 @@ fn a_wrong_shape_is_named_with_both_shapes() {
         |c| c,
     );
     let msg = dinov2_err(dir.path()).to_string();
-    assert!(msg.contains(name) && msg.contains("[1, 3, 32]") && msg.contains("[1, 4, 32]"), "{msg}");
+    assert!(
+        msg.contains(name) && msg.contains("[1, 3, 32]") && msg.contains("[1, 4, 32]"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -66,30 +71,53 @@ fn the_vjepa2_loader_refuses_a_dinov2_folder() {
     let err = Vjepa2::load(&fixture("dinov2"), Device::Cpu).err().unwrap();
     assert!(matches!(err, LoadError::WrongModel { .. }), "{err:?}");
     let msg = err.to_string();
-    assert!(msg.contains("model_type `dinov2`") && msg.contains("expected vjepa2"), "{msg}");
+    assert!(
+        msg.contains("model_type `dinov2`") && msg.contains("expected vjepa2"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn the_vjepa2_loader_refuses_dinov2_weights_under_a_vjepa2_config() {
-    let dir = edited_copy("dinov2", |_| {}, |_| {
-        std::fs::read_to_string(fixture("vjepa2/config.json")).unwrap()
-    });
-    let msg = Vjepa2::load(dir.path(), Device::Cpu).err().unwrap().to_string();
-    assert!(msg.contains("no tensor `encoder.embeddings.patch_embeddings.proj.weight`"), "{msg}");
+    let dir = edited_copy(
+        "dinov2",
+        |_| {},
+        |_| std::fs::read_to_string(fixture("vjepa2/config.json")).unwrap(),
+    );
+    let msg = Vjepa2::load(dir.path(), Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        msg.contains("no tensor `encoder.embeddings.patch_embeddings.proj.weight`"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn the_dinov2_loader_refuses_a_vjepa2_folder() {
     let msg = dinov2_err(&fixture("vjepa2")).to_string();
-    assert!(msg.contains("model_type `vjepa2`") && msg.contains("expected dinov2 or dinov2_with_registers"), "{msg}");
+    assert!(
+        msg.contains("model_type `vjepa2`")
+            && msg.contains("expected dinov2 or dinov2_with_registers"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn unsupported_settings_are_named() {
-    let swiglu = edited_copy("dinov2", |_| {}, |c| c.replace("\"use_swiglu_ffn\": false", "\"use_swiglu_ffn\": true"));
+    let swiglu = edited_copy(
+        "dinov2",
+        |_| {},
+        |c| c.replace("\"use_swiglu_ffn\": false", "\"use_swiglu_ffn\": true"),
+    );
     let msg = dinov2_err(swiglu.path()).to_string();
     assert!(msg.contains("use_swiglu_ffn"), "{msg}");
-    let tanh = edited_copy("dinov2", |_| {}, |c| c.replace("\"hidden_act\": \"gelu\"", "\"hidden_act\": \"gelu_new\""));
+    let tanh = edited_copy(
+        "dinov2",
+        |_| {},
+        |c| c.replace("\"hidden_act\": \"gelu\"", "\"hidden_act\": \"gelu_new\""),
+    );
     let msg = dinov2_err(tanh.path()).to_string();
     assert!(msg.contains("hidden_act `gelu_new`"), "{msg}");
 }

@@ -24,9 +24,19 @@ fn the_real_transforms_match_the_reference_processors() {
     let reference = tensors("preprocess.safetensors");
     let frames = synthetic_histories(1, HISTORY_SEED, 16, 256).get(0);
     // DINOv2: the last frame; 256x256 is not resized, only cropped to 224.
-    check("dinov2 256x256", &EvalTransform::dinov2(), &frames.narrow(0, 15, 1), &reference["dinov2"]);
+    check(
+        "dinov2 256x256",
+        &EvalTransform::dinov2(),
+        &frames.narrow(0, 15, 1),
+        &reference["dinov2"],
+    );
     // V-JEPA 2: every frame upscaled to 292 (bilinear), cropped to 256.
-    check("vjepa2 256x256", &EvalTransform::vjepa2(256), &frames.narrow(0, 14, 2), &reference["vjepa2"]);
+    check(
+        "vjepa2 256x256",
+        &EvalTransform::vjepa2(256),
+        &frames.narrow(0, 14, 2),
+        &reference["vjepa2"],
+    );
 }
 
 #[test]
@@ -34,7 +44,17 @@ fn odd_sizes_match_the_reference_processors() {
     let reference = tensors("preprocess.safetensors");
     // 37 x 45 downscaled to 32 x 38 bicubic, cropped to 28.
     let bicubic = EvalTransform::new(32, Filter::Bicubic, 28, IMAGENET_MEAN, IMAGENET_STD);
-    check("bicubic 37x45", &bicubic, &reference["small_image_in"], &reference["small_image"]);
+    check(
+        "bicubic 37x45",
+        &bicubic,
+        &reference["small_image_in"],
+        &reference["small_image"],
+    );
     // 30 x 26 downscaled to 25 x 22 bilinear, cropped to 20.
-    check("bilinear 30x26", &EvalTransform::vjepa2(20), &reference["small_video_in"], &reference["small_video"]);
+    check(
+        "bilinear 30x26",
+        &EvalTransform::vjepa2(20),
+        &reference["small_video_in"],
+        &reference["small_video"],
+    );
 }
