@@ -17,7 +17,7 @@
 //! reference class does (see [`Dinov2::forward_pixels`]).
 
 use crate::preprocess::EvalTransform;
-use crate::vit::{vit_tag, Block, BlockDims, BlockNames, HfFolder, LayerNorm, LoadError};
+use crate::vit::{vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError};
 use crate::{check_histories, EncodeError, Encoder};
 use serde::Deserialize;
 use std::path::Path;
@@ -107,7 +107,7 @@ impl Dinov2 {
     /// DINOv2 folder (`model_type` `dinov2` or `dinov2_with_registers`) onto
     /// `device`, checking every tensor's name and shape against the config.
     pub fn load(dir: &Path, device: Device) -> Result<Dinov2, LoadError> {
-        let folder: HfFolder<Config> = HfFolder::read(dir, &[PLAIN, WITH_REGISTERS])?;
+        let folder: HfFolder<Config> = HfFolder::read(dir, &[PLAIN, WITH_REGISTERS], device)?;
         let c = &folder.config;
         let registers = folder.model_type == WITH_REGISTERS;
         folder.require_gelu(&c.hidden_act)?;
@@ -115,12 +115,6 @@ impl Dinov2 {
             return Err(
                 folder.unsupported("use_swiglu_ffn = true (the SwiGLU MLP of ViT-g)".into())
             );
-        }
-        if c.hidden_size % c.num_attention_heads != 0 {
-            return Err(folder.unsupported(format!(
-                "hidden_size {} not divisible by num_attention_heads {}",
-                c.hidden_size, c.num_attention_heads
-            )));
         }
         let default_patch = if registers { 16 } else { 14 };
         let patch = c.patch_size.unwrap_or(Size::Square(default_patch)).pair();
@@ -132,35 +126,28 @@ impl Dinov2 {
             )));
         }
         let d = c.hidden_size;
-        let dims = BlockDims {
-            hidden: d,
-            heads: c.num_attention_heads,
-            mlp_hidden: (d as f64 * c.mlp_ratio) as i64,
-            qkv_bias: c.qkv_bias,
-            eps: c.layer_norm_eps,
-        };
+        let dims = folder.block_dims(
+            d,
+            c.num_attention_heads,
+            c.mlp_ratio,
+            c.qkv_bias,
+            c.layer_norm_eps,
+        )?;
         let patch_weight = folder.get(
             "embeddings.patch_embeddings.projection.weight",
             &[d, c.num_channels, patch[0], patch[1]],
-            device,
         )?;
-        let patch_bias = folder.get("embeddings.patch_embeddings.projection.bias", &[d], device)?;
-        let cls_token = folder.get("embeddings.cls_token", &[1, 1, d], device)?;
+        let patch_bias = folder.get("embeddings.patch_embeddings.projection.bias", &[d])?;
+        let cls_token = folder.get("embeddings.cls_token", &[1, 1, d])?;
         let position_embeddings = folder.get(
             "embeddings.position_embeddings",
             &[1, 1 + grid[0] * grid[1], d],
-            device,
         )?;
-        let register_tokens = match registers {
-            true => Some(folder.get(
-                "embeddings.register_tokens",
-                &[1, c.num_register_tokens, d],
-                device,
-            )?),
-            false => None,
-        };
+        let register_tokens = registers
+            .then(|| folder.get("embeddings.register_tokens", &[1, c.num_register_tokens, d]))
+            .transpose()?;
         let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i), &dims, device))
+            .map(|i| folder.block(&block_names(i), &dims))
             .collect::<Result<Vec<_>, _>>()?;
         let prefix = if registers { "dinov2-reg" } else { "dinov2" };
         Ok(Dinov2 {
@@ -176,7 +163,7 @@ impl Dinov2 {
             position_embeddings,
             register_tokens,
             blocks,
-            layernorm: folder.layer_norm("layernorm", d, c.layer_norm_eps, device)?,
+            layernorm: folder.layer_norm("layernorm", d, c.layer_norm_eps)?,
         })
     }
 
@@ -194,9 +181,10 @@ impl Dinov2 {
     /// after the position embeddings are added.
     pub fn forward_pixels(&self, pixel_values: &Tensor) -> Result<Tensor, EncodeError> {
         let size = pixel_values.size();
-        if size.len() != 4 || size[1] != self.channels {
+        let [ph, pw] = self.patch;
+        if size.len() != 4 || size[1] != self.channels || size[2] < ph || size[3] < pw {
             return Err(EncodeError::BadPixels {
-                expected: format!("[B, {}, H, W]", self.channels),
+                expected: format!("[B, {}, H >= {ph}, W >= {pw}]", self.channels),
                 shape: size,
             });
         }

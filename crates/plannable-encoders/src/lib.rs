@@ -41,7 +41,7 @@ pub trait Encoder {
     fn encode(&self, histories: &tch::Tensor) -> Result<tch::Tensor, EncodeError>;
 }
 
-/// Errors of encoding itself (loading errors are [`WeightError`]).
+/// Errors of encoding itself (loading errors are [`LoadError`] and [`WeightError`]).
 #[derive(Debug, thiserror::Error)]
 pub enum EncodeError {
     /// The input is not a batch of 16-frame 256x256 RGB histories.

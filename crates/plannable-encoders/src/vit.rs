@@ -53,13 +53,15 @@ pub(crate) struct HfFolder<C> {
     /// The model type the config names.
     pub(crate) model_type: String,
     /// The folder's `model.safetensors`.
-    pub(crate) weights: Weights,
+    weights: Weights,
+    /// Where the loaded tensors go.
+    device: Device,
 }
 
 impl<C: DeserializeOwned> HfFolder<C> {
     /// Reads `dir/config.json`, checks its `model_type` is one of `expected`,
-    /// and reads `dir/model.safetensors`.
-    pub(crate) fn read(dir: &Path, expected: &[&str]) -> Result<Self, LoadError> {
+    /// and reads `dir/model.safetensors`, whose tensors go to `device`.
+    pub(crate) fn read(dir: &Path, expected: &[&str], device: Device) -> Result<Self, LoadError> {
         let config_path = dir.join("config.json");
         let bad = |reason: String| LoadError::Config {
             path: config_path.clone(),
@@ -86,6 +88,7 @@ impl<C: DeserializeOwned> HfFolder<C> {
             config,
             model_type,
             weights,
+            device,
         })
     }
 
@@ -106,36 +109,48 @@ impl<C: DeserializeOwned> HfFolder<C> {
         }
     }
 
-    /// A tensor of the weights checked to have `shape`, on `device`.
-    pub(crate) fn get(
+    /// The sizes of the model's blocks, `hidden` checked to split evenly into `heads`.
+    pub(crate) fn block_dims(
         &self,
-        name: &str,
-        shape: &[i64],
-        device: Device,
-    ) -> Result<Tensor, WeightError> {
-        Ok(self.weights.get(name, shape)?.to_device(device))
+        hidden: i64,
+        heads: i64,
+        mlp_ratio: f64,
+        qkv_bias: bool,
+        eps: f64,
+    ) -> Result<BlockDims, LoadError> {
+        if heads <= 0 || hidden % heads != 0 {
+            return Err(self.unsupported(format!(
+                "hidden_size {hidden} with num_attention_heads {heads} (not a whole head width)"
+            )));
+        }
+        Ok(BlockDims {
+            hidden,
+            heads,
+            mlp_hidden: (hidden as f64 * mlp_ratio) as i64,
+            qkv_bias,
+            eps,
+        })
+    }
+
+    /// The tensor `name`, checked to have `shape`, as float32 on the device.
+    pub(crate) fn get(&self, name: &str, shape: &[i64]) -> Result<Tensor, WeightError> {
+        Ok(self.weights.get(name, shape)?.to_device(self.device))
     }
 
     /// The fixed-shape layers of one pre-norm transformer block.
-    pub(crate) fn block(
-        &self,
-        names: &BlockNames,
-        dims: &BlockDims,
-        device: Device,
-    ) -> Result<Block, WeightError> {
+    pub(crate) fn block(&self, names: &BlockNames, dims: &BlockDims) -> Result<Block, WeightError> {
         let d = dims.hidden;
-        let ln = |name: &str| self.layer_norm(name, d, dims.eps, device);
+        let ln = |name: &str| self.layer_norm(name, d, dims.eps);
         let lin = |name: &str, inp: i64, out: i64, bias: bool| -> Result<Linear, WeightError> {
             Ok(Linear {
-                weight: self.get(&format!("{name}.weight"), &[out, inp], device)?,
-                bias: match bias {
-                    true => Some(self.get(&format!("{name}.bias"), &[out], device)?),
-                    false => None,
-                },
+                weight: self.get(&format!("{name}.weight"), &[out, inp])?,
+                bias: bias
+                    .then(|| self.get(&format!("{name}.bias"), &[out]))
+                    .transpose()?,
             })
         };
         let scale = |name: &Option<String>| -> Result<Option<Tensor>, WeightError> {
-            name.as_ref().map(|n| self.get(n, &[d], device)).transpose()
+            name.as_ref().map(|n| self.get(n, &[d])).transpose()
         };
         Ok(Block {
             norm1: ln(&names.norm1)?,
@@ -162,11 +177,10 @@ impl<C: DeserializeOwned> HfFolder<C> {
         name: &str,
         dim: i64,
         eps: f64,
-        device: Device,
     ) -> Result<LayerNorm, WeightError> {
         Ok(LayerNorm {
-            weight: self.get(&format!("{name}.weight"), &[dim], device)?,
-            bias: self.get(&format!("{name}.bias"), &[dim], device)?,
+            weight: self.get(&format!("{name}.weight"), &[dim])?,
+            bias: self.get(&format!("{name}.bias"), &[dim])?,
             eps,
         })
     }
@@ -188,17 +202,18 @@ pub(crate) struct BlockNames {
     pub(crate) scale2: Option<String>,
 }
 
-/// The sizes of one transformer block.
+/// The sizes of one transformer block (made by [`HfFolder::block_dims`]).
 pub(crate) struct BlockDims {
-    pub(crate) hidden: i64,
-    pub(crate) heads: i64,
-    pub(crate) mlp_hidden: i64,
-    pub(crate) qkv_bias: bool,
-    pub(crate) eps: f64,
+    hidden: i64,
+    heads: i64,
+    /// `int(hidden * mlp_ratio)`, as the reference MLPs.
+    mlp_hidden: i64,
+    qkv_bias: bool,
+    eps: f64,
 }
 
 /// `y = x W^T + b`.
-pub(crate) struct Linear {
+struct Linear {
     weight: Tensor,
     bias: Option<Tensor>,
 }
@@ -316,4 +331,17 @@ pub(crate) fn vit_tag(hidden: i64, layers: i64, patch: i64) -> String {
         _ => return format!("vit-w{hidden}-d{layers}-p{patch}"),
     };
     format!("vit{size}{patch}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::vit_tag;
+
+    #[test]
+    fn real_sizes_get_their_conventional_names() {
+        assert_eq!(vit_tag(1024, 24, 14), "vitl14");
+        assert_eq!(vit_tag(1024, 24, 16), "vitl16");
+        assert_eq!(vit_tag(768, 12, 14), "vitb14");
+        assert_eq!(vit_tag(32, 2, 14), "vit-w32-d2-p14");
+    }
 }

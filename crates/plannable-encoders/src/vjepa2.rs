@@ -14,7 +14,7 @@
 //! Every size comes from `config.json`, so any V-JEPA 2 encoder size loads.
 
 use crate::preprocess::EvalTransform;
-use crate::vit::{vit_tag, Block, BlockDims, BlockNames, HfFolder, LayerNorm, LoadError};
+use crate::vit::{vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError};
 use crate::{check_histories, EncodeError, Encoder};
 use serde::Deserialize;
 use std::path::Path;
@@ -78,32 +78,25 @@ impl Vjepa2 {
     /// V-JEPA 2 folder (`model_type` `vjepa2`) onto `device`, checking every
     /// encoder tensor's name and shape against the config.
     pub fn load(dir: &Path, device: Device) -> Result<Vjepa2, LoadError> {
-        let folder: HfFolder<Config> = HfFolder::read(dir, &["vjepa2"])?;
+        let folder: HfFolder<Config> = HfFolder::read(dir, &["vjepa2"], device)?;
         let c = &folder.config;
         folder.require_gelu(&c.hidden_act)?;
-        if c.hidden_size % c.num_attention_heads != 0 {
-            return Err(folder.unsupported(format!(
-                "hidden_size {} not divisible by num_attention_heads {}",
-                c.hidden_size, c.num_attention_heads
-            )));
-        }
         let d = c.hidden_size;
-        let dims = BlockDims {
-            hidden: d,
-            heads: c.num_attention_heads,
-            mlp_hidden: (d as f64 * c.mlp_ratio) as i64,
-            qkv_bias: c.qkv_bias,
-            eps: c.layer_norm_eps,
-        };
+        let dims = folder.block_dims(
+            d,
+            c.num_attention_heads,
+            c.mlp_ratio,
+            c.qkv_bias,
+            c.layer_norm_eps,
+        )?;
         let proj = "encoder.embeddings.patch_embeddings.proj";
         let patch_weight = folder.get(
             &format!("{proj}.weight"),
             &[d, c.in_chans, c.tubelet_size, c.patch_size, c.patch_size],
-            device,
         )?;
-        let patch_bias = folder.get(&format!("{proj}.bias"), &[d], device)?;
+        let patch_bias = folder.get(&format!("{proj}.bias"), &[d])?;
         let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i), &dims, device))
+            .map(|i| folder.block(&block_names(i), &dims))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Vjepa2 {
             name: format!(
@@ -122,7 +115,7 @@ impl Vjepa2 {
             patch_weight,
             patch_bias,
             blocks,
-            layernorm: folder.layer_norm("encoder.layernorm", d, c.layer_norm_eps, device)?,
+            layernorm: folder.layer_norm("encoder.layernorm", d, c.layer_norm_eps)?,
         })
     }
 
@@ -135,9 +128,11 @@ impl Vjepa2 {
     /// (`crop_size / patch_size` square), whatever the input's size.
     pub fn forward_pixels(&self, pixel_values_videos: &Tensor) -> Result<Tensor, EncodeError> {
         let size = pixel_values_videos.size();
-        if size.len() != 5 || size[2] != self.channels {
+        let p = self.patch;
+        if size.len() != 5 || size[1] < 1 || size[2] != self.channels || size[3] < p || size[4] < p
+        {
             return Err(EncodeError::BadPixels {
-                expected: format!("[B, T, {}, H, W]", self.channels),
+                expected: format!("[B, T >= 1, {}, H >= {p}, W >= {p}]", self.channels),
                 shape: size,
             });
         }

@@ -22,7 +22,8 @@ Each reference.safetensors holds
                    from the last frame, V-JEPA 2 [B,8,16,16,D] from all 16 frames
                    with B = 1 to keep the file small);
   `pixels_in`/`pixels_out`  a model-level check on a differently sized input
-                   (`last_hidden_state` for given pixel values).
+                   (`last_hidden_state` for given pixel values); V-JEPA 2 also
+                   `single_in`/`single_out`, a one-frame clip.
 
 The observation histories are not stored: `synthetic_histories` is a 32-bit
 integer hash that tests/parity.rs computes identically.
@@ -155,7 +156,11 @@ def make_vjepa2():
         # 3 frames (odd: the conv drops the last), 64 x 48 pixels
         pixels_in = torch.randn(2, 3, 3, 64, 48, generator=torch.Generator().manual_seed(3))
         pixels_out = model(pixel_values_videos=pixels_in, skip_predictor=True).last_hidden_state
-    save_folder(model, "vjepa2", {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
+        # one frame: shorter than a tubelet, so the reference repeats it
+        single_in = torch.randn(1, 1, 3, 32, 32, generator=torch.Generator().manual_seed(4))
+        single_out = model(pixel_values_videos=single_in, skip_predictor=True).last_hidden_state
+    tensors = {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out}
+    save_folder(model, "vjepa2", dict(tensors, single_in=single_in, single_out=single_out))
 
 
 def make_preprocess():

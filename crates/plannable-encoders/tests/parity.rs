@@ -66,6 +66,13 @@ fn vjepa2_matches_the_reference() {
         &hidden,
         &reference["pixels_out"],
     );
+
+    let hidden = model.forward_pixels(&reference["single_in"]).unwrap();
+    check(
+        "vjepa2 forward_pixels 1x32x32",
+        &hidden,
+        &reference["single_out"],
+    );
 }
 
 #[test]
@@ -83,5 +90,8 @@ fn encoders_reject_bad_histories() {
         [1, 4, 28, 28],
         (tch::Kind::Float, Device::Cpu),
     ));
-    assert!(err.unwrap_err().to_string().contains("[B, 3, H, W]"));
+    assert!(err
+        .unwrap_err()
+        .to_string()
+        .contains("[B, 3, H >= 14, W >= 14]"));
 }

@@ -1,7 +1,16 @@
-//! The model room of plannable, on tch (libtorch). For now: choosing a
-//! device and reporting the linked libtorch; the predictor, its KV-cached
-//! rollout and training follow.
+//! The model room of plannable, on tch (libtorch): choosing a device and
+//! reporting the linked libtorch; the action-conditioned predictor with its
+//! KV-cached rollout; checkpoints; timing one CEM decision's predictor work.
+//! Training follows.
 
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
 pub mod device;
+pub mod predictor;
 
+pub use bench::{rollout_flops, time_decision, DecisionTiming};
+pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
+pub use config::{ConfigError, PredictorConfig};
 pub use device::{parse_device, TorchInfo};
+pub use predictor::Predictor;

@@ -136,6 +136,16 @@ impl Summary {
         t
     }
 
+    /// One line per condition: its hash and a short description of its settings.
+    pub fn legend(&self) -> String {
+        self.conditions
+            .iter()
+            .map(|(hash, settings)| {
+                format!("- {hash}: {}\n", crate::chart::describe_condition(settings))
+            })
+            .collect()
+    }
+
     /// The per-task rows of one condition (no groups, no pooled row).
     pub fn task_rows(&self, condition: &str) -> Vec<&SuccessRow> {
         self.rows

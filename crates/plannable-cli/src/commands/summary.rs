@@ -42,7 +42,7 @@ pub fn run(args: SummaryArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| args.inputs[0].with_extension("summary"));
     let table = summary.table();
-    let markdown = table.to_markdown();
+    let markdown = format!("{}\nConditions:\n{}", table.to_markdown(), summary.legend());
     print!("{markdown}");
     let with_ext = |ext: &str| PathBuf::from(format!("{}.{ext}", prefix.display()));
     write_atomic(&with_ext("md"), markdown.as_bytes())?;

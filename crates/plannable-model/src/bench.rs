@@ -1,0 +1,137 @@
+//! Timing the predictor's share of one CEM decision (DESIGN, "Performance
+//! model"): `iterations` cached rollouts of `candidates` x `K` blocks from a
+//! shared history, with FLOPs counted analytically so the achieved rate can
+//! be set against the machine's peak.
+
+use std::time::Instant;
+
+use serde::Serialize;
+use tch::{Kind, Tensor};
+
+use crate::config::PredictorConfig;
+use crate::predictor::Predictor;
+
+/// The timing of one CEM decision's predictor work.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DecisionTiming {
+    /// Latent width `D`.
+    pub latent_dim: usize,
+    /// Visual tokens per state `N`.
+    pub tokens_per_state: usize,
+    /// History states `H` the rollouts start from.
+    pub history: usize,
+    /// Rollout horizon `K`.
+    pub horizon: usize,
+    /// Candidates per iteration.
+    pub candidates: usize,
+    /// CEM iterations per decision.
+    pub iterations: usize,
+    /// libtorch's intra-op threads during the measurement.
+    pub threads: i32,
+    /// Median wall time of one decision, milliseconds.
+    pub ms: f64,
+    /// Analytic FLOPs of one decision ([`rollout_flops`] x iterations).
+    pub flops: f64,
+    /// Achieved rate, `flops / time`, in GFLOP/s.
+    pub gflop_per_s: f64,
+}
+
+/// Analytic forward FLOPs of one [`Predictor::rollout`] from `history`
+/// states over `horizon` steps for `candidates` candidates (batch-1 history).
+///
+/// Counts every matrix product as `2 m n k`: the input projections, per block
+/// the QKV, output and MLP projections (`(8 + 4 mlp_ratio) W^2` per token)
+/// and attention (`4 W` per query-key pair: scores and weighted values), and
+/// the readout head. LayerNorm, softmax, GELU and the rotary rotation are
+/// elementwise and left out.
+pub fn rollout_flops(
+    cfg: &PredictorConfig,
+    history: usize,
+    horizon: usize,
+    candidates: usize,
+) -> f64 {
+    let (w, d, a) = (
+        cfg.width as f64,
+        cfg.latent_dim as f64,
+        cfg.action_dim as f64,
+    );
+    let n = cfg.tokens_per_state as f64;
+    let per_step = n + 1.0;
+    let dense = (8.0 + 4.0 * cfg.mlp_ratio as f64) * w * w;
+    let depth = cfg.depth as f64;
+    // One step of `batch` token groups at trajectory position `position`.
+    let step = |batch: f64, position: usize, readout: bool| {
+        let key_steps = (position.min(cfg.history - 1) + 1) as f64;
+        let inputs = 2.0 * (n * d + a) * w;
+        let blocks = depth * (per_step * dense + per_step * 4.0 * w * key_steps * per_step);
+        let head = if readout { 2.0 * n * w * d } else { 0.0 };
+        batch * (inputs + blocks + head)
+    };
+    let prefill: f64 = (0..history.saturating_sub(1))
+        .map(|s| step(1.0, s, false))
+        .sum();
+    let imagined: f64 = (0..horizon)
+        .map(|j| step(candidates as f64, history - 1 + j, true))
+        .sum();
+    prefill + imagined
+}
+
+/// Times one CEM decision's predictor work on the predictor's device:
+/// `iterations` rollouts of `candidates` random `horizon`-block sequences
+/// from one random history of `history` states, without gradients. Runs one
+/// warm-up decision, then `repeats` timed ones, and reports the median.
+/// Threads are libtorch's as set (`tch::set_num_threads`).
+pub fn time_decision(
+    predictor: &Predictor,
+    history: usize,
+    horizon: usize,
+    candidates: usize,
+    iterations: usize,
+    repeats: usize,
+) -> DecisionTiming {
+    let cfg = predictor.config();
+    let options = (Kind::Float, predictor.device());
+    let (n, d, a) = (
+        cfg.tokens_per_state as i64,
+        cfg.latent_dim as i64,
+        cfg.action_dim as i64,
+    );
+    let h = history as i64;
+    let history_latents = Tensor::randn([1, h, n, d], options);
+    let history_actions = Tensor::randn([1, h - 1, a], options);
+    let plans = Tensor::randn([candidates as i64, horizon as i64, a], options).clamp(-1.0, 1.0);
+    let decide = || {
+        tch::no_grad(|| {
+            let mut checksum = 0.0;
+            for _ in 0..iterations {
+                let imagined = predictor.rollout(&history_latents, &history_actions, &plans);
+                // Reading a value back waits for the device to finish.
+                checksum += imagined.mean(Kind::Float).double_value(&[]);
+            }
+            checksum
+        })
+    };
+    decide();
+    let mut times: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            decide();
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let seconds = times[times.len() / 2];
+    let flops = iterations as f64 * rollout_flops(cfg, history, horizon, candidates);
+    DecisionTiming {
+        latent_dim: cfg.latent_dim,
+        tokens_per_state: cfg.tokens_per_state,
+        history,
+        horizon,
+        candidates,
+        iterations,
+        threads: tch::get_num_threads(),
+        ms: seconds * 1e3,
+        flops,
+        gflop_per_s: flops / seconds / 1e9,
+    }
+}

@@ -1,0 +1,117 @@
+//! The predictor's shape: [`PredictorConfig`], saved beside the weights as
+//! `config.json`.
+
+use serde::{Deserialize, Serialize};
+
+/// A predictor configuration the model cannot be built from.
+#[derive(Debug, thiserror::Error)]
+#[error("predictor config: `{field}` {reason}")]
+pub struct ConfigError {
+    /// The offending key of [`PredictorConfig`].
+    pub field: &'static str,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+/// The shape of the action-conditioned predictor (PROTOCOL section 1).
+///
+/// Every field is a config key; [`PredictorConfig::baseline`] gives the
+/// protocol's baseline (width 256, 4 blocks, 4 heads, MLP ratio 4, history of
+/// 4 latent states, 8-d action blocks). Capacity variants change `width` and
+/// `depth` only.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictorConfig {
+    /// Dimension of one visual token of a latent state (the encoder's feature width).
+    pub latent_dim: usize,
+    /// Visual tokens per latent state: 1 when pooled, 32 for a 2x4x4 grid, 98 for 2x7x7.
+    pub tokens_per_state: usize,
+    /// Hidden width of the transformer.
+    pub width: usize,
+    /// Number of transformer blocks.
+    pub depth: usize,
+    /// Attention heads per block; `width / heads` must be even (rotary time encoding).
+    pub heads: usize,
+    /// MLP hidden width as a multiple of `width`.
+    pub mlp_ratio: usize,
+    /// The history: how many latent states (time steps) one attention window spans.
+    pub history: usize,
+    /// Dimension of one action block (two 4-d env actions: 8).
+    pub action_dim: usize,
+}
+
+impl PredictorConfig {
+    /// The protocol's baseline predictor for latents of `latent_dim` with
+    /// `tokens_per_state` visual tokens per state.
+    pub fn baseline(latent_dim: usize, tokens_per_state: usize) -> PredictorConfig {
+        PredictorConfig {
+            latent_dim,
+            tokens_per_state,
+            width: 256,
+            depth: 4,
+            heads: 4,
+            mlp_ratio: 4,
+            history: 4,
+            action_dim: 8,
+        }
+    }
+
+    /// Width of one attention head.
+    pub fn head_dim(&self) -> usize {
+        self.width / self.heads
+    }
+
+    /// Tokens per time step: the visual tokens of the state plus one action token.
+    pub fn tokens_per_step(&self) -> usize {
+        self.tokens_per_state + 1
+    }
+
+    /// Checks that a model can be built from this configuration.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let positive = [
+            ("latent_dim", self.latent_dim),
+            ("tokens_per_state", self.tokens_per_state),
+            ("width", self.width),
+            ("depth", self.depth),
+            ("heads", self.heads),
+            ("mlp_ratio", self.mlp_ratio),
+            ("history", self.history),
+            ("action_dim", self.action_dim),
+        ];
+        for (field, value) in positive {
+            if value == 0 {
+                return Err(ConfigError {
+                    field,
+                    reason: "must be at least 1".to_string(),
+                });
+            }
+        }
+        if !self.width.is_multiple_of(self.heads) || !self.head_dim().is_multiple_of(2) {
+            return Err(ConfigError {
+                field: "heads",
+                reason: format!(
+                    "must divide width {} into heads of even width (got {} heads)",
+                    self.width, self.heads
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// The number of learned parameters, counted analytically (weights and
+    /// biases of every linear layer and LayerNorm; the sinusoidal and rotary
+    /// encodings are fixed, not learned).
+    pub fn parameter_count(&self) -> usize {
+        let (w, d, a) = (self.width, self.latent_dim, self.action_dim);
+        let hidden = self.mlp_ratio * w;
+        let linear = |inp: usize, out: usize| inp * out + out;
+        let layer_norm = 2 * w;
+        let block = layer_norm
+            + linear(w, 3 * w)
+            + linear(w, w)
+            + layer_norm
+            + linear(w, hidden)
+            + linear(hidden, w);
+        linear(d, w) + linear(a, w) + self.depth * block + layer_norm + linear(w, d)
+    }
+}

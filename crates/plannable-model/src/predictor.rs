@@ -1,0 +1,557 @@
+//! The action-conditioned predictor (PROTOCOL section 1) and its KV-cached
+//! rollout.
+//!
+//! # Sequence layout
+//!
+//! A trajectory of `T` time steps is one sequence of `T * (N + 1)` tokens,
+//! step-major: step `s` contributes its `N = tokens_per_state` visual tokens
+//! (the latent state `z_s`, each projected from `latent_dim` to `width`, plus a
+//! fixed sinusoidal encoding of its spatial index `0..N`, the flattened token
+//! grid) followed by one action token (the block `a_s` projected from
+//! `action_dim` to `width`; no spatial encoding, its own projection tells it
+//! apart). So the token group of step `s` is `(z_s, a_s)`, where `a_s` is the
+//! block executed *from* state `s`.
+//!
+//! # Which action conditions which prediction
+//!
+//! The visual-token outputs of step `s` are read out as the residual update
+//! `z_{s+1} = z_s + head(h_s)`. Within a step all tokens see each other, so the
+//! prediction of `z_{s+1}` sees `a_s`: with history states `z_{t-3..t}` and
+//! blocks `a_{t-3..t}`, the prediction of `z_{t+1}` uses `a_t`, the block taken
+//! from `z_t`. In [`Predictor::rollout`], `history_actions` holds the
+//! `H - 1` blocks between the history states and the candidate's first block
+//! is `a_t`.
+//!
+//! # Attention mask and time encoding
+//!
+//! Attention is block-causal over time within a sliding window of `history`
+//! steps: every token of step `s` attends to every token of steps
+//! `s - history + 1 ..= s`. For a window of at most `history` steps
+//! ([`Predictor::forward_window`]) that is plain block-causal attention.
+//!
+//! Time is encoded by rotary embeddings (fixed sinusoidal frequencies applied
+//! to queries and keys), so attention depends only on the time *difference*
+//! between two steps, which the window bounds by `history - 1`. Together these
+//! make the cached rollout exact: a key/value computed for step `s` never
+//! changes when the rollout moves on (its position does not shift, and the
+//! steps it attended to are the same), so each imagined step costs one step.
+//! The alternatives were worse: additive time encodings relative to the
+//! window start change every cached key when the window slides, and
+//! re-running the last `history` states from scratch at every step (the
+//! window's oldest tokens losing the context they were computed with) cannot
+//! be cached beyond the input projections, costing `history` times more per
+//! imagined step. Additive absolute time encodings would cache, but rollouts
+//! of 30 steps would then see time positions that training (5 recursive
+//! steps) never did; rotary positions leave the model invariant to where a
+//! trajectory starts. The price: beyond the first `history` steps a token's
+//! deeper layers carry context from further back (depth x window), as in any
+//! sliding-window transformer; [`Predictor::forward_sequence`] and
+//! [`Predictor::rollout_naive`] compute exactly this semantics without a cache.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+
+use tch::nn::{self, Module};
+use tch::{Device, Kind, Tensor};
+
+use crate::config::{ConfigError, PredictorConfig};
+
+/// Base of the geometric frequency ladders of the spatial and rotary encodings.
+const ENCODING_BASE: f64 = 10_000.0;
+
+/// One pre-norm transformer block: LayerNorm, multi-head self-attention,
+/// LayerNorm, MLP with GELU, each with a residual connection.
+#[derive(Debug)]
+struct Block {
+    norm1: nn::LayerNorm,
+    qkv: nn::Linear,
+    proj: nn::Linear,
+    norm2: nn::LayerNorm,
+    fc1: nn::Linear,
+    fc2: nn::Linear,
+    heads: i64,
+}
+
+/// Keys and values of one block for the tokens a step may attend to, each
+/// `[B, heads, tokens, head_dim]`.
+#[derive(Debug)]
+struct KeyValues {
+    keys: Tensor,
+    values: Tensor,
+}
+
+/// Cosines and sines of the rotary angles, `[tokens or 1, head_dim / 2]`.
+#[derive(Debug)]
+struct Rotary {
+    cos: Tensor,
+    sin: Tensor,
+}
+
+impl Rotary {
+    fn rotate(&self, x: &Tensor) -> Tensor {
+        let half = x.size()[3] / 2;
+        let x1 = x.narrow(3, 0, half);
+        let x2 = x.narrow(3, half, half);
+        Tensor::cat(
+            &[
+                &x1 * &self.cos - &x2 * &self.sin,
+                &x1 * &self.sin + &x2 * &self.cos,
+            ],
+            3,
+        )
+    }
+}
+
+impl Block {
+    fn new(p: &nn::Path, cfg: &PredictorConfig) -> Block {
+        let (w, hidden) = (cfg.width as i64, (cfg.mlp_ratio * cfg.width) as i64);
+        Block {
+            norm1: nn::layer_norm(p / "norm1", vec![w], Default::default()),
+            qkv: nn::linear(p / "qkv", w, 3 * w, Default::default()),
+            proj: nn::linear(p / "proj", w, w, Default::default()),
+            norm2: nn::layer_norm(p / "norm2", vec![w], Default::default()),
+            fc1: nn::linear(p / "fc1", w, hidden, Default::default()),
+            fc2: nn::linear(p / "fc2", hidden, w, Default::default()),
+            heads: cfg.heads as i64,
+        }
+    }
+
+    /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
+    /// (already within the window) and, under `mask`, to each other. Returns
+    /// the output and the new tokens' keys and values.
+    fn forward(
+        &self,
+        x: &Tensor,
+        rotary: &Rotary,
+        past: Option<&KeyValues>,
+        mask: Option<&Tensor>,
+    ) -> (Tensor, KeyValues) {
+        let (b, s, w) = x.size3().expect("block input is [B, S, W]");
+        let head_dim = w / self.heads;
+        let qkv = x
+            .apply(&self.norm1)
+            .apply(&self.qkv)
+            .reshape([b, s, 3, self.heads, head_dim])
+            .permute([2, 0, 3, 1, 4]);
+        let q = rotary.rotate(&qkv.get(0));
+        let k = rotary.rotate(&qkv.get(1));
+        let v = qkv.get(2);
+        let attended = match past {
+            Some(past) => {
+                let keys = Tensor::cat(&[&past.keys, &k], 2);
+                let values = Tensor::cat(&[&past.values, &v], 2);
+                Tensor::scaled_dot_product_attention(
+                    &q, &keys, &values, mask, 0.0, false, None, false,
+                )
+            }
+            None => Tensor::scaled_dot_product_attention(&q, &k, &v, mask, 0.0, false, None, false),
+        };
+        let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
+        let x = x + attended.apply(&self.proj);
+        let mlp = x
+            .apply(&self.norm2)
+            .apply(&self.fc1)
+            .gelu("none")
+            .apply(&self.fc2);
+        (x + mlp, KeyValues { keys: k, values: v })
+    }
+
+    fn tensors(&self) -> Vec<&Tensor> {
+        let mut out = layer_norm_tensors(&self.norm1);
+        out.extend(linear_tensors(&self.qkv));
+        out.extend(linear_tensors(&self.proj));
+        out.extend(layer_norm_tensors(&self.norm2));
+        out.extend(linear_tensors(&self.fc1));
+        out.extend(linear_tensors(&self.fc2));
+        out
+    }
+}
+
+fn linear_tensors(l: &nn::Linear) -> Vec<&Tensor> {
+    std::iter::once(&l.ws).chain(l.bs.as_ref()).collect()
+}
+
+fn layer_norm_tensors(l: &nn::LayerNorm) -> Vec<&Tensor> {
+    l.ws.iter().chain(l.bs.as_ref()).collect()
+}
+
+/// The action-conditioned latent predictor: a pre-norm transformer over the
+/// history's token groups `(z_s, a_s)` that predicts the next latent state as
+/// a residual update of the last one. See the module documentation for the
+/// sequence layout, the mask and the time encoding.
+#[derive(Debug)]
+pub struct Predictor {
+    cfg: PredictorConfig,
+    visual_in: nn::Linear,
+    action_in: nn::Linear,
+    blocks: Vec<Block>,
+    final_norm: nn::LayerNorm,
+    head: nn::Linear,
+    /// Fixed sinusoidal encodings of the spatial token index, `[N, W]`.
+    spatial: Tensor,
+    /// Inverse rotary frequencies, `[head_dim / 2]`.
+    inv_freq: Tensor,
+    /// Attention masks by number of time steps, built once per shape.
+    masks: Mutex<HashMap<usize, Tensor>>,
+    device: Device,
+}
+
+impl Predictor {
+    /// Creates the predictor's variables under `vs` (default tch
+    /// initialisation; seed with `tch::manual_seed` first for reproducible
+    /// weights).
+    pub fn new(vs: &nn::Path, cfg: PredictorConfig) -> Result<Predictor, ConfigError> {
+        cfg.validate()?;
+        let (w, d, a) = (
+            cfg.width as i64,
+            cfg.latent_dim as i64,
+            cfg.action_dim as i64,
+        );
+        let device = vs.device();
+        let blocks = (0..cfg.depth)
+            .map(|i| Block::new(&(vs / "blocks" / i), &cfg))
+            .collect();
+        let half = (cfg.head_dim() / 2) as i64;
+        let inv_freq = (Tensor::arange(half, (Kind::Float, device))
+            * (-2.0 / (2 * half) as f64)
+            * ENCODING_BASE.ln())
+        .exp();
+        Ok(Predictor {
+            visual_in: nn::linear(vs / "visual_in", d, w, Default::default()),
+            action_in: nn::linear(vs / "action_in", a, w, Default::default()),
+            blocks,
+            final_norm: nn::layer_norm(vs / "final_norm", vec![w], Default::default()),
+            head: nn::linear(vs / "head", w, d, Default::default()),
+            spatial: sinusoidal(cfg.tokens_per_state as i64, w, device),
+            inv_freq,
+            masks: Mutex::new(HashMap::new()),
+            device,
+            cfg,
+        })
+    }
+
+    /// The configuration this predictor was built from.
+    pub fn config(&self) -> &PredictorConfig {
+        &self.cfg
+    }
+
+    /// The device the weights live on.
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// The number of learned parameters (equals
+    /// [`PredictorConfig::parameter_count`]).
+    pub fn parameter_count(&self) -> usize {
+        let mut tensors = linear_tensors(&self.visual_in);
+        tensors.extend(linear_tensors(&self.action_in));
+        for block in &self.blocks {
+            tensors.extend(block.tensors());
+        }
+        tensors.extend(layer_norm_tensors(&self.final_norm));
+        tensors.extend(linear_tensors(&self.head));
+        tensors.iter().map(|t| t.numel()).sum()
+    }
+
+    /// Predicts the next latent state from one window of at most `history`
+    /// steps: `latents` `[B, T, N, D]` are `z_{t-T+1..=t}` and `actions`
+    /// `[B, T, action_dim]` the blocks `a_{t-T+1..=t}` taken from them (the
+    /// last one, `a_t`, is the block whose outcome is predicted). Returns
+    /// `z_{t+1}` `[B, N, D]`. Recomputes the whole window (the naive path).
+    ///
+    /// # Panics
+    /// If the shapes disagree with the configuration or `T > history`.
+    pub fn forward_window(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
+        let steps = latents.size().get(1).copied().unwrap_or(0);
+        assert!(
+            (1..=self.cfg.history as i64).contains(&steps),
+            "forward_window takes 1..={} time steps, got latents {:?}",
+            self.cfg.history,
+            latents.size()
+        );
+        let hidden = self.trunk(latents, actions);
+        self.readout(&hidden.select(1, steps - 1), &latents.select(1, steps - 1))
+    }
+
+    /// Predicts the next latent state at every step of a trajectory of any
+    /// length `T` under the sliding-window mask: `latents` `[B, T, N, D]`,
+    /// `actions` `[B, T, action_dim]` (`a_s` taken from `z_s`); returns
+    /// `[B, T, N, D]` whose step `s` is the prediction of `z_{s+1}`. For
+    /// `T <= history` the last step equals [`Predictor::forward_window`].
+    ///
+    /// # Panics
+    /// If the shapes disagree with the configuration.
+    pub fn forward_sequence(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
+        let hidden = self.trunk(latents, actions);
+        self.readout(&hidden, latents)
+    }
+
+    /// Imagines `K` steps for each of `B` candidates, autoregressively, with
+    /// the history shared across candidates.
+    ///
+    /// - `history_latents` `[1 or B, H, N, D]`: the history states `z_{t-H+1..=t}`;
+    /// - `history_actions` `[1 or B, H - 1, action_dim]`: the blocks between them;
+    /// - `candidates` `[B, K, action_dim]`: the blocks `a_t .. a_{t+K-1}`.
+    ///
+    /// Returns `ẑ_{t+1..=t+K}` `[B, K, N, D]`. The history's first `H - 1`
+    /// token groups are run once (at the history's batch size, then expanded)
+    /// into a key/value cache per block; each imagined step then runs only its
+    /// own `N + 1` tokens against the cache and appends its keys and values,
+    /// the oldest step leaving the cache once it holds `history - 1` steps.
+    /// Equal (to float rounding) to [`Predictor::rollout_naive`].
+    ///
+    /// # Panics
+    /// If the shapes disagree with each other or the configuration.
+    pub fn rollout(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+    ) -> Tensor {
+        let (b, k, h) = self.check_rollout(history_latents, history_actions, candidates);
+        let (n, d) = (self.cfg.tokens_per_state as i64, self.cfg.latent_dim as i64);
+        let keep = (self.cfg.history as i64 - 1) * (n + 1);
+        let rotary_all = self.rotary_steps(h + k);
+        let mut caches: Vec<Option<KeyValues>> = (0..self.blocks.len()).map(|_| None).collect();
+        if h > 1 && keep > 0 {
+            let mut x = self.embed(&history_latents.narrow(1, 0, h - 1), history_actions);
+            let rotary = self.rotary_tokens(&rotary_all, 0, h - 1);
+            let mask = self.mask(h as usize - 1);
+            for (block, cache) in self.blocks.iter().zip(caches.iter_mut()) {
+                let (out, kv) = block.forward(&x, &rotary, None, Some(&mask));
+                x = out;
+                *cache = Some(expand_batch(trim(kv, keep), b));
+            }
+        }
+        let mut z = history_latents.select(1, h - 1).expand([b, n, d], false);
+        let mut predictions = Vec::with_capacity(k as usize);
+        for step in 0..k {
+            let mut x = self.embed(&z.unsqueeze(1), &candidates.narrow(1, step, 1));
+            let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
+            for (block, cache) in self.blocks.iter().zip(caches.iter_mut()) {
+                let (out, kv) = block.forward(&x, &rotary, cache.as_ref(), None);
+                x = out;
+                if keep > 0 {
+                    let kv = match cache.take() {
+                        Some(past) => KeyValues {
+                            keys: Tensor::cat(&[&past.keys, &kv.keys], 2),
+                            values: Tensor::cat(&[&past.values, &kv.values], 2),
+                        },
+                        None => kv,
+                    };
+                    *cache = Some(trim(kv, keep));
+                }
+            }
+            z = self.readout(&x, &z);
+            predictions.push(z.shallow_clone());
+        }
+        Tensor::stack(&predictions, 1)
+    }
+
+    /// The uncached reference of [`Predictor::rollout`]: at every imagined
+    /// step, recomputes the whole trajectory so far (history plus the
+    /// predictions) with [`Predictor::forward_sequence`] and appends the last
+    /// prediction. Same arguments and result; `K` times the work.
+    ///
+    /// # Panics
+    /// If the shapes disagree with each other or the configuration.
+    pub fn rollout_naive(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+    ) -> Tensor {
+        let (b, k, h) = self.check_rollout(history_latents, history_actions, candidates);
+        let (n, d, a) = (
+            self.cfg.tokens_per_state as i64,
+            self.cfg.latent_dim as i64,
+            self.cfg.action_dim as i64,
+        );
+        let mut latents = history_latents.expand([b, h, n, d], false);
+        let past_actions = history_actions.expand([b, h - 1, a], false);
+        for step in 0..k {
+            let actions = Tensor::cat(&[&past_actions, &candidates.narrow(1, 0, step + 1)], 1);
+            let next = self
+                .forward_sequence(&latents, &actions)
+                .select(1, h - 1 + step);
+            latents = Tensor::cat(&[latents, next.unsqueeze(1)], 1);
+        }
+        latents.narrow(1, h, k)
+    }
+
+    /// Checks rollout shapes; returns `(B, K, H)`.
+    fn check_rollout(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+    ) -> (i64, i64, i64) {
+        let (n, d, a) = (
+            self.cfg.tokens_per_state as i64,
+            self.cfg.latent_dim as i64,
+            self.cfg.action_dim as i64,
+        );
+        let (hz, ha, c) = (
+            history_latents.size(),
+            history_actions.size(),
+            candidates.size(),
+        );
+        let shapes = format!(
+            "history_latents {hz:?}, history_actions {ha:?}, candidates {c:?} \
+             (expected [1 or B, H, {n}, {d}], [1 or B, H-1, {a}], [B, K, {a}])"
+        );
+        assert!(
+            hz.len() == 4 && ha.len() == 3 && c.len() == 3,
+            "rollout: {shapes}"
+        );
+        let (b, k, h) = (c[0], c[1], hz[1]);
+        assert!(
+            hz[2] == n && hz[3] == d && ha[2] == a && c[2] == a,
+            "rollout: {shapes}"
+        );
+        assert!(
+            h >= 1 && ha[1] == h - 1 && k >= 1 && b >= 1,
+            "rollout: {shapes}"
+        );
+        assert!(
+            (hz[0] == 1 || hz[0] == b) && ha[0] == hz[0],
+            "rollout: {shapes}"
+        );
+        (b, k, h)
+    }
+
+    /// Projects a trajectory `[B, T, N, D]`, `[B, T, A]` into its token
+    /// sequence `[B, T * (N + 1), W]` (per step: N visual tokens, then the
+    /// action token).
+    fn embed(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
+        let (n, d, a) = (
+            self.cfg.tokens_per_state as i64,
+            self.cfg.latent_dim as i64,
+            self.cfg.action_dim as i64,
+        );
+        let (lz, la) = (latents.size(), actions.size());
+        assert!(
+            lz.len() == 4
+                && lz[2] == n
+                && lz[3] == d
+                && la.len() == 3
+                && la[0] == lz[0]
+                && la[1] == lz[1]
+                && la[2] == a,
+            "predictor: latents {lz:?} and actions {la:?} are not [B, T, {n}, {d}] and [B, T, {a}]"
+        );
+        let visual = latents.apply(&self.visual_in) + &self.spatial;
+        let action = actions.apply(&self.action_in).unsqueeze(2);
+        Tensor::cat(&[visual, action], 2).reshape([lz[0], lz[1] * (n + 1), -1])
+    }
+
+    /// Runs the blocks over a whole trajectory; returns the hidden states
+    /// `[B, T, N + 1, W]`.
+    fn trunk(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
+        let mut x = self.embed(latents, actions);
+        let steps = latents.size()[1];
+        let rotary = self.rotary_tokens(&self.rotary_steps(steps), 0, steps);
+        let mask = self.mask(steps as usize);
+        for block in &self.blocks {
+            x = block.forward(&x, &rotary, None, Some(&mask)).0;
+        }
+        x.reshape([
+            latents.size()[0],
+            steps,
+            self.cfg.tokens_per_step() as i64,
+            -1,
+        ])
+    }
+
+    /// The residual readout: `z + head(norm(h))` over the visual tokens,
+    /// `hidden` `[.., N + 1 or N, W]`, `z` `[.., N, D]`.
+    fn readout(&self, hidden: &Tensor, z: &Tensor) -> Tensor {
+        let dims = hidden.dim() as i64;
+        let visual = hidden.narrow(dims - 2, 0, self.cfg.tokens_per_state as i64);
+        z + self.head.forward(&visual.apply(&self.final_norm))
+    }
+
+    /// Rotary angles per time step `0..steps`: cos and sin `[steps, head_dim / 2]`.
+    fn rotary_steps(&self, steps: i64) -> Rotary {
+        let positions = Tensor::arange(steps, (Kind::Float, self.device));
+        let angles = positions.unsqueeze(1) * self.inv_freq.unsqueeze(0);
+        Rotary {
+            cos: angles.cos(),
+            sin: angles.sin(),
+        }
+    }
+
+    /// The per-token rotary tables of steps `first..first + steps`, each step
+    /// repeated for its `N + 1` tokens (`[1, head_dim / 2]` when one step).
+    fn rotary_tokens(&self, table: &Rotary, first: i64, steps: i64) -> Rotary {
+        let per_step = self.cfg.tokens_per_step() as i64;
+        let pick = |t: &Tensor| {
+            let rows = t.narrow(0, first, steps);
+            if steps == 1 {
+                rows
+            } else {
+                rows.repeat_interleave_self_int(per_step, 0, None)
+            }
+        };
+        Rotary {
+            cos: pick(&table.cos),
+            sin: pick(&table.sin),
+        }
+    }
+
+    /// The boolean attention mask of a `steps`-step trajectory, `[S, S]`:
+    /// query step `s` sees key steps `s - history + 1 ..= s`. Built once per
+    /// number of steps.
+    fn mask(&self, steps: usize) -> Tensor {
+        let mut masks = self.masks.lock().expect("mask cache poisoned");
+        masks
+            .entry(steps)
+            .or_insert_with(|| {
+                let per_step = self.cfg.tokens_per_step() as i64;
+                let step = Tensor::arange(steps as i64, (Kind::Int64, self.device))
+                    .repeat_interleave_self_int(per_step, 0, None);
+                let lag = step.unsqueeze(1) - step.unsqueeze(0);
+                lag.ge(0).logical_and(&lag.lt(self.cfg.history as i64))
+            })
+            .shallow_clone()
+    }
+}
+
+/// Keeps the last `keep` tokens of a cache entry.
+fn trim(kv: KeyValues, keep: i64) -> KeyValues {
+    let len = kv.keys.size()[2];
+    if len <= keep {
+        return kv;
+    }
+    KeyValues {
+        keys: kv.keys.narrow(2, len - keep, keep),
+        values: kv.values.narrow(2, len - keep, keep),
+    }
+}
+
+/// Expands a batch-1 cache entry to `b` (a view; no copy).
+fn expand_batch(kv: KeyValues, b: i64) -> KeyValues {
+    let mut shape = kv.keys.size();
+    if shape[0] == b {
+        return kv;
+    }
+    shape[0] = b;
+    KeyValues {
+        keys: kv.keys.expand(&shape, false),
+        values: kv.values.expand(&shape, false),
+    }
+}
+
+/// Fixed sinusoidal encodings of positions `0..n` in `width` dimensions,
+/// `[n, width]`: even dimensions sin, odd cos, geometric wavelengths.
+fn sinusoidal(n: i64, width: i64, device: Device) -> Tensor {
+    let positions = Tensor::arange(n, (Kind::Float, device)).unsqueeze(1);
+    let pairs = (width + 1) / 2;
+    let inv_freq =
+        (Tensor::arange(pairs, (Kind::Float, device)) * (-2.0 / width as f64) * ENCODING_BASE.ln())
+            .exp();
+    let angles = positions * inv_freq.unsqueeze(0);
+    Tensor::stack(&[angles.sin(), angles.cos()], 2)
+        .reshape([n, 2 * pairs])
+        .narrow(1, 0, width)
+}

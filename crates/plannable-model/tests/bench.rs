@@ -1,0 +1,70 @@
+//! The CEM-decision benchmark: the analytic FLOP count, and (ignored by
+//! default) the timing table of the protocol's sizes.
+
+use plannable_model::{rollout_flops, time_decision, Checkpoint, PredictorConfig};
+use tch::Device;
+
+#[test]
+fn flops_are_counted_by_hand() {
+    // Width 4, depth 1, MLP ratio 1, pooled 2-d latents, 1-d actions, history 2.
+    let cfg = PredictorConfig {
+        latent_dim: 2,
+        tokens_per_state: 1,
+        width: 4,
+        depth: 1,
+        heads: 2,
+        mlp_ratio: 1,
+        history: 2,
+        action_dim: 1,
+    };
+    // Per step of one candidate: inputs 2*(2+1)*4 = 24; dense 2 tokens x 12*16;
+    // attention 2 queries x 2 keys/step x 4*4 per pair x key steps; head 2*4*2 = 16.
+    let step = |key_steps: f64, head: f64| 24.0 + 2.0 * 192.0 + 2.0 * 2.0 * key_steps * 16.0 + head;
+    // History of 2: one prefill step (batch 1, 1 key step), then K = 3 imagined
+    // steps for 5 candidates, each seeing 2 key steps (the window is full).
+    let expected = step(1.0, 0.0) + 3.0 * 5.0 * step(2.0, 16.0);
+    assert_eq!(rollout_flops(&cfg, 2, 3, 5), expected);
+}
+
+#[test]
+fn a_small_decision_is_timed() {
+    let cfg = PredictorConfig {
+        width: 32,
+        depth: 2,
+        ..PredictorConfig::baseline(16, 2)
+    };
+    let ckpt = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
+    let timing = time_decision(&ckpt.predictor, 4, 5, 10, 3, 1);
+    assert_eq!(timing.flops, 3.0 * rollout_flops(&cfg, 4, 5, 10));
+    assert!(timing.ms > 0.0 && timing.gflop_per_s > 0.0, "{timing:?}");
+}
+
+/// One CEM decision (100 candidates x K x 3 iterations) of the baseline, for
+/// K = 5 and 30, pooled 1024-d and 32x1024-d latents, one JSON line each.
+/// `PLANNABLE_BENCH_DEVICE` picks the device (default cpu),
+/// `PLANNABLE_BENCH_THREADS` libtorch's threads (default libtorch's),
+/// `PLANNABLE_BENCH_REPEATS` the timed decisions per case (default 5). Run with
+/// `cargo test --release -p plannable-model --test bench -- --ignored --nocapture`.
+#[test]
+#[ignore = "a benchmark: minutes on a CPU"]
+fn cem_decision_timing() {
+    let device = std::env::var("PLANNABLE_BENCH_DEVICE").unwrap_or_else(|_| "cpu".into());
+    let device = plannable_model::parse_device(&device).unwrap();
+    let env = |name: &str| {
+        std::env::var(name)
+            .ok()
+            .map(|v| v.parse::<usize>().unwrap())
+    };
+    if let Some(threads) = env("PLANNABLE_BENCH_THREADS") {
+        tch::set_num_threads(threads as i32);
+    }
+    let repeats = env("PLANNABLE_BENCH_REPEATS").unwrap_or(5);
+    for tokens in [1, 32] {
+        let cfg = PredictorConfig::baseline(1024, tokens);
+        let ckpt = Checkpoint::random_init(cfg, 0, device).unwrap();
+        for horizon in [5, 30] {
+            let timing = time_decision(&ckpt.predictor, 4, horizon, 100, 3, repeats);
+            println!("{}", serde_json::to_string(&timing).unwrap());
+        }
+    }
+}

@@ -1,0 +1,317 @@
+//! The predictor: cached rollout against the naive recomputation, the
+//! block-causal mask, determinism, parameter counts, checkpoints.
+
+use plannable_model::{Checkpoint, CheckpointError, PredictorConfig, WEIGHTS_FILE};
+use tch::{Device, Kind, Tensor};
+
+/// A small predictor (fast on two cores) with the baseline's history.
+fn small(latent_dim: usize, tokens: usize) -> PredictorConfig {
+    PredictorConfig {
+        width: 32,
+        depth: 2,
+        heads: 4,
+        ..PredictorConfig::baseline(latent_dim, tokens)
+    }
+}
+
+fn randn(shape: &[i64]) -> Tensor {
+    Tensor::randn(shape, (Kind::Float, Device::Cpu))
+}
+
+fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
+    assert_eq!(a.size(), b.size());
+    (a - b).abs().max().double_value(&[])
+}
+
+/// Runs the cached and the naive rollout for pooled and 32-token latents,
+/// histories of 1 and 4 states, K = 1, 5, 10 (beyond the history); returns
+/// the largest difference relative to the largest latent magnitude, and the
+/// largest absolute difference.
+fn cached_against_naive(kind: Kind) -> (f64, f64) {
+    let (mut relative, mut absolute) = (0.0f64, 0.0f64);
+    for tokens in [1usize, 32] {
+        let mut ckpt = Checkpoint::random_init(small(24, tokens), 7, Device::Cpu).unwrap();
+        ckpt.vs.set_kind(kind);
+        let p = &ckpt.predictor;
+        let n = tokens as i64;
+        for h in [1i64, 4] {
+            let history = randn(&[1, h, n, 24]).to_kind(kind);
+            let history_actions = randn(&[1, h - 1, 8]).to_kind(kind);
+            for k in [1i64, 5, 10] {
+                let candidates = randn(&[3, k, 8]).to_kind(kind);
+                let (cached, naive) = tch::no_grad(|| {
+                    (
+                        p.rollout(&history, &history_actions, &candidates),
+                        p.rollout_naive(&history, &history_actions, &candidates),
+                    )
+                });
+                assert_eq!(cached.size(), [3, k, n, 24]);
+                assert_eq!(cached.kind(), kind);
+                let diff = max_abs_diff(&cached, &naive);
+                let scale = naive.abs().max().double_value(&[]);
+                println!(
+                    "{kind:?} tokens {tokens}, H {h}, K {k}: max |z| {scale:.1}, diff {diff:e}"
+                );
+                relative = relative.max(diff / scale);
+                absolute = absolute.max(diff);
+            }
+        }
+    }
+    (relative, absolute)
+}
+
+#[test]
+fn cached_rollout_equals_naive_recomputation() {
+    // In f64 the two paths agree to far below 1e-5: the cache is exact.
+    let (_, absolute) = cached_against_naive(Kind::Double);
+    assert!(
+        absolute < 1e-10,
+        "f64: cached vs naive differ by {absolute}"
+    );
+    // In f32 they agree to float rounding; the untrained predictor's latents
+    // grow to ~40 over 10 steps, so the bound is relative to their magnitude.
+    let (relative, _) = cached_against_naive(Kind::Float);
+    assert!(
+        relative < 1e-6,
+        "f32: cached vs naive differ by {relative} relative"
+    );
+}
+
+#[test]
+fn rollout_with_a_per_candidate_history_matches_shared_history() {
+    let ckpt = Checkpoint::random_init(small(16, 4), 3, Device::Cpu).unwrap();
+    let p = &ckpt.predictor;
+    let history = randn(&[1, 4, 4, 16]);
+    let history_actions = randn(&[1, 3, 8]);
+    let candidates = randn(&[5, 6, 8]);
+    let shared = p.rollout(&history, &history_actions, &candidates);
+    let per_candidate = p.rollout(
+        &history.expand([5, 4, 4, 16], false),
+        &history_actions.expand([5, 3, 8], false),
+        &candidates,
+    );
+    assert!(max_abs_diff(&shared, &per_candidate) < 1e-5);
+}
+
+#[test]
+fn first_imagined_step_is_the_window_prediction_with_the_first_block() {
+    let ckpt = Checkpoint::random_init(small(16, 2), 5, Device::Cpu).unwrap();
+    let p = &ckpt.predictor;
+    let history = randn(&[1, 4, 2, 16]);
+    let history_actions = randn(&[1, 3, 8]);
+    let candidates = randn(&[2, 3, 8]);
+    let rollout = p.rollout(&history, &history_actions, &candidates);
+    // The window's token groups are (z_s, a_s); the last block is the candidate's first.
+    let actions = Tensor::cat(
+        &[
+            history_actions.expand([2, 3, 8], false),
+            candidates.narrow(1, 0, 1),
+        ],
+        1,
+    );
+    let window = p.forward_window(&history.expand([2, 4, 2, 16], false), &actions);
+    assert!(max_abs_diff(&rollout.select(1, 0), &window) < 1e-5);
+}
+
+#[test]
+fn mask_is_block_causal_over_time() {
+    let ckpt = Checkpoint::random_init(small(16, 3), 11, Device::Cpu).unwrap();
+    let p = &ckpt.predictor;
+    let latents = randn(&[2, 4, 3, 16]);
+    let actions = randn(&[2, 4, 8]);
+    let base = p.forward_sequence(&latents, &actions);
+
+    // Changing step 2's state changes the predictions from step 2 on, never before.
+    let later = latents.copy();
+    later.narrow(1, 2, 1).copy_(&randn(&[2, 1, 3, 16]));
+    let changed = p.forward_sequence(&later, &actions);
+    assert!(max_abs_diff(&base.narrow(1, 0, 2), &changed.narrow(1, 0, 2)) == 0.0);
+    assert!(max_abs_diff(&base.narrow(1, 2, 2), &changed.narrow(1, 2, 2)) > 1e-3);
+
+    // Changing a_2 changes the prediction of z_3 (made at step 2) but not of z_1, z_2.
+    let acted = actions.copy();
+    acted.narrow(1, 2, 1).copy_(&randn(&[2, 1, 8]));
+    let changed = p.forward_sequence(&latents, &acted);
+    assert!(max_abs_diff(&base.narrow(1, 0, 2), &changed.narrow(1, 0, 2)) == 0.0);
+    assert!(max_abs_diff(&base.select(1, 2), &changed.select(1, 2)) > 1e-3);
+
+    // Within the window, the last prediction sees the first step.
+    let first = latents.copy();
+    first.narrow(1, 0, 1).copy_(&randn(&[2, 1, 3, 16]));
+    let window = p.forward_window(&latents, &actions);
+    assert!(max_abs_diff(&window, &p.forward_window(&first, &actions)) > 1e-3);
+    assert!(max_abs_diff(&window, &base.select(1, 3)) < 1e-5);
+}
+
+#[test]
+fn attention_window_spans_history_steps() {
+    // A one-block predictor sees exactly `history` steps: a state `history`
+    // steps back does not reach the prediction.
+    let cfg = PredictorConfig {
+        depth: 1,
+        ..small(16, 2)
+    };
+    let ckpt = Checkpoint::random_init(cfg, 2, Device::Cpu).unwrap();
+    let p = &ckpt.predictor;
+    let latents = randn(&[1, 6, 2, 16]);
+    let actions = randn(&[1, 6, 8]);
+    let base = p.forward_sequence(&latents, &actions);
+    let old = latents.copy();
+    old.narrow(1, 1, 1).copy_(&randn(&[1, 1, 2, 16]));
+    let changed = p.forward_sequence(&old, &actions);
+    // Step 4 sees steps 1..=4, step 5 sees 2..=5.
+    assert!(max_abs_diff(&base.select(1, 4), &changed.select(1, 4)) > 1e-3);
+    assert!(max_abs_diff(&base.select(1, 5), &changed.select(1, 5)) == 0.0);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_weights() {
+    let variables = |seed| {
+        let ckpt = Checkpoint::random_init(small(16, 1), seed, Device::Cpu).unwrap();
+        let mut vars: Vec<(String, Tensor)> = ckpt.vs.variables().into_iter().collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        vars
+    };
+    let (a, b, c) = (variables(0), variables(0), variables(1));
+    assert_eq!(a.len(), b.len());
+    for ((na, ta), (nb, tb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(ta.equal(tb), "{na} differs under the same seed");
+    }
+    let weights = |v: &[(String, Tensor)]| {
+        v.iter()
+            .find(|(n, _)| n == "visual_in.weight")
+            .unwrap()
+            .1
+            .shallow_clone()
+    };
+    assert!(!weights(&a).equal(&weights(&c)));
+}
+
+#[test]
+fn baseline_parameter_count() {
+    // PROTOCOL: "about 3.75M" for the baseline. Ours, pooled 1024-d latents:
+    // in 1024x256 (262,400) + action 8x256 (2,304) + 4 blocks x 789,760
+    // + final LayerNorm (512) + head 256x1024 (263,168) = 3,687,424.
+    let cfg = PredictorConfig::baseline(1024, 1);
+    let ckpt = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
+    let count = ckpt.predictor.parameter_count();
+    println!("baseline predictor, pooled 1024-d latents: {count} parameters");
+    assert_eq!(count, cfg.parameter_count());
+    assert_eq!(count, 3_687_424);
+    // Within 5% of the protocol's figure: its rounding plus small unknowns
+    // (e.g. a two-layer action embedding would add 65,792).
+    assert!((3_560_000..=3_940_000).contains(&count), "{count}");
+    let vs_count: i64 = ckpt
+        .vs
+        .trainable_variables()
+        .iter()
+        .map(|t| t.numel() as i64)
+        .sum();
+    assert_eq!(vs_count as usize, count);
+    // Token grids do not change the count (spatial encodings are fixed).
+    assert_eq!(PredictorConfig::baseline(1024, 32).parameter_count(), count);
+}
+
+#[test]
+fn checkpoint_round_trips() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = Checkpoint::random_init(small(16, 2), 4, Device::Cpu).unwrap();
+    ckpt.save(dir.path()).unwrap();
+    let loaded = Checkpoint::load_for_latents(dir.path(), Device::Cpu, 16, 2).unwrap();
+    assert_eq!(loaded.predictor.config(), ckpt.predictor.config());
+    let history = randn(&[1, 4, 2, 16]);
+    let history_actions = randn(&[1, 3, 8]);
+    let candidates = randn(&[2, 3, 8]);
+    let a = ckpt
+        .predictor
+        .rollout(&history, &history_actions, &candidates);
+    let b = loaded
+        .predictor
+        .rollout(&history, &history_actions, &candidates);
+    assert!(a.equal(&b));
+}
+
+#[test]
+fn checkpoint_for_other_latents_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    Checkpoint::random_init(small(16, 2), 4, Device::Cpu)
+        .unwrap()
+        .save(dir.path())
+        .unwrap();
+    let err = Checkpoint::load_for_latents(dir.path(), Device::Cpu, 24, 2).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        matches!(err, CheckpointError::LatentMismatch { .. }),
+        "{text}"
+    );
+    assert!(
+        text.contains("config.json") && text.contains("latent_dim = 16"),
+        "{text}"
+    );
+
+    // A config.json that disagrees with the weights names file, tensor and shapes.
+    let config = dir.path().join("config.json");
+    let edited = std::fs::read_to_string(&config)
+        .unwrap()
+        .replace("\"latent_dim\": 16", "\"latent_dim\": 24");
+    std::fs::write(&config, edited).unwrap();
+    let text = Checkpoint::load(dir.path(), Device::Cpu)
+        .unwrap_err()
+        .to_string();
+    assert!(text.contains(WEIGHTS_FILE), "{text}");
+    // Tensors are checked in name order; `head.bias` is the first that differs.
+    assert!(
+        text.contains("head.bias") && text.contains("[24]") && text.contains("[16]"),
+        "{text}"
+    );
+}
+
+#[test]
+fn checkpoint_missing_a_tensor_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let ckpt = Checkpoint::random_init(small(16, 2), 4, Device::Cpu).unwrap();
+    ckpt.save(dir.path()).unwrap();
+    let weights = dir.path().join(WEIGHTS_FILE);
+    let kept: Vec<(String, Tensor)> = Tensor::read_safetensors(&weights)
+        .unwrap()
+        .into_iter()
+        .filter(|(name, _)| name != "blocks.1.fc2.weight")
+        .collect();
+    Tensor::write_safetensors(&kept, &weights).unwrap();
+    let err = Checkpoint::load(dir.path(), Device::Cpu).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        matches!(err, CheckpointError::MissingTensor { .. }),
+        "{text}"
+    );
+    assert!(
+        text.contains(WEIGHTS_FILE)
+            && text.contains("blocks.1.fc2.weight")
+            && text.contains("[32, 128]"),
+        "{text}"
+    );
+}
+
+#[test]
+fn rollout_is_differentiable() {
+    // Recursive training backpropagates through the cached rollout.
+    let ckpt = Checkpoint::random_init(small(16, 2), 9, Device::Cpu).unwrap();
+    let history = randn(&[2, 4, 2, 16]);
+    let history_actions = randn(&[2, 3, 8]);
+    let candidates = randn(&[2, 5, 8]);
+    let loss = ckpt
+        .predictor
+        .rollout(&history, &history_actions, &candidates)
+        .square()
+        .mean(Kind::Float);
+    loss.backward();
+    for (name, var) in ckpt.vs.variables() {
+        let grad = var.grad();
+        assert!(grad.defined(), "{name} has no gradient");
+        assert!(
+            grad.abs().sum(Kind::Float).double_value(&[]) > 0.0,
+            "{name}: zero gradient"
+        );
+    }
+}
