@@ -2,6 +2,7 @@
 //! unknown task, a missing or mismatched file), 1 for a runtime failure.
 
 use plannable_encoders::stage::EncodeStageError;
+use plannable_encoders::zoo::ZooError;
 use plannable_encoders::TokenSpecError;
 use plannable_model::device::DeviceError;
 use plannable_plan::run::PlanError;
@@ -37,6 +38,9 @@ pub fn code(err: &anyhow::Error) -> i32 {
         }
         if let Some(e) = cause.downcast_ref::<EncodeStageError>() {
             return input_or_runtime(e.is_input_error());
+        }
+        if let Some(e) = cause.downcast_ref::<ZooError>() {
+            return input_or_runtime(!matches!(e, ZooError::Hash { .. }));
         }
         if cause.is::<TokenSpecError>() || cause.is::<DeviceError>() {
             return 2;

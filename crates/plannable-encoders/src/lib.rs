@@ -16,6 +16,7 @@ pub mod stage;
 pub mod vit;
 pub mod vjepa2;
 pub mod weights;
+pub mod zoo;
 
 pub use dinov2::Dinov2;
 pub use pixels::Pixels;

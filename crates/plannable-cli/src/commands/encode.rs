@@ -1,11 +1,10 @@
 //! `plannable encode`.
 
-use crate::exit::UsageError;
 use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::stage::{encode_dataset, EncodeConfig};
-use plannable_encoders::{Encoder, Pixels, TokenSpec};
+use plannable_encoders::TokenSpec;
 use std::path::PathBuf;
 
 /// Storage precision of the cache.
@@ -20,7 +19,8 @@ enum DtypeArg {
 /// Arguments of `plannable encode`.
 #[derive(Args)]
 pub struct EncodeArgs {
-    /// The encoder: `pixels` (built-in, weight-free, not pretrained).
+    /// The encoder: `pixels` (built-in, weight-free, not pretrained), `dinov2`
+    /// (with or without registers, by its config.json) or `vjepa2`.
     #[arg(long, default_value = "pixels")]
     encoder: String,
     /// The encoder's weights (a Hugging Face folder or a safetensors file).
@@ -51,24 +51,8 @@ pub struct EncodeArgs {
 pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
     let tokens: TokenSpec = args.tokens.parse()?;
     let device = plannable_model::parse_device(&args.device)?;
-    let (encoder, preprocessing): (Box<dyn Encoder>, &str) = match args.encoder.as_str() {
-        "pixels" => (
-            Box::new(Pixels),
-            "history frames 7 and 15, area-averaged 256 -> 32 px, 8x8 grid of 4x4 patches, values in [0, 1]",
-        ),
-        other => {
-            return Err(UsageError(format!(
-                "--encoder `{other}` is not available in this build (available: pixels)"
-            ))
-            .into())
-        }
-    };
-    if args.weights.is_some() && encoder.name() == "pixels" {
-        return Err(UsageError(
-            "--weights does not apply to the weight-free `pixels` encoder".into(),
-        )
-        .into());
-    }
+    let loaded = plannable_encoders::zoo::load(&args.encoder, args.weights.as_deref(), device)?;
+    let encoder = loaded.encoder;
     let cfg = EncodeConfig {
         tokens,
         dtype: match args.dtype {
@@ -77,8 +61,8 @@ pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
         },
         batch: args.batch,
         device,
-        weights_sha256: None,
-        preprocessing: preprocessing.to_string(),
+        weights_sha256: loaded.weights_sha256,
+        preprocessing: loaded.preprocessing.to_string(),
     };
     if encoder.name() == "pixels" {
         eprintln!("note: `pixels` is the built-in weight-free default, not a pretrained encoder");

@@ -1,0 +1,127 @@
+//! Choosing an encoder by name, with its weights, for `plannable encode`.
+
+use crate::stage::sha256_file;
+use crate::{Dinov2, Encoder, LoadError, Pixels, Vjepa2};
+use std::path::{Path, PathBuf};
+use tch::Device;
+
+/// The encoders this build offers, as `--encoder` takes them.
+pub const AVAILABLE: [&str; 3] = ["pixels", "dinov2", "vjepa2"];
+/// Encoders of PROTOCOL.md not in this build yet.
+pub const PLANNED: [&str; 3] = ["vjepa2.1", "videomaev2", "videoprism"];
+
+/// Why an encoder could not be had.
+#[derive(Debug, thiserror::Error)]
+pub enum ZooError {
+    /// Not a known encoder name.
+    #[error("--encoder `{name}` is not available (available: {}; not yet in this build: {})", AVAILABLE.join(", "), PLANNED.join(", "))]
+    Unknown {
+        /// The name given.
+        name: String,
+    },
+    /// A pretrained encoder without `--weights`.
+    #[error("--encoder {name} needs --weights DIR: a Hugging Face folder with config.json and model.safetensors (e.g. a download of {example})")]
+    NeedsWeights {
+        /// The encoder.
+        name: String,
+        /// A folder users download for it.
+        example: &'static str,
+    },
+    /// `--weights` for the weight-free default.
+    #[error("--weights does not apply to the weight-free `pixels` encoder")]
+    NoWeights,
+    /// The weights could not be loaded.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// The weights file could not be hashed.
+    #[error("cannot read {path} to hash it: {source}")]
+    Hash {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+/// A loaded encoder with what its cache manifest records.
+pub struct Loaded {
+    /// The encoder.
+    pub encoder: Box<dyn Encoder>,
+    /// Its preprocessing, in words.
+    pub preprocessing: &'static str,
+    /// SHA-256 of its weights file, if it has one.
+    pub weights_sha256: Option<String>,
+}
+
+/// Loads the encoder `name` (weights from `weights` where it needs them) onto `device`.
+pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded, ZooError> {
+    let need = |example| {
+        weights.ok_or(ZooError::NeedsWeights {
+            name: name.to_string(),
+            example,
+        })
+    };
+    let hash = |dir: &Path| {
+        let file = dir.join("model.safetensors");
+        sha256_file(&file)
+            .map(Some)
+            .map_err(|source| ZooError::Hash { path: file, source })
+    };
+    match name {
+        "pixels" => match weights {
+            Some(_) => Err(ZooError::NoWeights),
+            None => Ok(Loaded {
+                encoder: Box::new(Pixels),
+                preprocessing: "history frames 7 and 15, area-averaged 256 -> 32 px, 8x8 grid of 4x4 patches, values in [0, 1]",
+                weights_sha256: None,
+            }),
+        },
+        "dinov2" => {
+            let dir = need("facebook/dinov2-large or facebook/dinov2-with-registers-large")?;
+            Ok(Loaded {
+                encoder: Box::new(Dinov2::load(dir, device)?),
+                preprocessing: "last frame; BitImageProcessor: shortest edge 256 bicubic, center crop 224, rescale 1/255, ImageNet mean/std; position embeddings interpolated to 16x16",
+                weights_sha256: hash(dir)?,
+            })
+        }
+        "vjepa2" => {
+            let dir = need("facebook/vjepa2-vitl-fpc64-256")?;
+            Ok(Loaded {
+                encoder: Box::new(Vjepa2::load(dir, device)?),
+                preprocessing: "16 frames; VJEPA2VideoProcessor: shortest edge 292 bilinear (antialias), center crop 256, rescale 1/255, ImageNet mean/std; tubelet 2",
+                weights_sha256: hash(dir)?,
+            })
+        }
+        other => Err(ZooError::Unknown {
+            name: other.to_string(),
+        }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_weights_are_checked() {
+        let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
+        assert!(err.contains("available: pixels, dinov2, vjepa2"), "{err}");
+        let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
+        assert!(err.contains("needs --weights"), "{err}");
+        assert!(matches!(
+            load("pixels", Some(Path::new("/x")), Device::Cpu),
+            Err(ZooError::NoWeights)
+        ));
+        assert_eq!(
+            load("pixels", None, Device::Cpu).unwrap().encoder.name(),
+            "pixels"
+        );
+        let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+        let loaded = load("dinov2", Some(&fixtures.join("dinov2")), Device::Cpu).unwrap();
+        assert_eq!(loaded.weights_sha256.unwrap().len(), 64);
+        let wrong = load("vjepa2", Some(&fixtures.join("dinov2")), Device::Cpu)
+            .err()
+            .unwrap();
+        assert!(wrong.to_string().contains("model_type"), "{wrong}");
+    }
+}
