@@ -1,6 +1,7 @@
 //! Predictor checkpoints: a folder holding `model.safetensors` (every
 //! variable by its VarStore name, e.g. `blocks.0.qkv.weight`) and
-//! `config.json` (the [`PredictorConfig`]).
+//! `config.json` (the [`PredictorConfig`]; a checkpoint written by training also
+//! records its settings there under [`TRAINING_KEY`], which loading ignores).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -14,6 +15,9 @@ use crate::predictor::Predictor;
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 /// The configuration file of a checkpoint folder.
 pub const CONFIG_FILE: &str = "config.json";
+/// The key of `config.json` under which training records its settings
+/// (ignored when loading the predictor).
+pub const TRAINING_KEY: &str = "training";
 
 /// What can go wrong saving or loading a checkpoint.
 #[derive(Debug, thiserror::Error)]
@@ -167,11 +171,15 @@ impl Checkpoint {
             path: config_path.clone(),
             source,
         })?;
-        let cfg: PredictorConfig =
-            serde_json::from_str(&text).map_err(|source| CheckpointError::Json {
-                path: config_path.clone(),
-                source,
-            })?;
+        let json_error = |source| CheckpointError::Json {
+            path: config_path.clone(),
+            source,
+        };
+        let mut value: serde_json::Value = serde_json::from_str(&text).map_err(json_error)?;
+        if let Some(object) = value.as_object_mut() {
+            object.remove(TRAINING_KEY);
+        }
+        let cfg: PredictorConfig = serde_json::from_value(value).map_err(json_error)?;
         let vs = nn::VarStore::new(device);
         let predictor =
             Predictor::new(&vs.root(), cfg).map_err(|source| CheckpointError::Config {
