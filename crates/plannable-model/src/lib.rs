@@ -1,16 +1,19 @@
 //! The model room of plannable, on tch (libtorch): choosing a device and
 //! reporting the linked libtorch; the action-conditioned predictor with its
-//! KV-cached rollout; checkpoints; timing one CEM decision's predictor work.
-//! Training follows.
+//! KV-cached rollout; checkpoints; timing one CEM decision's predictor work;
+//! training it on a latent cache.
 
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod predictor;
+pub mod train;
+pub mod windows;
 
 pub use bench::{rollout_flops, time_decision, DecisionTiming};
-pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
+pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE};
 pub use config::{ConfigError, PredictorConfig};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;
+pub use train::{train, EpochRecord, TrainConfig, TrainError, TrainSummary};

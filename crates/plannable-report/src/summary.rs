@@ -81,13 +81,15 @@ pub fn summarise(records: &[EpisodeRecord]) -> Summary {
     }
     let mut rows = Vec::new();
     for cond in &order {
-        let tasks = &per_task[cond];
+        let mut tasks = per_task[cond].clone();
+        // Tasks by PROTOCOL.md group (train, held-out, near, new, other), then by name.
+        tasks.sort_by(|a, b| (group_of(&a.0), &a.0).cmp(&(group_of(&b.0), &b.0)));
         let mut groups: BTreeMap<TaskGroup, Counts> = BTreeMap::new();
         let mut all = Counts::default();
         for (task, c) in tasks {
-            push_row(&mut rows, cond, task.clone(), *c);
-            groups.entry(group_of(task)).or_default().merge(*c);
-            all.merge(*c);
+            groups.entry(group_of(&task)).or_default().merge(c);
+            all.merge(c);
+            push_row(&mut rows, cond, task, c);
         }
         for (g, c) in groups {
             push_row(&mut rows, cond, format!("group:{}", g.name()), c);
@@ -213,7 +215,12 @@ pub(crate) mod tests {
             (3, 4, 1)
         );
         assert!(all.success.lower < 0.75 && all.success.upper > 0.75);
-        assert_eq!(s.task_rows("a").len(), 3);
+        let order: Vec<&str> = s.task_rows("a").iter().map(|r| r.scope.as_str()).collect();
+        assert_eq!(
+            order,
+            ["reach", "push", "sweep"],
+            "by protocol group, then name"
+        );
         let md = s.table().to_markdown();
         assert!(md.contains("| a | all | 3/4 | 75.0 |"), "{md}");
     }
