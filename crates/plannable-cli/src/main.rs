@@ -33,6 +33,8 @@ enum Command {
     Collect(commands::collect::CollectArgs),
     /// Encode a collected dataset with a frozen encoder into a latent cache.
     Encode(commands::encode::EncodeArgs),
+    /// Train the action-conditioned predictor on a latent cache.
+    Train(commands::train::TrainArgs),
     /// Plan in closed loop with CEM + MPC and append one result line per episode.
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
@@ -56,6 +58,7 @@ fn main() {
         Command::Gate(args) => commands::gate::run(venv, args),
         Command::Collect(args) => commands::collect::run(venv, args),
         Command::Encode(args) => commands::encode::run(args),
+        Command::Train(args) => commands::train::run(args),
         Command::Plan(args) => commands::plan::run(venv, args),
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),

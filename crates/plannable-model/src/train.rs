@@ -257,6 +257,21 @@ pub enum TrainError {
     },
 }
 
+impl TrainError {
+    /// Whether the user can fix this by changing what they asked for (a
+    /// setting, the cache, the output folder); not for I/O failures or a
+    /// diverging run.
+    pub fn is_input_error(&self) -> bool {
+        match self {
+            TrainError::Latents(e) => e.is_input_error(),
+            TrainError::Checkpoint(_) | TrainError::NonFinite { .. } | TrainError::Io { .. } => {
+                false
+            }
+            _ => true,
+        }
+    }
+}
+
 /// One epoch of training, as logged in `train_log.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpochRecord {

@@ -16,8 +16,8 @@ use rand_chacha::ChaCha8Rng;
 /// Training sets libtorch's global seed: runs must not interleave.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-const EPISODES: usize = 20;
-const STATES: usize = 30;
+const EPISODES: usize = 60;
+const STATES: usize = 16;
 
 fn manifest(dim: usize) -> CacheManifest {
     CacheManifest {
@@ -128,7 +128,7 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
         eprintln!("{r:?}");
     }
     assert!(
-        summary.best_val_loss < 0.9 * summary.no_motion_val_loss,
+        summary.best_val_loss < 0.85 * summary.no_motion_val_loss,
         "{summary:?}"
     );
     assert!(seen[0].val_loss > summary.best_val_loss);

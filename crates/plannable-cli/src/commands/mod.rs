@@ -10,3 +10,4 @@ pub mod merge;
 pub mod plan;
 pub mod summary;
 pub mod tasks;
+pub mod train;
