@@ -25,6 +25,9 @@ use std::path::{Path, PathBuf};
 pub const BLOCK_DIM: usize = 8;
 /// Length of the 7-d state.
 pub const STATE_DIM: usize = 7;
+/// A feature's std is floored at this fraction of the mean std over all
+/// dimensions before standardising.
+pub const STD_FLOOR_FRACTION: f64 = 0.1;
 /// Every fifth episode of each task's sorted list is validation.
 pub const VALIDATION_EVERY: usize = 5;
 
@@ -344,7 +347,8 @@ impl LatentCacheWriter {
     }
 
     /// Computes the per-dimension mean and std over every state of the
-    /// training split (reading the episodes back) and writes them.
+    /// training split (reading the episodes back; std floored at
+    /// [`STD_FLOOR_FRACTION`] of the mean std) and writes them.
     pub fn finish(self) -> Result<LatentCache> {
         let cache = LatentCache::open_without_stats(&self.dir)?;
         let width = self.manifest.tokens_per_state * self.manifest.dim;
@@ -368,14 +372,19 @@ impl LatentCacheWriter {
             ));
         }
         let mean: Vec<f32> = sum.iter().map(|s| (s / n as f64) as f32).collect();
-        let std: Vec<f32> = sum_sq
+        let raw: Vec<f64> = sum_sq
             .iter()
             .zip(&sum)
             .map(|(q, s)| {
                 let m = s / n as f64;
-                ((q / n as f64 - m * m).max(0.0).sqrt().max(1e-6)) as f32
+                (q / n as f64 - m * m).max(0.0).sqrt()
             })
             .collect();
+        // Dimensions (almost) constant over the training states, e.g. static
+        // background pixels, would turn tiny validation differences into huge
+        // standardised values: floor every std at a tenth of the mean std.
+        let floor = (STD_FLOOR_FRACTION * raw.iter().sum::<f64>() / width as f64).max(1e-6);
+        let std: Vec<f32> = raw.iter().map(|s| s.max(floor) as f32).collect();
         write_tensors(
             &self.dir.join("stats.safetensors"),
             &[
@@ -582,6 +591,12 @@ mod tests {
                 "validation states are not in the stats"
             );
             assert_eq!(cache.std, vec![1.0, 1.0]);
+            // A constant dimension's std is floored at a tenth of the mean std.
+            let d2 = dir.path().join(format!("{dtype:?}-floor"));
+            let mut w = LatentCacheWriter::open(&d2, manifest(dtype)).unwrap();
+            w.write(&episode(0, Split::Train, &[5.0, 2.0, 5.0, 4.0]))
+                .unwrap();
+            assert_eq!(w.finish().unwrap().std, vec![0.05, 1.0]);
             let back = cache.read_episode(&cache.index[0]).unwrap();
             assert_eq!(back, episode(0, Split::Train, &[1.0, 2.0, 3.0, 4.0]));
         }

@@ -59,6 +59,26 @@ use crate::config::{ConfigError, PredictorConfig};
 /// Base of the geometric frequency ladders of the spatial and rotary encodings.
 const ENCODING_BASE: f64 = 10_000.0;
 
+/// The residual head starts small (a tenth of the default uniform bound,
+/// zero bias), so an untrained predictor moves the state a little per step
+/// instead of jumping by whole standard deviations: training starts near
+/// the no-motion baseline, and the untrained control still depends on the
+/// actions.
+fn head_init(width: i64) -> nn::LinearConfig {
+    let bound = HEAD_INIT_SCALE / (width as f64).sqrt();
+    nn::LinearConfig {
+        ws_init: nn::Init::Uniform {
+            lo: -bound,
+            up: bound,
+        },
+        bs_init: Some(nn::Init::Const(0.0)),
+        bias: true,
+    }
+}
+
+/// Scale of the residual head's initial weights relative to the default bound.
+const HEAD_INIT_SCALE: f64 = 0.1;
+
 /// One pre-norm transformer block: LayerNorm, multi-head self-attention,
 /// LayerNorm, MLP with GELU, each with a residual connection.
 #[derive(Debug)]
@@ -221,7 +241,7 @@ impl Predictor {
             action_in: nn::linear(vs / "action_in", a, w, Default::default()),
             blocks,
             final_norm: nn::layer_norm(vs / "final_norm", vec![w], Default::default()),
-            head: nn::linear(vs / "head", w, d, Default::default()),
+            head: nn::linear(vs / "head", w, d, head_init(w)),
             spatial: sinusoidal(cfg.tokens_per_state as i64, w, device),
             inv_freq,
             masks: Mutex::new(HashMap::new()),
