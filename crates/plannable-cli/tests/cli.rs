@@ -235,3 +235,80 @@ fn a_worker_killed_mid_episode_is_restarted_and_the_episode_retried() {
     );
     assert_complete(&ds, 3);
 }
+
+/// collect -> encode -> train through the binary, on a tiny real collection.
+#[test]
+fn collect_encode_and_train_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let ok = |args: &[&str]| {
+        let out = run(args);
+        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+        out
+    };
+    let (ds, latents, model, model2) = (p("ds"), p("latents"), p("model"), p("model2"));
+    let small = ["--width", "32", "--depth", "1", "--heads", "2"];
+    ok(&[
+        "collect",
+        "--tasks",
+        "reach",
+        "--episodes",
+        "5",
+        "--max-steps",
+        "24",
+        "--seed-base",
+        "0",
+        "--out",
+        &ds,
+    ]);
+    ok(&[
+        "encode",
+        "--encoder",
+        "pixels",
+        "--dataset",
+        &ds,
+        "--out",
+        &latents,
+        "--tokens",
+        "2x4x4",
+    ]);
+    let mut args = vec![
+        "train",
+        "--latents",
+        &latents,
+        "--out",
+        &model,
+        "--epochs",
+        "2",
+        "--h-train",
+        "2",
+    ];
+    args.extend(small);
+    let out = ok(&args);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("no-motion baseline"));
+    for file in [
+        "model.safetensors",
+        "config.json",
+        "train_log.jsonl",
+        "loss_curve.svg",
+        "loss_curve.png",
+    ] {
+        assert!(dir.path().join("model").join(file).is_file(), "{file}");
+    }
+    let log = std::fs::read_to_string(dir.path().join("model/train_log.jsonl")).unwrap();
+    assert!((1..=2).contains(&log.lines().count()), "{log}");
+
+    let mut too_long = vec![
+        "train",
+        "--latents",
+        &latents,
+        "--out",
+        &model2,
+        "--h-train",
+        "100",
+    ];
+    too_long.extend(small);
+    let out = run(&too_long);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    error_line(&out);
+}

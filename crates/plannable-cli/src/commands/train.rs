@@ -1,7 +1,10 @@
 //! `plannable train`.
 
 use clap::Args;
-use plannable_model::train::{train, TrainConfig, TRAIN_LOG_FILE};
+use plannable_data::fsutil::write_atomic;
+use plannable_model::train::{train, EpochRecord, TrainConfig, TRAIN_LOG_FILE};
+use plannable_report::chart::svg_to_png;
+use plannable_report::line_chart::{LineChart, Series};
 use std::path::PathBuf;
 
 /// Arguments of `plannable train` (the rest of the protocol's settings are
@@ -50,7 +53,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         device: args.device,
         ..TrainConfig::default()
     };
+    let mut epochs: Vec<EpochRecord> = Vec::new();
     let summary = train(&args.latents, &args.out, &cfg, |r| {
+        epochs.push(r.clone());
         eprintln!(
             "epoch {:>3}  train {:.5}  val {:.5}  no-motion {:.5}  lr {:.2e}  {:.1}s{}",
             r.epoch,
@@ -78,10 +83,36 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         "{} parameters, {} training / {} validation windows",
         summary.parameters, summary.train_windows, summary.val_windows
     );
+    let svg = args.out.join("loss_curve.svg");
+    write_atomic(&svg, loss_curve(&epochs).to_svg().as_bytes())?;
+    let png = svg_to_png(&svg)?;
     println!(
-        "checkpoint: {} (log: {})",
+        "checkpoint: {} (log: {}; loss curve: {})",
         args.out.display(),
-        args.out.join(TRAIN_LOG_FILE).display()
+        args.out.join(TRAIN_LOG_FILE).display(),
+        png.display()
     );
     Ok(())
+}
+
+/// Training and validation loss by epoch, with the no-motion baseline dashed.
+fn loss_curve(epochs: &[EpochRecord]) -> LineChart {
+    let series = |label: &str, dashed: bool, f: fn(&EpochRecord) -> f64| Series {
+        label: label.to_string(),
+        points: epochs.iter().map(|r| (r.epoch as f64, f(r))).collect(),
+        dashed,
+    };
+    LineChart {
+        title: "Predictor training (recursive loss: MSE + cosine distance)".into(),
+        x_label: "epoch".into(),
+        y_label: "loss (log scale)".into(),
+        series: vec![
+            series("train", false, |r| r.train_loss),
+            series("validation", false, |r| r.val_loss),
+            series("no-motion baseline (validation)", true, |r| {
+                r.no_motion_val_loss
+            }),
+        ],
+        log_y: true,
+    }
 }
