@@ -414,17 +414,8 @@ fn describe_difference(dir: &Path, cfg: &CollectConfig) -> Option<String> {
 }
 
 fn episode_key(extras: &BTreeMap<String, ExtraValue>) -> Option<(String, String, u64)> {
-    let task = match extras.get("plannable/task")? {
-        ExtraValue::String(s) => s.clone(),
-        _ => return None,
-    };
-    let mode = match extras.get("plannable/mode")? {
-        ExtraValue::String(s) => s.clone(),
-        _ => return None,
-    };
-    let episode = match extras.get("plannable/episode")? {
-        ExtraValue::Int64(e) => *e as u64,
-        _ => return None,
-    };
+    let task = extras.get("plannable/task")?.as_str()?.to_string();
+    let mode = extras.get("plannable/mode")?.as_str()?.to_string();
+    let episode = extras.get("plannable/episode")?.as_i64()? as u64;
     Some((task, mode, episode))
 }

@@ -130,20 +130,6 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-fn extra_str(extras: &std::collections::BTreeMap<String, ExtraValue>, key: &str) -> Option<String> {
-    match extras.get(key)? {
-        ExtraValue::String(s) => Some(s.clone()),
-        _ => None,
-    }
-}
-
-fn extra_int(extras: &std::collections::BTreeMap<String, ExtraValue>, key: &str) -> Option<u64> {
-    match extras.get(key)? {
-        ExtraValue::Int64(i) => Some(*i as u64),
-        _ => None,
-    }
-}
-
 /// Encodes every episode of `dataset_dir` into the cache `out_dir`;
 /// `on_episode(done, total, frames_per_second)` reports progress.
 pub fn encode_dataset(
@@ -195,9 +181,17 @@ pub fn encode_dataset(
         .episodes()
         .iter()
         .map(|m| {
-            let task = extra_str(&m.extras, "plannable/task").unwrap_or_else(|| m.tasks.join(","));
-            let mode = extra_str(&m.extras, "plannable/mode").unwrap_or_default();
-            let episode = extra_int(&m.extras, "plannable/episode").unwrap_or(m.episode_index);
+            let extra = |key: &str| m.extras.get(key);
+            let task = extra("plannable/task")
+                .and_then(ExtraValue::as_str)
+                .map_or_else(|| m.tasks.join(","), str::to_string);
+            let mode = extra("plannable/mode")
+                .and_then(ExtraValue::as_str)
+                .unwrap_or_default()
+                .to_string();
+            let episode = extra("plannable/episode")
+                .and_then(ExtraValue::as_i64)
+                .map_or(m.episode_index, |e| e as u64);
             (task, (mode, episode))
         })
         .collect();

@@ -5,7 +5,7 @@ use crate::summary::Summary;
 use std::fmt::Write;
 
 /// Colour-blind-safe palette (Okabe-Ito), one per condition.
-const PALETTE: [&str; 6] = [
+pub(crate) const PALETTE: [&str; 6] = [
     "#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00",
 ];
 
@@ -19,7 +19,8 @@ const GROUP_GAP: f64 = 14.0;
 /// Wide enough for the title and the legend.
 const MIN_WIDTH: f64 = 620.0;
 
-fn escape(s: &str) -> String {
+/// `s` escaped for SVG text.
+pub(crate) fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

@@ -2,6 +2,7 @@
 //! curves now; percentile-by-lookahead curves later), with an optional
 //! horizontal reference line.
 
+use crate::chart::{escape, PALETTE};
 use std::fmt::Write;
 
 /// One named series of (x, y) points.
@@ -30,9 +31,6 @@ pub struct LineChart {
     pub log_y: bool,
 }
 
-const PALETTE: [&str; 6] = [
-    "#0072B2", "#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00",
-];
 const W: f64 = 640.0;
 const H: f64 = 400.0;
 const LEFT: f64 = 70.0;
@@ -40,12 +38,6 @@ const RIGHT: f64 = 20.0;
 const TOP: f64 = 40.0;
 const BOTTOM: f64 = 50.0;
 const LEGEND_LINE: f64 = 16.0;
-
-fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-}
 
 /// The y value as drawn (log10 on a log axis).
 fn ty(log_y: bool, y: f64) -> f64 {

@@ -196,6 +196,22 @@ pub enum ExtraValue {
 }
 
 impl ExtraValue {
+    /// The string, if this is a string value.
+    pub fn as_str(&self) -> Option<&str> {
+        match self {
+            ExtraValue::String(s) => Some(s),
+            _ => None,
+        }
+    }
+
+    /// The integer, if this is an int64 value.
+    pub fn as_i64(&self) -> Option<i64> {
+        match self {
+            ExtraValue::Int64(i) => Some(*i),
+            _ => None,
+        }
+    }
+
     /// The parquet type name of the value, for messages.
     pub fn type_name(&self) -> &'static str {
         match self {
