@@ -1,13 +1,16 @@
 //! The model room of plannable, on tch (libtorch): choosing a device and
 //! reporting the linked libtorch; the action-conditioned predictor with its
 //! KV-cached rollout; checkpoints; timing one CEM decision's predictor work;
-//! training it on a latent cache.
+//! training it on a latent cache; the score `J` of imagined futures and the
+//! feature standardisation shared by every consumer of latents.
 
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod predictor;
+pub mod score;
+pub mod standardise;
 pub mod train;
 pub mod windows;
 
@@ -16,4 +19,6 @@ pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEI
 pub use config::{ConfigError, PredictorConfig};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;
+pub use score::{score, step_distances, Distance};
+pub use standardise::Standardiser;
 pub use train::{train, EpochRecord, TrainConfig, TrainError, TrainSummary};

@@ -12,8 +12,10 @@
 //! (`states x tokens x dim` floats each); batches are gathered from them and
 //! moved to the training device.
 
-use plannable_data::latents::{LatentCache, LatentError, Split, BLOCK_DIM};
+use plannable_data::latents::{LatentCache, LatentError, Split};
 use tch::{Device, Kind, Tensor};
+
+use crate::standardise::Standardiser;
 
 /// One episode's standardised latents `[S, N, D]` and action blocks `[S - 1, 8]`.
 #[derive(Debug)]
@@ -55,12 +57,7 @@ impl Windows {
         history: usize,
         h_train: usize,
     ) -> Result<Windows, LatentError> {
-        let (n, d) = (
-            cache.manifest.tokens_per_state as i64,
-            cache.manifest.dim as i64,
-        );
-        let mean = Tensor::from_slice(&cache.mean).reshape([1, n, d]);
-        let std = Tensor::from_slice(&cache.std).reshape([1, n, d]);
+        let standardiser = Standardiser::of_cache(cache);
         let span = history + h_train;
         let mut episodes = Vec::new();
         let mut starts = Vec::new();
@@ -70,10 +67,7 @@ impl Windows {
             if entry.states < span {
                 continue;
             }
-            let ep = cache.read_episode(entry)?;
-            let s = entry.states as i64;
-            let latents = (Tensor::from_slice(&ep.latents).reshape([s, n, d]) - &mean) / &std;
-            let actions = Tensor::from_slice(&ep.actions).reshape([s - 1, BLOCK_DIM as i64]);
+            let (latents, actions) = standardiser.episode_tensors(&cache.read_episode(entry)?);
             let index = episodes.len();
             starts.extend((0..=(entry.states - span) as i64).map(|start| (index, start)));
             episodes.push(EpisodeTensors { latents, actions });

@@ -1,0 +1,71 @@
+//! Feature standardisation with per-dimension mean/std of the training split
+//! (PROTOCOL.md section 1): the cache's `stats.safetensors`, copied into every
+//! checkpoint so that live encodings are standardised exactly as training was.
+
+use std::path::Path;
+
+use plannable_data::latents::{LatentCache, LatentEpisode, BLOCK_DIM};
+use tch::{Kind, Tensor};
+
+/// Per-dimension statistics of latent states with `tokens` tokens of width `dim`.
+#[derive(Debug)]
+pub struct Standardiser {
+    mean: Tensor,
+    std: Tensor,
+}
+
+impl Standardiser {
+    /// The statistics of a latent cache.
+    pub fn of_cache(cache: &LatentCache) -> Standardiser {
+        let (n, d) = (
+            cache.manifest.tokens_per_state as i64,
+            cache.manifest.dim as i64,
+        );
+        Standardiser {
+            mean: Tensor::from_slice(&cache.mean).reshape([n, d]),
+            std: Tensor::from_slice(&cache.std).reshape([n, d]),
+        }
+    }
+
+    /// Reads a `stats.safetensors` (tensors `mean` and `std`) for states of
+    /// `tokens` x `dim`; the error names the file and what was wrong.
+    pub fn load(path: &Path, tokens: usize, dim: usize) -> Result<Standardiser, String> {
+        let tensors = Tensor::read_safetensors(path)
+            .map_err(|e| format!("{}: cannot read statistics: {e}", path.display()))?;
+        let get = |name: &str| {
+            let t = tensors
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, t)| t.to_kind(Kind::Float))
+                .ok_or_else(|| format!("{}: has no tensor `{name}`", path.display()))?;
+            if t.numel() != tokens * dim {
+                return Err(format!(
+                    "{}: tensor `{name}` has {} values, expected {tokens} x {dim}",
+                    path.display(),
+                    t.numel()
+                ));
+            }
+            Ok(t.reshape([tokens as i64, dim as i64]))
+        };
+        Ok(Standardiser {
+            mean: get("mean")?,
+            std: get("std")?,
+        })
+    }
+
+    /// `(z - mean) / std` for `z` of shape `[..., tokens, dim]`, on `z`'s device.
+    pub fn apply(&self, z: &Tensor) -> Tensor {
+        let device = z.device();
+        (z.to_kind(Kind::Float) - self.mean.to_device(device)) / self.std.to_device(device)
+    }
+
+    /// One cached episode as tensors on the CPU: standardised latents
+    /// `[S, tokens, dim]` and action blocks `[S - 1, 8]`.
+    pub fn episode_tensors(&self, episode: &LatentEpisode) -> (Tensor, Tensor) {
+        let s = episode.entry.states as i64;
+        let (n, d) = (self.mean.size()[0], self.mean.size()[1]);
+        let latents = self.apply(&Tensor::from_slice(&episode.latents).reshape([s, n, d]));
+        let actions = Tensor::from_slice(&episode.actions).reshape([s - 1, BLOCK_DIM as i64]);
+        (latents, actions)
+    }
+}
