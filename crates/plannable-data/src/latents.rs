@@ -159,6 +159,10 @@ pub struct EpisodeEntry {
     pub split: Split,
     /// States (control steps + 1).
     pub states: usize,
+    /// Whether the episode reached task success (`None` in caches written
+    /// before this was recorded, or for datasets that do not say).
+    #[serde(default)]
+    pub success: Option<bool>,
 }
 
 /// One encoded episode.
@@ -543,6 +547,7 @@ mod tests {
                 episode: i,
                 split,
                 states,
+                success: Some(true),
             },
             latents: values.to_vec(),
             actions: vec![0.5; (states - 1) * BLOCK_DIM],

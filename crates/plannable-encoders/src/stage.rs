@@ -247,6 +247,10 @@ pub fn encode_dataset(
                 episode,
                 split: splits[i],
                 states,
+                success: meta
+                    .extras
+                    .get("plannable/success")
+                    .and_then(ExtraValue::as_bool),
             },
             latents,
             actions: blocks,

@@ -82,6 +82,7 @@ fn write_cache(dir: &Path, dim: usize, poison: bool) {
                     episode: e as u64,
                     split,
                     states: STATES,
+                    success: None,
                 },
                 latents,
                 actions,

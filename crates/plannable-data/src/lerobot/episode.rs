@@ -212,6 +212,14 @@ impl ExtraValue {
         }
     }
 
+    /// The boolean, if this is a bool value.
+    pub fn as_bool(&self) -> Option<bool> {
+        match self {
+            ExtraValue::Bool(b) => Some(*b),
+            _ => None,
+        }
+    }
+
     /// The parquet type name of the value, for messages.
     pub fn type_name(&self) -> &'static str {
         match self {
