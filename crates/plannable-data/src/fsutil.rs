@@ -76,3 +76,10 @@ mod tests {
         assert!(!partial_path(&p).exists());
     }
 }
+
+/// SHA-256 of a file's bytes, lower-case hex: the identity of weights,
+/// checkpoints and datasets in manifests.
+pub fn sha256_file(path: &Path) -> io::Result<String> {
+    use sha2::{Digest, Sha256};
+    Ok(format!("{:x}", Sha256::digest(std::fs::read(path)?)))
+}

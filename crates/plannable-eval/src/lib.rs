@@ -1,9 +1,13 @@
-//! The evaluation room of plannable: the statistics a paper needs
-//! ([`stats`]: Wilson intervals for success rates, the exact McNemar test on
-//! paired episodes, the exact sign test over matched conditions, and the task
-//! bootstrap of a success-rate difference), as specified in PROTOCOL.md
-//! section 8.
+//! The evaluation room of plannable: the offline diagnostics of a world
+//! model (PROTOCOL.md section 4: [`range`], the plannable range, with the
+//! checkpoints and expert episodes it reads in [`world_model`]) and the
+//! statistics a paper needs ([`stats`]: Wilson intervals for success rates,
+//! the exact McNemar test on paired episodes, the exact sign test over
+//! matched conditions, and the task bootstrap of a success-rate difference,
+//! PROTOCOL.md section 8).
 
 #![warn(missing_docs)]
 
+pub mod range;
 pub mod stats;
+pub mod world_model;

@@ -1,0 +1,189 @@
+//! The alternatives the expert's actions are ranked against (PROTOCOL.md
+//! section 4): `M` random `K`-block sequences, standard Gaussian clipped to
+//! [-1, 1] per action dimension, or perturbations of the expert's own blocks
+//! by Gaussian noise of std `sigma` (clipped).
+//!
+//! Determinism: candidate `i` of a window draws from its own stream, named by
+//! the seed, the task, the episode, the window's start and `i`, block after
+//! block. The same window therefore gets the same candidates for every
+//! checkpoint (the models are compared on paired candidates) and a shorter
+//! rollout horizon gets a prefix of a longer one's candidates.
+
+use plannable_data::latents::BLOCK_DIM;
+use plannable_data::seeding::rng_for;
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::Serialize;
+
+/// How the alternatives are drawn.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum Alternatives {
+    /// Standard Gaussian, clipped to [-1, 1].
+    Random,
+    /// The expert's blocks plus Gaussian noise of this std, clipped.
+    Perturbed {
+        /// The noise std.
+        sigma: f64,
+    },
+}
+
+impl Alternatives {
+    /// Parses `random` or `perturbed:SIGMA` (SIGMA > 0).
+    pub fn parse(text: &str) -> Result<Alternatives, String> {
+        if text == "random" {
+            return Ok(Alternatives::Random);
+        }
+        let sigma = text
+            .strip_prefix("perturbed:")
+            .and_then(|s| s.parse::<f64>().ok())
+            .filter(|s| s.is_finite() && *s > 0.0);
+        match sigma {
+            Some(sigma) => Ok(Alternatives::Perturbed { sigma }),
+            None => Err(format!(
+                "--alternatives: expected `random` or `perturbed:SIGMA` with SIGMA > 0 \
+                 (e.g. perturbed:0.25), got `{text}`"
+            )),
+        }
+    }
+
+    /// The label in tables: `random` or `perturbed:0.25`.
+    pub fn label(&self) -> String {
+        match self {
+            Alternatives::Random => "random".into(),
+            Alternatives::Perturbed { sigma } => format!("perturbed:{sigma}"),
+        }
+    }
+}
+
+/// Where a window is, for naming its random streams.
+#[derive(Clone, Copy, Debug)]
+pub struct WindowKey<'a> {
+    /// The task.
+    pub task: &'a str,
+    /// The dataset's episode index.
+    pub episode_index: u64,
+    /// The window's start block.
+    pub start: usize,
+}
+
+/// `count` alternatives of `horizon` blocks each, candidate-major
+/// `[count, horizon, 8]`; `expert` holds the expert's `horizon` blocks
+/// (used by [`Alternatives::Perturbed`]).
+pub fn alternatives(
+    kind: Alternatives,
+    expert: &[f32],
+    count: usize,
+    horizon: usize,
+    seed: u64,
+    window: WindowKey,
+) -> Vec<f32> {
+    assert_eq!(expert.len(), horizon * BLOCK_DIM, "expert blocks");
+    let (episode, start) = (window.episode_index.to_string(), window.start.to_string());
+    let mut out = Vec::with_capacity(count * horizon * BLOCK_DIM);
+    for i in 0..count {
+        let index = i.to_string();
+        let mut rng = rng_for(
+            seed,
+            &["range-candidates", window.task, &episode, &start, &index],
+        );
+        for e in expert {
+            let noise: f64 = rng.sample(StandardNormal);
+            let value = match kind {
+                Alternatives::Random => noise,
+                Alternatives::Perturbed { sigma } => *e as f64 + sigma * noise,
+            };
+            out.push(value.clamp(-1.0, 1.0) as f32);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn key(start: usize) -> WindowKey<'static> {
+        WindowKey {
+            task: "reach",
+            episode_index: 3,
+            start,
+        }
+    }
+
+    #[test]
+    fn sampling_is_deterministic_and_clipped() {
+        let expert = vec![0.0; 5 * BLOCK_DIM];
+        let a = alternatives(Alternatives::Random, &expert, 100, 5, 7, key(4));
+        assert_eq!(
+            a,
+            alternatives(Alternatives::Random, &expert, 100, 5, 7, key(4))
+        );
+        assert_ne!(
+            a,
+            alternatives(Alternatives::Random, &expert, 100, 5, 8, key(4))
+        );
+        assert_ne!(
+            a,
+            alternatives(Alternatives::Random, &expert, 100, 5, 7, key(5))
+        );
+        assert!(a.iter().all(|v| (-1.0..=1.0).contains(v)));
+        // Clipping happens: about 32% of standard normal draws fall outside [-1, 1].
+        let clipped = a.iter().filter(|v| v.abs() == 1.0).count() as f64 / a.len() as f64;
+        assert!((0.25..0.4).contains(&clipped), "{clipped}");
+    }
+
+    #[test]
+    fn a_shorter_horizon_gets_a_prefix_of_each_candidate() {
+        let long = alternatives(
+            Alternatives::Random,
+            &[0.0; 10 * BLOCK_DIM],
+            3,
+            10,
+            1,
+            key(4),
+        );
+        let short = alternatives(Alternatives::Random, &[0.0; 5 * BLOCK_DIM], 3, 5, 1, key(4));
+        for i in 0..3 {
+            assert_eq!(
+                short[i * 5 * BLOCK_DIM..(i + 1) * 5 * BLOCK_DIM],
+                long[i * 10 * BLOCK_DIM..i * 10 * BLOCK_DIM + 5 * BLOCK_DIM]
+            );
+        }
+    }
+
+    #[test]
+    fn perturbations_stay_near_the_expert() {
+        let expert: Vec<f32> = (0..5 * BLOCK_DIM)
+            .map(|i| (i % 3) as f32 * 0.3 - 0.3)
+            .collect();
+        let p = alternatives(
+            Alternatives::Perturbed { sigma: 0.1 },
+            &expert,
+            50,
+            5,
+            1,
+            key(4),
+        );
+        let mean_abs: f64 = p
+            .iter()
+            .zip(expert.iter().cycle())
+            .map(|(a, e)| (a - e).abs() as f64)
+            .sum::<f64>()
+            / p.len() as f64;
+        // E|N(0, 0.1)| = 0.08.
+        assert!((0.06..0.1).contains(&mean_abs), "{mean_abs}");
+    }
+
+    #[test]
+    fn alternatives_parse() {
+        assert_eq!(Alternatives::parse("random"), Ok(Alternatives::Random));
+        assert_eq!(
+            Alternatives::parse("perturbed:0.25"),
+            Ok(Alternatives::Perturbed { sigma: 0.25 })
+        );
+        for bad in ["perturbed", "perturbed:0", "perturbed:-1", "gauss"] {
+            assert!(Alternatives::parse(bad).is_err(), "{bad}");
+        }
+    }
+}

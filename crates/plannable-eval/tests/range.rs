@@ -1,0 +1,290 @@
+//! The plannable range on a synthetic latent cache: an oracle imaginer (true
+//! futures for the expert's blocks, noise for every other candidate) must put
+//! the expert at percentile 0 for every L <= K; windows, omissions and
+//! refusals follow PROTOCOL.md section 4.
+
+use std::path::Path;
+
+use plannable_data::latents::{
+    CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype, LatentEpisode, Split,
+    BLOCK_DIM, STATE_DIM,
+};
+use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
+use plannable_eval::world_model::{load_models, ExpertEpisode, ModelInfo};
+use plannable_model::{PredictorConfig, Standardiser};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Tensor};
+
+const DIM: usize = 6;
+
+/// libtorch's global RNG (the oracle's noise, random-init weights) must not
+/// be shared by tests running at the same time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Expert episodes of `lengths` blocks (tasks alternate a/b) plus one random
+/// episode; latents are a random walk.
+fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
+    let manifest = CacheManifest {
+        encoder: "synthetic".into(),
+        pretrained: false,
+        weights_sha256: None,
+        tokens: "pooled".into(),
+        tokens_per_state: 1,
+        dim: DIM,
+        dtype: LatentDtype::F32,
+        dataset: "/synthetic".into(),
+        dataset_sha256: "0".into(),
+        preprocessing: "none".into(),
+        env_steps_per_state: 2,
+        history_frames: 16,
+        plannable_version: "test".into(),
+    };
+    let mut writer = LatentCacheWriter::open(dir, manifest).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for (e, &blocks) in lengths.iter().enumerate() {
+        let states = blocks + 1;
+        let mut z: Vec<f32> = (0..DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut latents = Vec::new();
+        for _ in 0..states {
+            latents.extend_from_slice(&z);
+            z.iter_mut().for_each(|v| *v += rng.random_range(-0.5..0.5));
+        }
+        let actions = (0..blocks * BLOCK_DIM)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        writer
+            .write(&LatentEpisode {
+                entry: EpisodeEntry {
+                    episode_index: e as u64,
+                    task: if e % 2 == 0 { "task-a" } else { "task-b" }.into(),
+                    mode: mode.into(),
+                    episode: e as u64,
+                    split: Split::Train,
+                    states,
+                    success: Some(true),
+                },
+                latents,
+                actions,
+                state: vec![0.0; states * STATE_DIM],
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap()
+}
+
+/// True futures for the candidate equal to the expert's blocks, noise otherwise.
+struct Oracle {
+    info: ModelInfo,
+    standardiser: Standardiser,
+}
+
+impl Oracle {
+    fn new(cache: &LatentCache) -> Oracle {
+        let config = PredictorConfig::baseline(DIM, 1);
+        Oracle {
+            info: ModelInfo {
+                label: "oracle".into(),
+                checkpoint: None,
+                weights_sha256: None,
+                parameters: 0,
+                config,
+            },
+            standardiser: Standardiser::of_cache(cache),
+        }
+    }
+}
+
+impl Imaginer for Oracle {
+    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        let (b, k) = (candidates.size()[0], candidates.size()[1]);
+        let expert = episode.actions.narrow(0, start as i64, k);
+        let truth = episode.latents.narrow(0, start as i64 + 1, k);
+        let rows: Vec<Tensor> = (0..b)
+            .map(|i| {
+                if candidates.get(i).allclose(&expert, 0.0, 0.0, false) {
+                    truth.shallow_clone()
+                } else {
+                    Tensor::randn(truth.size(), (tch::Kind::Float, Device::Cpu))
+                }
+            })
+            .collect();
+        Tensor::stack(&rows, 0)
+    }
+
+    fn history(&self) -> usize {
+        4
+    }
+
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    fn standardiser(&self) -> &Standardiser {
+        &self.standardiser
+    }
+}
+
+#[test]
+fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    tch::manual_seed(0);
+    let dir = tempfile::tempdir().unwrap();
+    let cache = write_cache(dir.path(), &[40, 30, 36, 25], "expert");
+    let cfg = RangeConfig {
+        horizons: Horizons::List(vec![5]),
+        ..RangeConfig::default()
+    };
+    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let curve = &result.curves[0];
+    for p in &curve.points {
+        if p.lookahead <= 5 {
+            assert_eq!(p.percentile, Some(0.0), "L = {}: {p:?}", p.lookahead);
+        }
+    }
+    // Every window at L <= K is at 0, not just the average.
+    assert!(result
+        .windows
+        .iter()
+        .filter(|w| w.lookahead <= 5)
+        .all(|w| w.scores.percentile == 0.0));
+    // 1, 2, 3 and 5 pass; beyond K the oracle's last true state only
+    // approaches the target, so the farthest lookahead fails.
+    let p10 = curve.ranges.iter().find(|r| r.threshold == 10.0).unwrap();
+    assert!(p10.lookahead >= 5 && !p10.censored, "{:?}", curve.points);
+    assert_eq!(curve.tasks.len(), 2);
+}
+
+#[test]
+fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    // 25 blocks: windows at 3, 8, 12, 16 (21 fails t + 5 < 25? 21 + 5 = 26: out).
+    let cache = write_cache(dir.path(), &[25], "expert");
+    let result = run_range(
+        &cache,
+        &[Oracle::new(&cache)],
+        &RangeConfig::default(),
+        |_, _| {},
+    )
+    .unwrap();
+    let count = |l: usize| {
+        result.curves[0]
+            .points
+            .iter()
+            .find(|p| p.lookahead == l)
+            .unwrap()
+            .windows
+    };
+    assert_eq!(count(1), 4);
+    // L = 10: 3, 8, 12 reach (16 + 10 > 25). L = 20: only 3.
+    assert_eq!(count(10), 3);
+    assert_eq!(count(20), 1);
+    // Fixed windows: only the windows reaching L = 20, at every L.
+    let fixed = RangeConfig {
+        fixed_windows: true,
+        ..RangeConfig::default()
+    };
+    let result = run_range(&cache, &[Oracle::new(&cache)], &fixed, |_, _| {}).unwrap();
+    assert!(result.curves[0].points.iter().all(|p| p.windows == 1));
+}
+
+#[test]
+fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cache = write_cache(dir.path(), &[40, 22, 31], "expert");
+    let cfg = RangeConfig {
+        horizons: Horizons::List(vec![5, 10, 20]),
+        lookaheads: vec![1, 5],
+        ..RangeConfig::default()
+    };
+    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let windows_of = |k: usize| -> Vec<(u64, usize, usize)> {
+        result
+            .windows
+            .iter()
+            .filter(|w| w.horizon == k)
+            .map(|w| (w.episode_index, w.start, w.lookahead))
+            .collect()
+    };
+    assert!(!windows_of(20).is_empty());
+    assert_eq!(windows_of(5), windows_of(20));
+    assert_eq!(windows_of(10), windows_of(20));
+    assert_eq!(result.curves.len(), 3);
+    // Every window satisfies the strict rule for the largest K.
+    assert!(result.windows.iter().all(|w| w.start + 20 < w.blocks));
+}
+
+#[test]
+fn a_random_init_predictor_is_measured_deterministically() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cache = write_cache(dir.path(), &[30, 26], "expert");
+    let cfg = RangeConfig {
+        lookaheads: vec![1, 3],
+        candidates: 20,
+        ..RangeConfig::default()
+    };
+    let run = || {
+        let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
+        run_range(&cache, &models, &cfg, |_, _| {}).unwrap().windows
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a, b);
+    assert!(a
+        .iter()
+        .all(|w| (0.0..=100.0).contains(&w.scores.percentile)));
+    // Percentiles are multiples of 100 / M.
+    assert!(a.iter().all(|w| (w.scores.percentile / 5.0).fract() == 0.0));
+}
+
+#[test]
+fn refusals_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let random_only = write_cache(&dir.path().join("random"), &[30], "random");
+    let err = run_range(
+        &random_only,
+        &[Oracle::new(&random_only)],
+        &RangeConfig::default(),
+        |_, _| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("no successful expert episode"), "{err}");
+
+    let short = write_cache(&dir.path().join("short"), &[12], "expert");
+    let too_far = RangeConfig {
+        lookaheads: vec![15, 20],
+        ..RangeConfig::default()
+    };
+    let err = run_range(&short, &[Oracle::new(&short)], &too_far, |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--lookahead") && err.contains("12 control steps"),
+        "{err}"
+    );
+
+    let bad_threshold = RangeConfig {
+        thresholds: vec![10.0, 0.0],
+        ..RangeConfig::default()
+    };
+    let err = run_range(&short, &[Oracle::new(&short)], &bad_threshold, |_, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("--thresholds") && err.contains("(0, 100]"),
+        "{err}"
+    );
+
+    let err = load_models(
+        &["a=random-init".into(), "a=random-init".into()],
+        &short,
+        0,
+        Device::Cpu,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("labelled `a`"), "{err}");
+}
