@@ -4,11 +4,13 @@
 //! training it on a latent cache; the score `J` of imagined futures and the
 //! feature standardisation shared by every consumer of latents.
 
+pub mod adamw;
 pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod predictor;
+pub mod resume;
 pub mod score;
 pub mod standardise;
 pub mod train;
@@ -21,4 +23,6 @@ pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;
 pub use score::{score, step_distances, Distance};
 pub use standardise::Standardiser;
-pub use train::{train, EpochRecord, TrainConfig, TrainError, TrainSummary};
+pub use train::{
+    train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor, TrainSummary,
+};

@@ -9,7 +9,7 @@
 //!   of a window is, averaged over its `h_train` rollout steps, the mean
 //!   squared error plus the cosine distance `1 - cos` (cosine over the
 //!   flattened tokens of a state) to the target latents, equal weights.
-//! - **Optimiser**: AdamW (lr 1e-3, weight decay 0.05 on every variable,
+//! - **Optimiser**: AdamW ([`crate::adamw`]; lr 1e-3, weight decay 0.05 on every variable,
 //!   betas 0.9/0.999); an optimiser step per `batch` (64) windows, gathered as
 //!   micro-batches of `micro_batch` (16) with gradient accumulation (the last
 //!   batch of an epoch may be smaller); learning rate per optimiser step: 5%
@@ -23,28 +23,44 @@
 //!   repeats bit for bit for the same number of libtorch threads (reductions
 //!   split across threads can round differently for another count; pin it with
 //!   `threads`). CUDA kernels are not guaranteed deterministic.
+//! - **Resuming** ([`crate::resume`]): after every epoch the run's full state
+//!   (weights, AdamW moments and step count, epochs done, best loss and
+//!   epoch, patience counter, log) is written atomically to
+//!   `resume.safetensors`. [`RunMode::Resume`] continues from it to the same
+//!   bytes of `model.safetensors` and the same log (but for the `seconds`
+//!   of each epoch) as an uninterrupted run on the same machine and thread
+//!   count; other settings or another cache are refused, naming the first
+//!   differing key; a finished run is left as it is. [`RunMode::New`]
+//!   refuses a folder that already holds a run.
 //!
 //! The output folder holds `model.safetensors` and `config.json` (the
 //! predictor's shape, plus the training record under [`TRAINING_KEY`]: these
 //! settings, the cache's manifest, its statistics' path and the best epoch),
 //! `stats.safetensors` (a copy of the cache's statistics, to standardise new
-//! latents the same way) and `train_log.jsonl` (one [`EpochRecord`] a line).
+//! latents the same way), `train_log.jsonl` (one [`EpochRecord`] a line) and
+//! `resume.safetensors`. Every file is replaced atomically (written beside
+//! its name, then renamed).
 
-use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use plannable_data::fsutil::write_atomic;
 use plannable_data::latents::{LatentCache, LatentError, Split, BLOCK_DIM};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tch::{nn, nn::OptimizerConfig, Tensor};
+use tch::{Device, Tensor};
 
-use crate::checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY};
+use crate::adamw::{AdamW, AdamWConfig};
+use crate::checkpoint::{Checkpoint, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE};
 use crate::config::{ConfigError, PredictorConfig};
 use crate::device::{parse_device, DeviceError};
 use crate::predictor::Predictor;
+use crate::resume::{
+    self, write_safetensors_atomic, Progress, ResumeState, RunIdentity, SavedRun, RESUME_FILE,
+};
 use crate::windows::{WindowBatch, Windows};
 
 /// The training log of an output folder.
@@ -141,6 +157,16 @@ impl TrainConfig {
         }
     }
 
+    /// The optimiser's hyper-parameters (the learning rate is per step).
+    pub fn adamw(&self) -> AdamWConfig {
+        AdamWConfig {
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            weight_decay: self.weight_decay,
+        }
+    }
+
     fn validate(&self) -> Result<(), TrainError> {
         let bad = |field, reason: &str| {
             Err(TrainError::Setting {
@@ -178,9 +204,6 @@ pub enum TrainError {
     /// The latent cache could not be read.
     #[error(transparent)]
     Latents(#[from] LatentError),
-    /// A checkpoint could not be written.
-    #[error(transparent)]
-    Checkpoint(#[from] CheckpointError),
     /// The predictor shape is invalid.
     #[error(transparent)]
     Config(#[from] ConfigError),
@@ -217,21 +240,33 @@ pub enum TrainError {
         /// The cache folder.
         dir: PathBuf,
     },
-    /// The output folder holds a checkpoint for other latents.
-    #[error("{path} is a predictor for latents of {found_tokens} x {found_dim}, but the cache {cache} holds {tokens} x {dim}; train into another folder")]
-    LatentMismatch {
-        /// The existing `config.json`.
+    /// Without [`RunMode::Resume`], the output folder already holds a run.
+    #[error("{dir} already holds a training run ({file}); pass --resume to continue it or choose another --out")]
+    RunExists {
+        /// The output folder.
+        dir: PathBuf,
+        /// A file of the run found there.
+        file: &'static str,
+    },
+    /// The run to resume was made with other settings or another cache.
+    #[error("{path} was trained with {key} = {saved}, but this run has {key} = {given}; resume with the saved settings and cache, or train into another --out")]
+    ResumeMismatch {
+        /// The resume file.
         path: PathBuf,
-        /// Its `tokens_per_state`.
-        found_tokens: usize,
-        /// Its `latent_dim`.
-        found_dim: usize,
-        /// The cache folder.
-        cache: PathBuf,
-        /// The cache's tokens per state.
-        tokens: usize,
-        /// The cache's token width.
-        dim: usize,
+        /// The first differing key (dotted, e.g. `settings.epochs`).
+        key: String,
+        /// Its saved value.
+        saved: serde_json::Value,
+        /// This run's value.
+        given: serde_json::Value,
+    },
+    /// The resume file cannot be used.
+    #[error("cannot resume from {path}: {reason}; delete it to train the folder from scratch")]
+    Resume {
+        /// The resume file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
     },
     /// A loss became NaN or infinite.
     #[error("the {phase} loss became {value} in epoch {epoch} at optimiser step {step} (last finite loss {last_finite}); the best checkpoint so far (if any) is kept; try a lower lr")]
@@ -264,9 +299,7 @@ impl TrainError {
     pub fn is_input_error(&self) -> bool {
         match self {
             TrainError::Latents(e) => e.is_input_error(),
-            TrainError::Checkpoint(_) | TrainError::NonFinite { .. } | TrainError::Io { .. } => {
-                false
-            }
+            TrainError::NonFinite { .. } | TrainError::Io { .. } => false,
             _ => true,
         }
     }
@@ -293,7 +326,7 @@ pub struct EpochRecord {
     pub seconds: f64,
 }
 
-/// How a finished run went.
+/// How a run went (so far, when a monitor stopped it).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSummary {
     /// The epoch whose checkpoint was kept.
@@ -302,17 +335,70 @@ pub struct TrainSummary {
     pub best_val_loss: f64,
     /// The no-motion baseline's validation loss.
     pub no_motion_val_loss: f64,
-    /// Epochs run.
+    /// Epochs run, those of earlier invocations included.
     pub epochs_run: usize,
     /// Whether early stopping ended the run.
     pub stopped_early: bool,
+    /// Whether the run is over; false when a [`TrainMonitor`] stopped it
+    /// (continue it with [`RunMode::Resume`]).
+    pub finished: bool,
+    /// Epochs an earlier invocation had finished when this one resumed (0
+    /// for a new run; `epochs_run` when the run had already finished and
+    /// nothing was done).
+    pub resumed_after: usize,
     /// Training windows.
     pub train_windows: usize,
     /// Validation windows.
     pub val_windows: usize,
     /// Learned parameters.
     pub parameters: usize,
+    /// Every epoch's record, as in `train_log.jsonl` (those of earlier
+    /// invocations read back from it, so to JSON's last-bit precision).
+    pub epochs: Vec<EpochRecord>,
 }
+
+/// What [`train`] does with an output folder that already holds a run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunMode {
+    /// Start a new run; refuse a folder holding one ([`TrainError::RunExists`]).
+    New,
+    /// Continue the folder's run from its resume state (a finished run is
+    /// left as it is); start a new one where there is no resume state.
+    Resume,
+}
+
+/// Training progress after one optimiser step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepProgress {
+    /// The epoch, from 1.
+    pub epoch: usize,
+    /// The most epochs.
+    pub epochs: usize,
+    /// Training windows done in this epoch.
+    pub windows_done: usize,
+    /// Training windows per epoch.
+    pub windows: usize,
+    /// Mean loss of this step's windows.
+    pub loss: f64,
+    /// This step's learning rate.
+    pub lr: f64,
+}
+
+/// Watches a run: [`TrainMonitor::step`] after every optimiser step,
+/// [`TrainMonitor::epoch`] after every epoch (once its checkpoint, log and
+/// resume state are written), which may stop the run there. `()` watches
+/// nothing.
+pub trait TrainMonitor {
+    /// Called after every optimiser step.
+    fn step(&mut self, _progress: &StepProgress) {}
+    /// Called after every epoch; [`ControlFlow::Break`] stops the run, which
+    /// [`RunMode::Resume`] can continue.
+    fn epoch(&mut self, _record: &EpochRecord) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+}
+
+impl TrainMonitor for () {}
 
 /// The loss of each window, `[B]`: MSE plus `1 - cos` (over the flattened
 /// tokens of a state) between `predictions` and `targets` `[B, K, N, D]`,
@@ -366,59 +452,275 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
     }
 }
 
-/// Refuses an output folder whose checkpoint was made for other latents.
-fn check_existing(out_dir: &Path, cache: &LatentCache) -> Result<(), TrainError> {
-    let path = out_dir.join(CONFIG_FILE);
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(());
-    };
-    let Ok(value) = serde_json::from_str::<serde_json::Value>(&text) else {
-        return Ok(());
-    };
-    let field = |k: &str| value.get(k).and_then(|v| v.as_u64()).map(|v| v as usize);
-    let (tokens, dim) = (cache.manifest.tokens_per_state, cache.manifest.dim);
-    match (field("tokens_per_state"), field("latent_dim")) {
-        (Some(found_tokens), Some(found_dim)) if (found_tokens, found_dim) != (tokens, dim) => {
-            Err(TrainError::LatentMismatch {
-                path,
-                found_tokens,
-                found_dim,
-                cache: cache.dir.clone(),
-                tokens,
-                dim,
-            })
+/// The files whose presence marks a folder as holding a run.
+const RUN_FILES: [&str; 5] = [
+    RESUME_FILE,
+    TRAIN_LOG_FILE,
+    WEIGHTS_FILE,
+    CONFIG_FILE,
+    STATS_FILE,
+];
+
+/// The run in `out_dir` to continue, if any: refuses a folder holding a run
+/// under [`RunMode::New`], and a resume state of another run.
+fn existing_run(
+    out_dir: &Path,
+    mode: RunMode,
+    identity: &RunIdentity,
+) -> Result<Option<SavedRun>, TrainError> {
+    let path = out_dir.join(RESUME_FILE);
+    if mode == RunMode::New {
+        return match RUN_FILES.into_iter().find(|f| out_dir.join(f).exists()) {
+            Some(file) => Err(TrainError::RunExists {
+                dir: out_dir.to_path_buf(),
+                file,
+            }),
+            None => Ok(None),
+        };
+    }
+    if !path.exists() {
+        return Ok(None);
+    }
+    let saved = SavedRun::load(&path).map_err(|reason| TrainError::Resume {
+        path: path.clone(),
+        reason,
+    })?;
+    if let Some((key, saved, given)) = saved.state.identity.first_difference(identity) {
+        return Err(TrainError::ResumeMismatch {
+            path,
+            key,
+            saved,
+            given,
+        });
+    }
+    Ok(Some(saved))
+}
+
+/// The training and validation windows of `cache`; refuses an empty split.
+fn load_windows(cache: &LatentCache, cfg: &TrainConfig) -> Result<(Windows, Windows), TrainError> {
+    if !cache.index.iter().any(|e| e.split == Split::Train) {
+        return Err(TrainError::EmptyTrainSplit {
+            dir: cache.dir.clone(),
+        });
+    }
+    let load = |split, name| {
+        let windows = Windows::load(cache, split, cfg.history, cfg.h_train)?;
+        if windows.is_empty() {
+            return Err(TrainError::NoWindow {
+                split: name,
+                needed: cfg.history + cfg.h_train,
+                history: cfg.history,
+                h_train: cfg.h_train,
+                longest: windows.longest_episode(),
+                dir: cache.dir.clone(),
+            });
         }
-        _ => Ok(()),
+        Ok(windows)
+    };
+    Ok((
+        load(Split::Train, "training")?,
+        load(Split::Validation, "validation")?,
+    ))
+}
+
+/// A run in progress: the model, its optimiser and where it stands.
+struct Run<'a> {
+    cfg: &'a TrainConfig,
+    cache: &'a LatentCache,
+    out_dir: &'a Path,
+    identity: RunIdentity,
+    device: Device,
+    train: Windows,
+    val: Windows,
+    checkpoint: Checkpoint,
+    opt: AdamW,
+    progress: Progress,
+    records: Vec<EpochRecord>,
+    total_steps: usize,
+}
+
+impl Run<'_> {
+    /// The last finite training loss, for error messages.
+    fn last_finite(&self) -> String {
+        self.progress
+            .last_finite
+            .map_or("none".to_string(), |v| format!("{v:.6}"))
+    }
+
+    /// One epoch's optimiser steps over the windows in `order`; returns the
+    /// mean training loss and the last learning rate.
+    fn train_epoch(
+        &mut self,
+        epoch: usize,
+        order: &[usize],
+        monitor: &mut impl TrainMonitor,
+    ) -> Result<(f64, f64), TrainError> {
+        let (mut sum, mut lr, mut done) = (0.0, self.cfg.lr, 0);
+        for batch in order.chunks(self.cfg.batch) {
+            let step = self.opt.steps() as usize;
+            lr = learning_rate(self.cfg, step, self.total_steps);
+            self.opt.zero_grad();
+            let mut batch_sum = 0.0;
+            for micro in batch.chunks(self.cfg.micro_batch) {
+                let b = self.train.batch(micro, self.device);
+                let loss =
+                    window_losses(&rollout(&self.checkpoint.predictor, &b), &b.targets).mean(None);
+                let value = loss.double_value(&[]);
+                if !value.is_finite() {
+                    return Err(TrainError::NonFinite {
+                        phase: "training",
+                        value,
+                        epoch,
+                        step: step + 1,
+                        last_finite: self.last_finite(),
+                    });
+                }
+                self.progress.last_finite = Some(value);
+                batch_sum += value * micro.len() as f64;
+                (loss * (micro.len() as f64 / batch.len() as f64)).backward();
+            }
+            self.opt.step(lr);
+            sum += batch_sum;
+            done += batch.len();
+            monitor.step(&StepProgress {
+                epoch,
+                epochs: self.cfg.epochs,
+                windows_done: done,
+                windows: order.len(),
+                loss: batch_sum / batch.len() as f64,
+                lr,
+            });
+        }
+        Ok((sum / order.len() as f64, lr))
+    }
+
+    /// Trains and validates epoch `epoch`, keeps its checkpoint if it is the
+    /// best so far, and writes the log and the resume state.
+    fn epoch(
+        &mut self,
+        epoch: usize,
+        order: &[usize],
+        monitor: &mut impl TrainMonitor,
+    ) -> Result<EpochRecord, TrainError> {
+        let started = Instant::now();
+        let (train_loss, lr) = self.train_epoch(epoch, order, monitor)?;
+        let (val_loss, still) = validate(&self.checkpoint.predictor, &self.val, self.cfg.batch);
+        if !val_loss.is_finite() {
+            return Err(TrainError::NonFinite {
+                phase: "validation",
+                value: val_loss,
+                epoch,
+                step: self.opt.steps() as usize,
+                last_finite: self.last_finite(),
+            });
+        }
+        let improved = val_loss < self.progress.best_val_loss;
+        if improved {
+            self.progress.best_epoch = epoch;
+            self.progress.best_val_loss = val_loss;
+            self.progress.stale = 0;
+            self.save_best(still)?;
+        } else {
+            self.progress.stale += 1;
+        }
+        self.progress.epochs_done = epoch;
+        self.progress.finished =
+            self.progress.stale >= self.cfg.patience || epoch == self.cfg.epochs;
+        let record = EpochRecord {
+            epoch,
+            train_loss,
+            val_loss,
+            no_motion_val_loss: still,
+            best_val_loss: self.progress.best_val_loss,
+            improved,
+            lr,
+            seconds: started.elapsed().as_secs_f64(),
+        };
+        self.progress.log += &(serde_json::to_string(&record).expect("serialises") + "\n");
+        self.records.push(record.clone());
+        self.write_log()?;
+        let state = ResumeState {
+            identity: self.identity.clone(),
+            optimiser_steps: self.opt.steps(),
+            progress: self.progress.clone(),
+        };
+        resume::save(self.out_dir, &self.checkpoint.vs, &self.opt, &state)
+            .map_err(io_error(&self.out_dir.join(RESUME_FILE)))?;
+        Ok(record)
+    }
+
+    /// Writes `train_log.jsonl` from the progress's log text.
+    fn write_log(&self) -> Result<(), TrainError> {
+        let path = self.out_dir.join(TRAIN_LOG_FILE);
+        write_atomic(&path, self.progress.log.as_bytes()).map_err(io_error(&path))
+    }
+
+    /// Writes the current weights as the kept checkpoint, with the training
+    /// record in its `config.json`.
+    fn save_best(&self, no_motion: f64) -> Result<(), TrainError> {
+        let weights = self.out_dir.join(WEIGHTS_FILE);
+        let tensors: Vec<(String, Tensor)> = self.checkpoint.vs.variables().into_iter().collect();
+        write_safetensors_atomic(&weights, &tensors).map_err(io_error(&weights))?;
+        let record = serde_json::json!({
+            "settings": self.cfg,
+            "latents": self.cache.manifest,
+            "stats": self.cache.dir.join("stats.safetensors"),
+            "stats_copy": STATS_FILE,
+            "seed": self.cfg.seed,
+            "best_epoch": self.progress.best_epoch,
+            "best_val_loss": self.progress.best_val_loss,
+            "no_motion_val_loss": no_motion,
+            "train_windows": self.train.len(),
+            "val_windows": self.val.len(),
+        });
+        let mut config =
+            serde_json::to_value(self.checkpoint.predictor.config()).expect("serialises");
+        config
+            .as_object_mut()
+            .expect("a config is an object")
+            .insert(TRAINING_KEY.to_string(), record);
+        let path = self.out_dir.join(CONFIG_FILE);
+        let text = serde_json::to_string_pretty(&config).expect("serialises") + "\n";
+        write_atomic(&path, text.as_bytes()).map_err(io_error(&path))
     }
 }
 
-/// Saves the checkpoint with the training record in its `config.json`.
-fn save(
-    checkpoint: &Checkpoint,
-    out_dir: &Path,
-    record: &serde_json::Value,
-) -> Result<(), TrainError> {
-    checkpoint.save(out_dir)?;
-    let path = out_dir.join(CONFIG_FILE);
-    let mut config = serde_json::to_value(checkpoint.predictor.config()).expect("serialises");
-    config
-        .as_object_mut()
-        .expect("a config is an object")
-        .insert(TRAINING_KEY.to_string(), record.clone());
-    let text = serde_json::to_string_pretty(&config).expect("serialises") + "\n";
-    std::fs::write(&path, text).map_err(io_error(&path))
+/// The summary of a run standing at `progress` with these `records`.
+fn summary(
+    cfg: &TrainConfig,
+    progress: &Progress,
+    records: Vec<EpochRecord>,
+    resumed_after: usize,
+    parameters: usize,
+) -> TrainSummary {
+    TrainSummary {
+        best_epoch: progress.best_epoch,
+        best_val_loss: progress.best_val_loss,
+        no_motion_val_loss: records.last().map_or(f64::NAN, |r| r.no_motion_val_loss),
+        epochs_run: progress.epochs_done,
+        stopped_early: progress.finished && progress.epochs_done < cfg.epochs,
+        finished: progress.finished,
+        resumed_after,
+        train_windows: progress.train_windows,
+        val_windows: progress.val_windows,
+        parameters,
+        epochs: records,
+    }
 }
 
 /// Trains a predictor on the latent cache in `cache_dir` and writes the
-/// lowest-validation-loss checkpoint, the statistics and the log to
-/// `out_dir` (see the module documentation), calling `on_epoch` after each
-/// epoch. A NaN or infinite loss stops the run with
-/// [`TrainError::NonFinite`], leaving the best checkpoint so far in place.
+/// lowest-validation-loss checkpoint, the statistics, the log and the
+/// resume state to `out_dir` (see the module documentation), telling
+/// `monitor` about every step and epoch. `mode` says what to do with a
+/// folder that already holds a run. A NaN or infinite loss stops the run
+/// with [`TrainError::NonFinite`], leaving the best checkpoint so far in
+/// place.
 pub fn train(
     cache_dir: &Path,
     out_dir: &Path,
     cfg: &TrainConfig,
-    mut on_epoch: impl FnMut(&EpochRecord),
+    mode: RunMode,
+    monitor: &mut impl TrainMonitor,
 ) -> Result<TrainSummary, TrainError> {
     cfg.validate()?;
     let device = parse_device(&cfg.device)?;
@@ -428,152 +730,73 @@ pub fn train(
     let cache = LatentCache::open(cache_dir)?;
     let model_cfg = cfg.predictor_config(cache.manifest.dim, cache.manifest.tokens_per_state);
     model_cfg.validate()?;
-    check_existing(out_dir, &cache)?;
-    if !cache.index.iter().any(|e| e.split == Split::Train) {
-        return Err(TrainError::EmptyTrainSplit {
-            dir: cache_dir.to_path_buf(),
-        });
+    let identity = RunIdentity::new(cfg, &cache);
+    let saved = existing_run(out_dir, mode, &identity)?;
+    if let Some(saved) = saved.as_ref().filter(|s| s.state.progress.finished) {
+        let progress = &saved.state.progress;
+        let parameters = model_cfg.parameter_count();
+        return Ok(summary(
+            cfg,
+            progress,
+            saved.records.clone(),
+            progress.epochs_done,
+            parameters,
+        ));
     }
-    let mut splits = Vec::new();
-    for (split, name) in [
-        (Split::Train, "training"),
-        (Split::Validation, "validation"),
-    ] {
-        let windows = Windows::load(&cache, split, cfg.history, cfg.h_train)?;
-        if windows.is_empty() {
-            return Err(TrainError::NoWindow {
-                split: name,
-                needed: cfg.history + cfg.h_train,
-                history: cfg.history,
-                h_train: cfg.h_train,
-                longest: windows.longest_episode(),
-                dir: cache_dir.to_path_buf(),
-            });
-        }
-        splits.push(windows);
-    }
-    let (val, train) = (splits.pop().expect("two"), splits.pop().expect("two"));
+    let (train, val) = load_windows(&cache, cfg)?;
 
     std::fs::create_dir_all(out_dir).map_err(io_error(out_dir))?;
     let stats_copy = out_dir.join(STATS_FILE);
     std::fs::copy(cache_dir.join("stats.safetensors"), &stats_copy)
         .map_err(io_error(&stats_copy))?;
-    let log_path = out_dir.join(TRAIN_LOG_FILE);
-    let mut log = std::fs::File::create(&log_path).map_err(io_error(&log_path))?;
-
     let checkpoint = Checkpoint::random_init(model_cfg, cfg.seed as i64, device)?;
-    let mut opt = nn::AdamW {
-        beta1: cfg.beta1,
-        beta2: cfg.beta2,
-        wd: cfg.weight_decay,
-        eps: cfg.eps,
-        amsgrad: false,
-    }
-    .build(&checkpoint.vs, cfg.lr)
-    .map_err(|e| TrainError::Setting {
-        field: "lr",
-        reason: format!("gives no optimiser: {e}"),
-    })?;
+    let mut opt = AdamW::new(&checkpoint.vs, cfg.adamw());
+    let (progress, records) = match saved {
+        Some(saved) => {
+            saved
+                .restore(&checkpoint.vs, &mut opt)
+                .map_err(|reason| TrainError::Resume {
+                    path: out_dir.join(RESUME_FILE),
+                    reason,
+                })?;
+            (saved.state.progress, saved.records)
+        }
+        None => (Progress::start(train.len(), val.len()), Vec::new()),
+    };
+    let resumed_after = progress.epochs_done;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let steps_per_epoch = train.len().div_ceil(cfg.batch);
-    let total_steps = steps_per_epoch * cfg.epochs;
     let mut order: Vec<usize> = (0..train.len()).collect();
-    let mut step = 0;
-    let mut last_finite: Option<f64> = None;
-    let mut best: Option<(usize, f64)> = None;
-    let mut no_motion = f64::NAN;
-    let mut epochs_run = 0;
-    let mut stale = 0;
-    let mut lr = cfg.lr;
-
-    for epoch in 1..=cfg.epochs {
-        let started = Instant::now();
+    for _ in 0..resumed_after {
         order.shuffle(&mut rng);
-        let mut train_sum = 0.0;
-        for batch in order.chunks(cfg.batch) {
-            lr = learning_rate(cfg, step, total_steps);
-            opt.set_lr(lr);
-            opt.zero_grad();
-            step += 1;
-            for micro in batch.chunks(cfg.micro_batch) {
-                let b = train.batch(micro, device);
-                let loss =
-                    window_losses(&rollout(&checkpoint.predictor, &b), &b.targets).mean(None);
-                let value = loss.double_value(&[]);
-                if !value.is_finite() {
-                    return Err(TrainError::NonFinite {
-                        phase: "training",
-                        value,
-                        epoch,
-                        step,
-                        last_finite: last_finite.map_or("none".to_string(), |v| format!("{v:.6}")),
-                    });
-                }
-                last_finite = Some(value);
-                train_sum += value * micro.len() as f64;
-                (loss * (micro.len() as f64 / batch.len() as f64)).backward();
-            }
-            opt.step();
-        }
-        let (val_loss, still) = validate(&checkpoint.predictor, &val, cfg.batch);
-        no_motion = still;
-        if !val_loss.is_finite() {
-            return Err(TrainError::NonFinite {
-                phase: "validation",
-                value: val_loss,
-                epoch,
-                step,
-                last_finite: last_finite.map_or("none".to_string(), |v| format!("{v:.6}")),
-            });
-        }
-        epochs_run = epoch;
-        let improved = best.is_none_or(|(_, b)| val_loss < b);
-        if improved {
-            best = Some((epoch, val_loss));
-            stale = 0;
-            let record = serde_json::json!({
-                "settings": cfg,
-                "latents": cache.manifest,
-                "stats": cache_dir.join("stats.safetensors"),
-                "stats_copy": STATS_FILE,
-                "seed": cfg.seed,
-                "best_epoch": epoch,
-                "best_val_loss": val_loss,
-                "no_motion_val_loss": still,
-                "train_windows": train.len(),
-                "val_windows": val.len(),
-            });
-            save(&checkpoint, out_dir, &record)?;
-        } else {
-            stale += 1;
-        }
-        let record = EpochRecord {
-            epoch,
-            train_loss: train_sum / train.len() as f64,
-            val_loss,
-            no_motion_val_loss: still,
-            best_val_loss: best.map_or(val_loss, |(_, b)| b),
-            improved,
-            lr,
-            seconds: started.elapsed().as_secs_f64(),
-        };
-        let line = serde_json::to_string(&record).expect("serialises") + "\n";
-        log.write_all(line.as_bytes())
-            .map_err(io_error(&log_path))?;
-        on_epoch(&record);
-        if stale >= cfg.patience {
+    }
+    let mut run = Run {
+        cfg,
+        cache: &cache,
+        out_dir,
+        identity,
+        device,
+        total_steps: train.len().div_ceil(cfg.batch) * cfg.epochs,
+        train,
+        val,
+        checkpoint,
+        opt,
+        progress,
+        records,
+    };
+    run.write_log()?;
+    while !run.progress.finished {
+        order.shuffle(&mut rng);
+        let record = run.epoch(run.progress.epochs_done + 1, &order, monitor)?;
+        if monitor.epoch(&record).is_break() {
             break;
         }
     }
-    let (best_epoch, best_val_loss) = best.expect("at least one epoch ran");
-    Ok(TrainSummary {
-        best_epoch,
-        best_val_loss,
-        no_motion_val_loss: no_motion,
-        epochs_run,
-        stopped_early: epochs_run < cfg.epochs,
-        train_windows: train.len(),
-        val_windows: val.len(),
-        parameters: checkpoint.predictor.parameter_count(),
-    })
+    let parameters = run.checkpoint.predictor.parameter_count();
+    Ok(summary(
+        cfg,
+        &run.progress,
+        run.records,
+        resumed_after,
+        parameters,
+    ))
 }

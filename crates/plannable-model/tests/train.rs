@@ -1,6 +1,8 @@
 //! Training on a tiny synthetic latent cache: pooled 8-d latents following
-//! `z_{t+1} = 0.9 z_t + W a_t` for a fixed `W`, random action blocks.
+//! `z_{t+1} = 0.9 z_t + W a_t` for a fixed `W`, random action blocks; and
+//! resuming an interrupted run to the same bytes.
 
+use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -8,8 +10,12 @@ use plannable_data::latents::{
     split_episodes, CacheManifest, EpisodeEntry, LatentCacheWriter, LatentDtype, LatentEpisode,
     BLOCK_DIM, STATE_DIM,
 };
-use plannable_model::train::{train, EpochRecord, TrainConfig, TrainError, TRAIN_LOG_FILE};
-use plannable_model::{Checkpoint, TRAINING_KEY, WEIGHTS_FILE};
+use plannable_model::resume::RESUME_FILE;
+use plannable_model::train::{
+    train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor,
+    TRAIN_LOG_FILE,
+};
+use plannable_model::{Checkpoint, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -93,6 +99,29 @@ fn write_cache(dir: &Path, dim: usize, poison: bool) {
     writer.finish().unwrap();
 }
 
+/// Records what a run reports; stops it after epoch `stop_after`.
+#[derive(Default)]
+struct Recorder {
+    epochs: Vec<EpochRecord>,
+    steps: Vec<StepProgress>,
+    stop_after: Option<usize>,
+}
+
+impl TrainMonitor for Recorder {
+    fn step(&mut self, progress: &StepProgress) {
+        self.steps.push(progress.clone());
+    }
+
+    fn epoch(&mut self, record: &EpochRecord) -> ControlFlow<()> {
+        self.epochs.push(record.clone());
+        if self.stop_after == Some(record.epoch) {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
 /// A tiny predictor; batches of 16 in micro-batches of 8 (more optimiser
 /// steps on little data, still accumulating).
 fn tiny(epochs: usize) -> TrainConfig {
@@ -113,7 +142,7 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
     let dir = tempfile::tempdir().unwrap();
     let (cache, out) = (dir.path().join("cache"), dir.path().join("out"));
     write_cache(&cache, 8, false);
-    let mut seen: Vec<EpochRecord> = Vec::new();
+    let mut recorder = Recorder::default();
     let summary = train(
         &cache,
         &out,
@@ -121,11 +150,13 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
             lr: 3e-3,
             ..tiny(15)
         },
-        |r| seen.push(r.clone()),
+        RunMode::New,
+        &mut recorder,
     )
     .unwrap();
+    let seen = &recorder.epochs;
     eprintln!("{summary:?}");
-    for r in &seen {
+    for r in seen {
         eprintln!("{r:?}");
     }
     assert!(
@@ -142,7 +173,7 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
     // JSON round trips f64 only to the last bit or so.
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1.0);
     assert_eq!(lines.len(), seen.len());
-    for (line, record) in lines.iter().zip(&seen) {
+    for (line, record) in lines.iter().zip(seen) {
         assert_eq!(line.epoch, record.epoch);
         assert!(close(line.val_loss, record.val_loss) && close(line.train_loss, record.train_loss));
         assert!(close(line.no_motion_val_loss, record.no_motion_val_loss));
@@ -166,16 +197,22 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
     assert_eq!(record["latents"]["dim"], 8);
     assert_eq!(record["settings"]["h_train"], 5);
     assert!(out.join("stats.safetensors").exists());
+    assert_eq!(&summary.epochs, seen);
+    assert!(summary.finished && summary.resumed_after == 0);
 
-    // The folder now holds a predictor for 8-d latents: a 4-d cache is refused.
-    let other = dir.path().join("cache4");
-    write_cache(&other, 4, false);
-    let err = train(&other, &out, &tiny(1), |_| {}).unwrap_err();
-    assert!(matches!(err, TrainError::LatentMismatch { .. }), "{err}");
-    assert!(
-        err.to_string().contains("train into another folder"),
-        "{err}"
+    // One step callback per optimiser step, counting the epoch's windows.
+    let per_epoch = summary.train_windows.div_ceil(16);
+    assert_eq!(recorder.steps.len(), per_epoch * summary.epochs_run);
+    let last = &recorder.steps[per_epoch - 1];
+    assert_eq!((last.epoch, last.epochs), (1, 15));
+    assert_eq!(
+        (last.windows_done, last.windows),
+        (summary.train_windows, summary.train_windows)
     );
+    assert!(recorder
+        .steps
+        .iter()
+        .all(|s| s.loss.is_finite() && s.loss > 0.0));
 }
 
 #[test]
@@ -188,14 +225,14 @@ fn the_same_seed_gives_the_same_weights() {
         .iter()
         .map(|name| {
             let out = dir.path().join(name);
-            train(&cache, &out, &tiny(2), |_| {}).unwrap();
+            train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
             std::fs::read(out.join(WEIGHTS_FILE)).unwrap()
         })
         .collect();
     assert_eq!(weights[0], weights[1]);
     let out = dir.path().join("c");
     let cfg = TrainConfig { seed: 1, ..tiny(2) };
-    train(&cache, &out, &cfg, |_| {}).unwrap();
+    train(&cache, &out, &cfg, RunMode::New, &mut ()).unwrap();
     assert_ne!(std::fs::read(out.join(WEIGHTS_FILE)).unwrap(), weights[0]);
 }
 
@@ -210,19 +247,40 @@ fn an_empty_training_split_a_too_long_h_train_and_a_nan_are_refused() {
         h_train: STATES,
         ..tiny(1)
     };
-    let err = train(&cache, &dir.path().join("long"), &cfg, |_| {}).unwrap_err();
+    let err = train(
+        &cache,
+        &dir.path().join("long"),
+        &cfg,
+        RunMode::New,
+        &mut (),
+    )
+    .unwrap_err();
     assert!(matches!(err, TrainError::NoWindow { .. }), "{err}");
     assert!(err.to_string().contains("lower --h-train"), "{err}");
 
     let index = cache.join("index.json");
     let text = std::fs::read_to_string(&index).unwrap();
     std::fs::write(&index, text.replace("\"train\"", "\"validation\"")).unwrap();
-    let err = train(&cache, &dir.path().join("empty"), &tiny(1), |_| {}).unwrap_err();
+    let err = train(
+        &cache,
+        &dir.path().join("empty"),
+        &tiny(1),
+        RunMode::New,
+        &mut (),
+    )
+    .unwrap_err();
     assert!(matches!(err, TrainError::EmptyTrainSplit { .. }), "{err}");
 
     let poisoned = dir.path().join("nan");
     write_cache(&poisoned, 8, true);
-    let err = train(&poisoned, &dir.path().join("nan-out"), &tiny(1), |_| {}).unwrap_err();
+    let err = train(
+        &poisoned,
+        &dir.path().join("nan-out"),
+        &tiny(1),
+        RunMode::New,
+        &mut (),
+    )
+    .unwrap_err();
     assert!(
         matches!(
             err,
@@ -235,4 +293,121 @@ fn an_empty_training_split_a_too_long_h_train_and_a_nan_are_refused() {
         "{err}"
     );
     assert!(err.to_string().contains("last finite loss none"), "{err}");
+}
+
+/// The log's lines without the wall-clock `seconds` of each epoch.
+fn log_without_seconds(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join(TRAIN_LOG_FILE))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("seconds");
+            v
+        })
+        .collect()
+}
+
+/// Every file of a folder with its bytes.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .map(|p| {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, std::fs::read(&p).unwrap())
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn an_interrupted_run_resumes_to_the_same_bytes() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    write_cache(&cache, 8, false);
+    let cfg = TrainConfig {
+        threads: Some(1),
+        ..tiny(6)
+    };
+    let whole = dir.path().join("whole");
+    let full = train(&cache, &whole, &cfg, RunMode::New, &mut ()).unwrap();
+    assert!(full.finished && full.epochs_run > 4, "{full:?}");
+
+    // Stopped after epoch 2, then after epoch 4, then run to the end.
+    let parts = dir.path().join("parts");
+    let mut first = Recorder {
+        stop_after: Some(2),
+        ..Recorder::default()
+    };
+    let summary = train(&cache, &parts, &cfg, RunMode::New, &mut first).unwrap();
+    assert!(!summary.finished && summary.epochs_run == 2, "{summary:?}");
+    assert!(parts.join(RESUME_FILE).is_file());
+    // What a kill during epoch 3 could leave: a logged line the resume state
+    // does not know of, and a half-written resume file.
+    let log = parts.join(TRAIN_LOG_FILE);
+    let text = std::fs::read_to_string(&log).unwrap();
+    std::fs::write(&log, text + "{\"epoch\": 3}\n").unwrap();
+    std::fs::write(parts.join(".resume.safetensors.partial"), b"half").unwrap();
+
+    let mut second = Recorder {
+        stop_after: Some(4),
+        ..Recorder::default()
+    };
+    let summary = train(&cache, &parts, &cfg, RunMode::Resume, &mut second).unwrap();
+    assert_eq!((summary.resumed_after, summary.epochs_run), (2, 4));
+    assert_eq!(second.epochs.first().map(|r| r.epoch), Some(3));
+    let rest = train(&cache, &parts, &cfg, RunMode::Resume, &mut ()).unwrap();
+    assert_eq!(rest.resumed_after, 4);
+
+    for file in [WEIGHTS_FILE, CONFIG_FILE] {
+        let read = |d: &Path| std::fs::read(d.join(file)).unwrap();
+        assert!(read(&whole) == read(&parts), "{file} differs");
+    }
+    assert_eq!(log_without_seconds(&whole), log_without_seconds(&parts));
+    assert_eq!(
+        (rest.best_epoch, rest.best_val_loss, rest.epochs_run),
+        (full.best_epoch, full.best_val_loss, full.epochs_run)
+    );
+    assert_eq!(rest.epochs.len(), full.epochs.len());
+}
+
+#[test]
+fn a_finished_run_resumes_as_a_no_op_and_an_occupied_or_different_run_is_refused() {
+    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let (cache, out) = (dir.path().join("cache"), dir.path().join("out"));
+    write_cache(&cache, 8, false);
+    let done = train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
+    let before = snapshot(&out);
+
+    let mut recorder = Recorder::default();
+    let again = train(&cache, &out, &tiny(2), RunMode::Resume, &mut recorder).unwrap();
+    assert_eq!(again.resumed_after, again.epochs_run);
+    assert!(again.finished && recorder.epochs.is_empty() && recorder.steps.is_empty());
+    assert_eq!(again.best_val_loss.to_bits(), done.best_val_loss.to_bits());
+    assert_eq!(again.epochs.len(), done.epochs.len());
+    assert!(snapshot(&out) == before, "a no-op resume changed files");
+
+    let err = train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap_err();
+    assert!(matches!(err, TrainError::RunExists { .. }), "{err}");
+    assert!(err.to_string().contains("pass --resume"), "{err}");
+
+    let err = train(&cache, &out, &tiny(3), RunMode::Resume, &mut ()).unwrap_err();
+    assert!(matches!(err, TrainError::ResumeMismatch { .. }), "{err}");
+    assert!(err.to_string().contains("settings.epochs = 2"), "{err}");
+    assert!(err.to_string().contains("settings.epochs = 3"), "{err}");
+
+    let other = dir.path().join("cache4");
+    write_cache(&other, 4, false);
+    let err = train(&other, &out, &tiny(2), RunMode::Resume, &mut ()).unwrap_err();
+    assert!(err.to_string().contains("latents.dim = 8"), "{err}");
+    assert!(snapshot(&out) == before, "a refused run changed files");
+    assert!(err.is_input_error());
+
+    std::fs::write(out.join(RESUME_FILE), b"not safetensors").unwrap();
+    let err = train(&cache, &out, &tiny(2), RunMode::Resume, &mut ()).unwrap_err();
+    assert!(matches!(err, TrainError::Resume { .. }), "{err}");
 }
