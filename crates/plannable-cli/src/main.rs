@@ -35,6 +35,8 @@ enum Command {
     Encode(commands::encode::EncodeArgs),
     /// Train the action-conditioned predictor on a latent cache.
     Train(commands::train::TrainArgs),
+    /// The plannable range: expert percentile by target lookahead, P*, dispersion.
+    Range(commands::range::RangeArgs),
     /// Plan in closed loop with CEM + MPC and append one result line per episode.
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
@@ -59,6 +61,7 @@ fn main() {
         Command::Collect(args) => commands::collect::run(venv, args),
         Command::Encode(args) => commands::encode::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::Range(args) => commands::range::run(args),
         Command::Plan(args) => commands::plan::run(venv, args),
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),

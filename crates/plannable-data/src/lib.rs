@@ -1,7 +1,7 @@
 //! The data room of plannable: LeRobot v3 datasets ([`lerobot`]), episode
 //! collection from an env ([`episode`], [`collect`], [`gate`]), durable file
-//! writes ([`fsutil`]), latent caches ([`latents`]) and deterministic seeding
-//! ([`seeding`]).
+//! writes ([`fsutil`]), latent caches ([`latents`]), deterministic seeding
+//! ([`seeding`]) and synthetic caches for tests ([`synthetic`]).
 
 pub mod collect;
 pub mod episode;
@@ -10,6 +10,7 @@ pub mod gate;
 pub mod latents;
 pub mod lerobot;
 pub mod seeding;
+pub mod synthetic;
 
 /// Any error of this crate, for callers that need to tell input errors
 /// (exit status 2) from runtime failures.

@@ -5,15 +5,11 @@
 
 use std::path::Path;
 
-use plannable_data::latents::{
-    CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype, LatentEpisode, Split,
-    BLOCK_DIM, STATE_DIM,
-};
+use plannable_data::latents::LatentCache;
+use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
 use plannable_eval::world_model::{load_models, ExpertEpisode, ModelInfo};
 use plannable_model::{PredictorConfig, Standardiser};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;
@@ -22,55 +18,9 @@ const DIM: usize = 6;
 /// be shared by tests running at the same time.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
-/// Expert episodes of `lengths` blocks (tasks alternate a/b) plus one random
-/// episode; latents are a random walk.
+/// Expert (or random) episodes of `lengths` blocks, pooled latents of width `DIM`.
 fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
-    let manifest = CacheManifest {
-        encoder: "synthetic".into(),
-        pretrained: false,
-        weights_sha256: None,
-        tokens: "pooled".into(),
-        tokens_per_state: 1,
-        dim: DIM,
-        dtype: LatentDtype::F32,
-        dataset: "/synthetic".into(),
-        dataset_sha256: "0".into(),
-        preprocessing: "none".into(),
-        env_steps_per_state: 2,
-        history_frames: 16,
-        plannable_version: "test".into(),
-    };
-    let mut writer = LatentCacheWriter::open(dir, manifest).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
-    for (e, &blocks) in lengths.iter().enumerate() {
-        let states = blocks + 1;
-        let mut z: Vec<f32> = (0..DIM).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let mut latents = Vec::new();
-        for _ in 0..states {
-            latents.extend_from_slice(&z);
-            z.iter_mut().for_each(|v| *v += rng.random_range(-0.5..0.5));
-        }
-        let actions = (0..blocks * BLOCK_DIM)
-            .map(|_| rng.random_range(-1.0..1.0))
-            .collect();
-        writer
-            .write(&LatentEpisode {
-                entry: EpisodeEntry {
-                    episode_index: e as u64,
-                    task: if e % 2 == 0 { "task-a" } else { "task-b" }.into(),
-                    mode: mode.into(),
-                    episode: e as u64,
-                    split: Split::Train,
-                    states,
-                    success: Some(true),
-                },
-                latents,
-                actions,
-                state: vec![0.0; states * STATE_DIM],
-            })
-            .unwrap();
-    }
-    writer.finish().unwrap()
+    write_random_walk_cache(dir, lengths, mode, 1, DIM).unwrap()
 }
 
 /// True futures for the candidate equal to the expert's blocks, noise otherwise.

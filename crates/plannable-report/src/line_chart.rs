@@ -49,8 +49,18 @@ fn ty(log_y: bool, y: f64) -> f64 {
 }
 
 impl LineChart {
-    /// The chart as an SVG document.
+    /// The chart as an SVG document: each series a line through its points,
+    /// every point marked.
     pub fn to_svg(&self) -> String {
+        self.render(true)
+    }
+
+    /// The chart as a scatter plot: the points of each series marked, not joined.
+    pub fn to_scatter_svg(&self) -> String {
+        self.render(false)
+    }
+
+    fn render(&self, lines: bool) -> String {
         let pts = || self.series.iter().flat_map(|s| s.points.iter());
         let (mut x0, mut x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
             (a.min(p.0), b.max(p.0))
@@ -137,12 +147,22 @@ impl LineChart {
                     )
                 })
                 .collect();
-            let _ = writeln!(
-                svg,
-                r#"<path d="{}" fill="none" stroke="{colour}" stroke-width="2"{dash}><title>{}</title></path>"#,
-                path.join(""),
-                escape(&s.label)
-            );
+            if lines {
+                let _ = writeln!(
+                    svg,
+                    r#"<path d="{}" fill="none" stroke="{colour}" stroke-width="2"{dash}><title>{}</title></path>"#,
+                    path.join(""),
+                    escape(&s.label)
+                );
+            }
+            for p in &s.points {
+                let _ = writeln!(
+                    svg,
+                    r#"<circle cx="{:.1}" cy="{:.1}" r="3" fill="{colour}"/>"#,
+                    px(p.0),
+                    py(p.1)
+                );
+            }
             let ly = H + LEGEND_LINE * i as f64;
             let _ = writeln!(
                 svg,
@@ -206,5 +226,9 @@ mod tests {
             svg.contains("M70.0 "),
             "the first point sits on the left edge"
         );
+        assert_eq!(svg.matches("<circle").count(), 5, "every point marked");
+        let scatter = chart.to_scatter_svg();
+        assert_eq!(scatter.matches("<path").count(), 0);
+        assert_eq!(scatter.matches("<circle").count(), 5);
     }
 }

@@ -8,6 +8,7 @@ pub mod encode;
 pub mod gate;
 pub mod merge;
 pub mod plan;
+pub mod range;
 pub mod summary;
 pub mod tasks;
 pub mod train;

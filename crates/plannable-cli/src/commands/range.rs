@@ -1,0 +1,125 @@
+//! `plannable range`: the plannable range of one or more checkpoints on the
+//! expert episodes of a latent cache.
+
+use clap::Args;
+use plannable_data::fsutil::sha256_file;
+use plannable_data::latents::LatentCache;
+use plannable_eval::range::candidates::Alternatives;
+use plannable_eval::range::{parse_positive_list, run_range, Horizons, RangeConfig};
+use plannable_eval::world_model::load_models;
+use plannable_model::{parse_device, Distance};
+use plannable_report::range::{range_table, write_range_report};
+use std::path::PathBuf;
+
+use crate::exit::UsageError;
+use crate::progress;
+
+/// Arguments of `plannable range`.
+#[derive(Args)]
+pub struct RangeArgs {
+    /// A predictor checkpoint folder (written by `plannable train`), as DIR
+    /// or LABEL=DIR, or `random-init` for the untrained control. Repeat (or
+    /// separate with commas) to put several on the same axes.
+    #[arg(
+        long = "checkpoint",
+        required = true,
+        value_delimiter = ',',
+        value_name = "[LABEL=]DIR"
+    )]
+    checkpoints: Vec<String>,
+    /// The latent cache whose successful expert episodes are measured.
+    #[arg(long, value_name = "DIR")]
+    cache: PathBuf,
+    /// The result folder.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Target lookaheads L (control steps).
+    #[arg(long, default_value = "1,2,3,5,10,20")]
+    lookahead: String,
+    /// Rollout horizons K: one (5), a sweep on matched windows (5,10,20,30),
+    /// or `matched` for K = L.
+    #[arg(long, default_value = "5")]
+    horizon: String,
+    /// Alternatives to the expert: `random` (standard Gaussian, clipped) or
+    /// `perturbed:SIGMA` (the expert's blocks plus noise).
+    #[arg(long, default_value = "random")]
+    alternatives: String,
+    /// How many alternatives M per window.
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    /// The distance inside J: cosine or squared-euclidean.
+    #[arg(long, default_value = "cosine")]
+    score: String,
+    /// Use the same windows at every lookahead (those reaching the farthest target).
+    #[arg(long)]
+    fixed_windows: bool,
+    /// Percentile thresholds P* is read at, each in (0, 100].
+    #[arg(long, default_value = "5,10,20", value_delimiter = ',')]
+    thresholds: Vec<f64>,
+    /// Seed of the alternatives (and of random-init weights).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+}
+
+impl RangeArgs {
+    fn config(&self) -> Result<RangeConfig, UsageError> {
+        let lookaheads = parse_positive_list(&self.lookahead)
+            .map_err(|e| UsageError(format!("--lookahead: {e}")))?;
+        let distance = Distance::parse(&self.score).ok_or_else(|| {
+            UsageError(format!(
+                "--score: expected cosine or squared-euclidean, got `{}`",
+                self.score
+            ))
+        })?;
+        Ok(RangeConfig {
+            lookaheads,
+            horizons: Horizons::parse(&self.horizon).map_err(UsageError)?,
+            alternatives: Alternatives::parse(&self.alternatives).map_err(UsageError)?,
+            candidates: self.candidates,
+            distance,
+            fixed_windows: self.fixed_windows,
+            thresholds: self.thresholds.clone(),
+            seed: self.seed,
+            ..RangeConfig::default()
+        })
+    }
+}
+
+/// Measures, prints the range table and writes the result folder.
+pub fn run(args: RangeArgs) -> anyhow::Result<()> {
+    let cfg = args.config()?;
+    let device = parse_device(&args.device)?;
+    let cache = LatentCache::open(&args.cache)?;
+    let models = load_models(&args.checkpoints, &cache, args.seed as i64, device)?;
+    let bar = progress::bar(0, "range");
+    let result = run_range(&cache, &models, &cfg, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish_and_clear();
+    let manifest = serde_json::json!({
+        "command": "range",
+        "plannable_version": env!("CARGO_PKG_VERSION"),
+        "config": cfg,
+        "cache": {
+            "dir": cache.dir,
+            "manifest": cache.manifest,
+            "index_sha256": sha256_file(&cache.dir.join("index.json"))?,
+        },
+        "models": result.models,
+        "seconds": result.seconds,
+    });
+    let written = write_range_report(&result, &manifest, &args.out)?;
+    print!("{}", range_table(&result).to_markdown());
+    println!(
+        "{} windows x lookaheads in {:.1} s; wrote {} files to {}",
+        result.windows.len(),
+        result.seconds,
+        written.len(),
+        args.out.display()
+    );
+    Ok(())
+}
