@@ -17,7 +17,9 @@
 //! reference class does (see [`Dinov2::forward_pixels`]).
 
 use crate::preprocess::EvalTransform;
-use crate::vit::{vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError};
+use crate::vit::{
+    run_blocks, vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError, QkvNames,
+};
 use crate::{check_histories, EncodeError, Encoder};
 use serde::Deserialize;
 use std::path::Path;
@@ -126,11 +128,10 @@ impl Dinov2 {
             )));
         }
         let d = c.hidden_size;
-        let dims = folder.block_dims(
+        let blocks_cfg = folder.block_config(
             d,
             c.num_attention_heads,
-            c.mlp_ratio,
-            c.qkv_bias,
+            (d as f64 * c.mlp_ratio) as i64,
             c.layer_norm_eps,
         )?;
         let patch_weight = folder.get(
@@ -147,7 +148,7 @@ impl Dinov2 {
             .then(|| folder.get("embeddings.register_tokens", &[1, c.num_register_tokens, d]))
             .transpose()?;
         let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i), &dims))
+            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
             .collect::<Result<Vec<_>, _>>()?;
         let prefix = if registers { "dinov2-reg" } else { "dinov2" };
         Ok(Dinov2 {
@@ -206,7 +207,7 @@ impl Dinov2 {
             let n = x.size()[1];
             let cls = self.cls_token.expand([b, -1, -1], false);
             let x = Tensor::cat(&[cls, x], 1) + self.positions(n, h, w);
-            let mut x = match &self.register_tokens {
+            let x = match &self.register_tokens {
                 Some(r) => Tensor::cat(
                     &[
                         x.narrow(1, 0, 1),
@@ -217,10 +218,7 @@ impl Dinov2 {
                 ),
                 None => x,
             };
-            for block in &self.blocks {
-                x = block.forward(&x, None);
-            }
-            self.layernorm.forward(&x)
+            self.layernorm.forward(&run_blocks(&self.blocks, x, None))
         }))
     }
 
@@ -248,13 +246,16 @@ impl Dinov2 {
 }
 
 /// The tensor names of block `i` in the Hugging Face DINOv2 layout.
-fn block_names(i: i64) -> BlockNames {
+fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
     let p = format!("encoder.layer.{i}");
     BlockNames {
         norm1: format!("{p}.norm1"),
-        query: format!("{p}.attention.attention.query"),
-        key: format!("{p}.attention.attention.key"),
-        value: format!("{p}.attention.attention.value"),
+        qkv: QkvNames::Separate {
+            query: format!("{p}.attention.attention.query"),
+            key: format!("{p}.attention.attention.key"),
+            value: format!("{p}.attention.attention.value"),
+            bias: qkv_bias,
+        },
         output: format!("{p}.attention.output.dense"),
         scale1: Some(format!("{p}.layer_scale1.lambda1")),
         norm2: format!("{p}.norm2"),

@@ -9,10 +9,13 @@
 //! users download (safetensors) and checked name by name and shape by shape.
 
 pub mod dinov2;
+mod opencv;
 pub mod pixels;
 pub mod pooling;
 pub mod preprocess;
+mod rope;
 pub mod stage;
+pub mod videomaev2;
 pub mod vit;
 pub mod vjepa2;
 pub mod weights;
@@ -21,6 +24,7 @@ pub mod zoo;
 pub use dinov2::Dinov2;
 pub use pixels::Pixels;
 pub use pooling::{TokenSpec, TokenSpecError};
+pub use videomaev2::VideoMaeV2;
 pub use vit::LoadError;
 pub use vjepa2::Vjepa2;
 pub use weights::{WeightError, Weights};
@@ -81,6 +85,24 @@ pub fn check_histories(histories: &tch::Tensor) -> Result<(), EncodeError> {
         Err(EncodeError::BadInput {
             shape,
             kind: format!("{:?}", histories.kind()),
+        })
+    }
+}
+
+/// Checks model-level video pixels: `[B, T >= min_frames, channels, H >= patch, W >= patch]`.
+pub(crate) fn check_video_pixels(
+    pixels: &tch::Tensor,
+    channels: i64,
+    min_frames: i64,
+    patch: i64,
+) -> Result<(), EncodeError> {
+    let s = pixels.size();
+    if s.len() == 5 && s[1] >= min_frames && s[2] == channels && s[3] >= patch && s[4] >= patch {
+        Ok(())
+    } else {
+        Err(EncodeError::BadPixels {
+            expected: format!("[B, T >= {min_frames}, {channels}, H >= {patch}, W >= {patch}]"),
+            shape: s,
         })
     }
 }

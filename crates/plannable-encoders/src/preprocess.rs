@@ -19,6 +19,11 @@
 //!   path for bilinear resizing on x86 CPUs without AVX2; there results may
 //!   differ from the reference by one grey level.)
 //! - center crop: top `int((h - crop) / 2)`, left likewise.
+//!
+//! Two encoders use other transforms, from their own code bases:
+//! VideoMAEv2 ([`EvalTransform::videomaev2`]: OpenCV's bilinear resize, see
+//! [`crate::opencv`], and a rounded crop offset) and VideoPrism
+//! ([`EvalTransform::videoprism`]: no normalisation).
 //! - rescale and normalise, fused as the reference fuses them:
 //!   `(x - 255 mean) / (255 std)` in float32.
 
@@ -38,6 +43,33 @@ pub enum Filter {
     Bilinear,
     /// Antialiased bicubic (`PILImageResampling.BICUBIC`, `resample = 3`).
     Bicubic,
+    /// OpenCV's `cv2.resize(.., interpolation=cv2.INTER_LINEAR)` on the
+    /// uint8 pixels: bilinear without antialiasing, in fixed point
+    /// (reproduced bit for bit, see [`crate::opencv`]).
+    OpenCvLinear,
+}
+
+/// The channel means of VideoPrism's inputs: none (pixels are only rescaled to [0, 1]).
+pub const NO_MEAN: [f64; 3] = [0.0; 3];
+/// The channel standard deviations of VideoPrism's inputs: none.
+pub const NO_STD: [f64; 3] = [1.0; 3];
+
+/// How a center crop's offset `(size - crop) / 2` is made whole.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum CropOffset {
+    /// Truncated, `int(..)`: the Hugging Face processors.
+    Floor,
+    /// Rounded half to even, `int(round(..))`: VideoMAEv2's `video_transforms.CenterCrop`.
+    Round,
+}
+
+impl CropOffset {
+    fn of(self, size: i64, crop: i64) -> i64 {
+        match self {
+            CropOffset::Floor => (size - crop) / 2,
+            CropOffset::Round => ((size - crop) as f64 / 2.0).round_ties_even() as i64,
+        }
+    }
 }
 
 /// An evaluation transform: resize, square center crop, normalise.
@@ -46,6 +78,7 @@ pub struct EvalTransform {
     shortest_edge: i64,
     filter: Filter,
     crop: i64,
+    crop_offset: CropOffset,
     mean: [f64; 3],
     std: [f64; 3],
 }
@@ -73,6 +106,7 @@ impl EvalTransform {
             shortest_edge,
             filter,
             crop,
+            crop_offset: CropOffset::Floor,
             mean,
             std,
         }
@@ -97,6 +131,35 @@ impl EvalTransform {
             IMAGENET_MEAN,
             IMAGENET_STD,
         )
+    }
+
+    /// VideoMAEv2's: the evaluation transform of OpenGVLab/VideoMAEv2
+    /// (`dataset/datasets.py`, `VideoClsDataset`, `mode='validation'`, with
+    /// `run_class_finetuning.py`'s defaults `--short_side_size 224`
+    /// `--input_size 224`): `video_transforms.Resize(224, 'bilinear')` (OpenCV
+    /// `INTER_LINEAR` on the decoded uint8 frames), `CenterCrop(224)`,
+    /// `ClipToTensor` (1/255), ImageNet mean and std.
+    /// The crop offset is `int(round((size - crop) / 2))`, as that
+    /// `CenterCrop` computes it.
+    pub fn videomaev2(size: i64) -> Self {
+        EvalTransform {
+            crop_offset: CropOffset::Round,
+            ..Self::new(
+                size,
+                Filter::OpenCvLinear,
+                size,
+                IMAGENET_MEAN,
+                IMAGENET_STD,
+            )
+        }
+    }
+
+    /// VideoPrism's: frames resized to `size x size` and rescaled to [0, 1],
+    /// not normalised, as transformers' VideoPrism video processor
+    /// (`LlavaOnevisionVideoProcessor` with `size = 288 x 288`,
+    /// `do_normalize = False`; bicubic, antialiased).
+    pub fn videoprism(size: i64) -> Self {
+        Self::new(size, Filter::Bicubic, size, NO_MEAN, NO_STD)
     }
 
     /// The side of the output images.
@@ -126,11 +189,12 @@ impl EvalTransform {
             match self.filter {
                 Filter::Bilinear => x.internal_upsample_bilinear2d_aa([nh, nw], false, None, None),
                 Filter::Bicubic => x.internal_upsample_bicubic2d_aa([nh, nw], false, None, None),
+                Filter::OpenCvLinear => crate::opencv::resize_linear(&x, nh, nw),
             }
         };
         let x = x
-            .narrow(2, (nh - self.crop) / 2, self.crop)
-            .narrow(3, (nw - self.crop) / 2, self.crop)
+            .narrow(2, self.crop_offset.of(nh, self.crop), self.crop)
+            .narrow(3, self.crop_offset.of(nw, self.crop), self.crop)
             .to_device(device);
         let channel = |v: [f64; 3]| {
             let v = v.map(|c| c as f32);
@@ -138,6 +202,34 @@ impl EvalTransform {
         };
         (x.to_kind(Kind::Float) - channel(self.mean)) / channel(self.std)
     }
+
+    /// The frames `frames` (indices into the history) of each `uint8 [B,
+    /// 16, 256, 256, 3]` history, transformed into `float32 [B, T, 3, crop,
+    /// crop]` clips on `device` (`T = frames.len()`).
+    pub fn apply_clips(&self, histories: &Tensor, frames: &[i64], device: Device) -> Tensor {
+        let s = histories.size();
+        let t = frames.len() as i64;
+        let index = Tensor::from_slice(frames).to_device(histories.device());
+        let picked = histories
+            .index_select(1, &index)
+            .reshape([s[0] * t, s[2], s[3], s[4]]);
+        self.apply(&picked, device)
+            .reshape([s[0], t, 3, self.crop, self.crop])
+    }
+}
+
+/// `count` history frame indices (`count <= history`), evenly spaced with
+/// stride `history / count` and ending at the last frame: all of them for
+/// `count == history`, `1, 3, ..., 15` for 8 of 16.
+pub fn evenly_spaced(count: i64, history: i64) -> Vec<i64> {
+    assert!(
+        0 < count && count <= history,
+        "cannot pick {count} of {history} frames"
+    );
+    let stride = history / count;
+    (0..count)
+        .map(|k| history - 1 - (count - 1 - k) * stride)
+        .collect()
 }
 
 /// The reference's output size for resizing the shortest edge of an `h x w`
@@ -163,6 +255,14 @@ mod tests {
         // int(32 * 45 / 37) = 38; int(22 * 30 / 26) = 25
         assert_eq!(resized_size(37, 45, 32), (32, 38));
         assert_eq!(resized_size(30, 26, 22), (25, 22));
+    }
+
+    #[test]
+    fn evenly_spaced_frames_end_at_the_last() {
+        assert_eq!(evenly_spaced(16, 16), (0..16).collect::<Vec<_>>());
+        assert_eq!(evenly_spaced(8, 16), vec![1, 3, 5, 7, 9, 11, 13, 15]);
+        assert_eq!(evenly_spaced(1, 16), vec![15]);
+        assert_eq!(evenly_spaced(5, 16), vec![3, 6, 9, 12, 15]);
     }
 
     #[test]

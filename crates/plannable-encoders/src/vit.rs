@@ -8,7 +8,7 @@
 use crate::weights::{WeightError, Weights};
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
-use tch::{Device, Tensor};
+use tch::{Device, Kind, Tensor};
 
 /// What can be wrong with an encoder's Hugging Face folder.
 #[derive(Debug, thiserror::Error)]
@@ -100,35 +100,37 @@ impl<C: DeserializeOwned> HfFolder<C> {
         }
     }
 
-    /// Fails unless the config's `hidden_act` is exact (erf) GELU, the only one implemented.
+    /// Fails unless the config's `hidden_act` is exact (erf) GELU, the only
+    /// one implemented (`gelu`, or `gelu_python`: the same formula in Python).
     pub(crate) fn require_gelu(&self, hidden_act: &str) -> Result<(), LoadError> {
-        if hidden_act == "gelu" {
+        if matches!(hidden_act, "gelu" | "gelu_python") {
             Ok(())
         } else {
             Err(self.unsupported(format!("hidden_act `{hidden_act}` (only `gelu` is)")))
         }
     }
 
-    /// The sizes of the model's blocks, `hidden` checked to split evenly into `heads`.
-    pub(crate) fn block_dims(
+    /// The settings of the model's blocks, `hidden` checked to split evenly
+    /// into `heads`; no attention logit cap and plain layer norms.
+    pub(crate) fn block_config(
         &self,
         hidden: i64,
         heads: i64,
-        mlp_ratio: f64,
-        qkv_bias: bool,
+        mlp_hidden: i64,
         eps: f64,
-    ) -> Result<BlockDims, LoadError> {
+    ) -> Result<BlockConfig, LoadError> {
         if heads <= 0 || hidden % heads != 0 {
             return Err(self.unsupported(format!(
                 "hidden_size {hidden} with num_attention_heads {heads} (not a whole head width)"
             )));
         }
-        Ok(BlockDims {
+        Ok(BlockConfig {
             hidden,
             heads,
-            mlp_hidden: (hidden as f64 * mlp_ratio) as i64,
-            qkv_bias,
+            mlp_hidden,
             eps,
+            logit_cap: None,
+            norm_weight_offset: 0.0,
         })
     }
 
@@ -137,16 +139,23 @@ impl<C: DeserializeOwned> HfFolder<C> {
         Ok(self.weights.get(name, shape)?.to_device(self.device))
     }
 
+    /// Whether the weights hold a tensor named `name`.
+    pub(crate) fn contains(&self, name: &str) -> bool {
+        self.weights.contains(name)
+    }
+
     /// The fixed-shape layers of one pre-norm transformer block.
-    pub(crate) fn block(&self, names: &BlockNames, dims: &BlockDims) -> Result<Block, WeightError> {
-        let d = dims.hidden;
-        let ln = |name: &str| self.layer_norm(name, d, dims.eps);
-        let lin = |name: &str, inp: i64, out: i64, bias: bool| -> Result<Linear, WeightError> {
+    pub(crate) fn block(
+        &self,
+        names: &BlockNames,
+        cfg: &BlockConfig,
+    ) -> Result<Block, WeightError> {
+        let d = cfg.hidden;
+        let ln = |name: &str| self.layer_norm_offset(name, d, cfg.eps, cfg.norm_weight_offset);
+        let lin = |name: &str, inp: i64, out: i64| -> Result<Linear, WeightError> {
             Ok(Linear {
                 weight: self.get(&format!("{name}.weight"), &[out, inp])?,
-                bias: bias
-                    .then(|| self.get(&format!("{name}.bias"), &[out]))
-                    .transpose()?,
+                bias: Some(self.get(&format!("{name}.bias"), &[out])?),
             })
         };
         let scale = |name: &Option<String>| -> Result<Option<Tensor>, WeightError> {
@@ -155,20 +164,63 @@ impl<C: DeserializeOwned> HfFolder<C> {
         Ok(Block {
             norm1: ln(&names.norm1)?,
             attention: SelfAttention {
-                query: lin(&names.query, d, d, dims.qkv_bias)?,
-                key: lin(&names.key, d, d, dims.qkv_bias)?,
-                value: lin(&names.value, d, d, dims.qkv_bias)?,
-                output: lin(&names.output, d, d, true)?,
-                heads: dims.heads,
+                qkv: self.qkv(&names.qkv, d)?,
+                output: lin(&names.output, d, d)?,
+                heads: cfg.heads,
+                logit_cap: cfg.logit_cap,
             },
             scale1: scale(&names.scale1)?,
             norm2: ln(&names.norm2)?,
             mlp: Mlp {
-                fc1: lin(&names.fc1, d, dims.mlp_hidden, true)?,
-                fc2: lin(&names.fc2, dims.mlp_hidden, d, true)?,
+                fc1: lin(&names.fc1, d, cfg.mlp_hidden)?,
+                fc2: lin(&names.fc2, cfg.mlp_hidden, d)?,
             },
             scale2: scale(&names.scale2)?,
         })
+    }
+
+    /// The query, key and value projections of width `d` as one fused
+    /// `[3d, d]` linear layer (one matrix product per block), whatever the
+    /// layout they are stored in; a missing bias part is zero, as the
+    /// references add no bias there.
+    fn qkv(&self, names: &QkvNames, d: i64) -> Result<Linear, WeightError> {
+        let zeros = || Tensor::zeros([d], (Kind::Float, self.device));
+        let (weight, bias) = match names {
+            QkvNames::Separate {
+                query,
+                key,
+                value,
+                bias,
+            } => {
+                let parts = [query, key, value];
+                let weights = parts
+                    .iter()
+                    .map(|n| self.get(&format!("{n}.weight"), &[d, d]))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let bias = bias
+                    .then(|| {
+                        parts
+                            .iter()
+                            .map(|n| self.get(&format!("{n}.bias"), &[d]))
+                            .collect::<Result<Vec<_>, _>>()
+                    })
+                    .transpose()?;
+                (Tensor::cat(&weights, 0), bias.map(|b| Tensor::cat(&b, 0)))
+            }
+            QkvNames::Fused { qkv, bias } => {
+                let weight = self.get(&format!("{qkv}.weight"), &[3 * d, d])?;
+                let bias = match bias {
+                    FusedBias::None => None,
+                    FusedBias::Whole => Some(self.get(&format!("{qkv}.bias"), &[3 * d])?),
+                    FusedBias::QueryValue { query, value } => Some(Tensor::cat(
+                        &[self.get(query, &[d])?, zeros(), self.get(value, &[d])?],
+                        0,
+                    )),
+                };
+                (weight, bias)
+            }
+        };
+        Ok(Linear { weight, bias })
     }
 
     /// A layer norm of width `dim` named `name` (`name.weight`, `name.bias`).
@@ -178,20 +230,87 @@ impl<C: DeserializeOwned> HfFolder<C> {
         dim: i64,
         eps: f64,
     ) -> Result<LayerNorm, WeightError> {
+        self.layer_norm_offset(name, dim, eps, 0.0)
+    }
+
+    /// A layer norm whose scale is the stored weight plus `offset` (1 for
+    /// VideoPrism, whose Flax layer norms store `scale - 1`).
+    pub(crate) fn layer_norm_offset(
+        &self,
+        name: &str,
+        dim: i64,
+        eps: f64,
+        offset: f64,
+    ) -> Result<LayerNorm, WeightError> {
+        let weight = self.get(&format!("{name}.weight"), &[dim])?;
         Ok(LayerNorm {
-            weight: self.get(&format!("{name}.weight"), &[dim])?,
+            weight: if offset == 0.0 {
+                weight
+            } else {
+                weight + offset
+            },
             bias: self.get(&format!("{name}.bias"), &[dim])?,
             eps,
         })
     }
+
+    /// A patch embedding: a Conv3d of `channels -> dim` with kernel and
+    /// stride `[tubelet, patch, patch]`, named `name` (`name.weight`, `name.bias`).
+    pub(crate) fn patch_embed(
+        &self,
+        name: &str,
+        channels: i64,
+        dim: i64,
+        tubelet: i64,
+        patch: i64,
+    ) -> Result<PatchEmbed, WeightError> {
+        Ok(PatchEmbed {
+            weight: self.get(
+                &format!("{name}.weight"),
+                &[dim, channels, tubelet, patch, patch],
+            )?,
+            bias: self.get(&format!("{name}.bias"), &[dim])?,
+            tubelet,
+            patch,
+        })
+    }
+}
+
+/// How a block stores its query, key and value projections.
+pub(crate) enum QkvNames {
+    /// Three linear layers of these names (Hugging Face layouts), each with
+    /// a bias when `bias` is set.
+    Separate {
+        query: String,
+        key: String,
+        value: String,
+        bias: bool,
+    },
+    /// One `[3D, D]` linear layer `qkv.weight` (query, key, value rows in
+    /// that order), as the original ViT code bases store it.
+    Fused {
+        /// The layer's name, without `.weight`.
+        qkv: String,
+        /// Its bias.
+        bias: FusedBias,
+    },
+}
+
+/// The bias of a fused query/key/value projection.
+pub(crate) enum FusedBias {
+    /// No bias.
+    None,
+    /// `qkv.bias`, `[3D]`.
+    Whole,
+    /// Separate query and value biases (full tensor names) and none for the
+    /// key, as VideoMAEv2 (`attn.q_bias`, `attn.v_bias`).
+    QueryValue { query: String, value: String },
 }
 
 /// The tensor names (without `.weight`/`.bias`) of one transformer block.
 pub(crate) struct BlockNames {
     pub(crate) norm1: String,
-    pub(crate) query: String,
-    pub(crate) key: String,
-    pub(crate) value: String,
+    pub(crate) qkv: QkvNames,
     pub(crate) output: String,
     /// The layer scale after attention, if the model has one (the full tensor name).
     pub(crate) scale1: Option<String>,
@@ -202,14 +321,17 @@ pub(crate) struct BlockNames {
     pub(crate) scale2: Option<String>,
 }
 
-/// The sizes of one transformer block (made by [`HfFolder::block_dims`]).
-pub(crate) struct BlockDims {
+/// The settings of one transformer block (made by [`HfFolder::block_config`]).
+pub(crate) struct BlockConfig {
     hidden: i64,
     heads: i64,
-    /// `int(hidden * mlp_ratio)`, as the reference MLPs.
+    /// The MLP's hidden width (`int(hidden * mlp_ratio)` in the references).
     mlp_hidden: i64,
-    qkv_bias: bool,
     eps: f64,
+    /// `c`: attention logits become `c * tanh(logits / c)` (VideoPrism's soft cap).
+    pub(crate) logit_cap: Option<f64>,
+    /// Added to every stored layer-norm weight (see [`HfFolder::layer_norm_offset`]).
+    pub(crate) norm_weight_offset: f64,
 }
 
 /// `y = x W^T + b`.
@@ -244,6 +366,35 @@ impl LayerNorm {
     }
 }
 
+/// A Conv3d patch (tubelet) embedding of videos.
+pub(crate) struct PatchEmbed {
+    weight: Tensor,
+    bias: Tensor,
+    tubelet: i64,
+    patch: i64,
+}
+
+impl PatchEmbed {
+    /// `[B, C, T, H, W]` videos to `[B, N, D]` tokens in (tubelet, row,
+    /// column) order; a remainder of frames or pixels is dropped, as the
+    /// strided convolution drops it.
+    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
+        let stride = [self.tubelet, self.patch, self.patch];
+        x.conv3d(&self.weight, Some(&self.bias), stride, 0, 1, 1)
+            .flatten(2, -1)
+            .transpose(1, 2)
+    }
+
+    /// The tokens' grid `[T, H, W]` for a `[.., T, H, W]` input of these sizes.
+    pub(crate) fn grid(&self, frames: i64, height: i64, width: i64) -> [i64; 3] {
+        [
+            frames / self.tubelet,
+            height / self.patch,
+            width / self.patch,
+        ]
+    }
+}
+
 /// Two linear layers with exact (erf) GELU between them.
 struct Mlp {
     fc1: Linear,
@@ -256,13 +407,14 @@ impl Mlp {
     }
 }
 
-/// Multi-head self-attention without masking, scaled by `1/sqrt(head_dim)`.
+/// Multi-head self-attention without masking, scaled by `1/sqrt(head_dim)`,
+/// with an optional tanh soft cap on the logits.
 struct SelfAttention {
-    query: Linear,
-    key: Linear,
-    value: Linear,
+    /// Query, key and value projections fused: `[3D, D]`.
+    qkv: Linear,
     output: Linear,
     heads: i64,
+    logit_cap: Option<f64>,
 }
 
 impl SelfAttention {
@@ -271,24 +423,34 @@ impl SelfAttention {
     fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
         let size = x.size();
         let (b, n, d) = (size[0], size[1], size[2]);
-        let split = |t: Tensor| t.view([b, n, self.heads, d / self.heads]).transpose(1, 2);
-        let mut q = split(self.query.forward(x));
-        let mut k = split(self.key.forward(x));
-        let v = split(self.value.forward(x));
+        let head_dim = d / self.heads;
+        let qkv = self
+            .qkv
+            .forward(x)
+            .view([b, n, 3, self.heads, head_dim])
+            .permute([2, 0, 3, 1, 4]);
+        let (mut q, mut k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
         if let Some(rotate) = rotate {
             q = rotate(&q);
             k = rotate(&k);
         }
-        let out = Tensor::scaled_dot_product_attention(
-            &q,
-            &k,
-            &v,
-            None::<Tensor>,
-            0.0,
-            false,
-            None,
-            false,
-        );
+        let out = match self.logit_cap {
+            None => Tensor::scaled_dot_product_attention(
+                &q,
+                &k,
+                &v,
+                None::<Tensor>,
+                0.0,
+                false,
+                None,
+                false,
+            ),
+            Some(cap) => {
+                let logits = q.matmul(&k.transpose(-2, -1)) * (head_dim as f64).powf(-0.5);
+                let logits = (logits / cap).tanh() * cap;
+                logits.softmax(-1, Kind::Float).matmul(&v)
+            }
+        };
         self.output.forward(&out.transpose(1, 2).reshape([b, n, d]))
     }
 }
@@ -316,6 +478,15 @@ impl Block {
         let h = self.mlp.forward(&self.norm2.forward(&x));
         scaled(h, &self.scale2) + x
     }
+}
+
+/// Applies `blocks` in turn to `x: [B, N, D]`; `rotate` as in the attention.
+pub(crate) fn run_blocks(
+    blocks: &[Block],
+    x: Tensor,
+    rotate: Option<&dyn Fn(&Tensor) -> Tensor>,
+) -> Tensor {
+    blocks.iter().fold(x, |x, block| block.forward(&x, rotate))
 }
 
 /// The conventional name of a ViT's size and patch (`vitl14`, `vitb16`; sizes

@@ -1,14 +1,14 @@
 //! Choosing an encoder by name, with its weights, for `plannable encode`.
 
 use crate::stage::sha256_file;
-use crate::{Dinov2, Encoder, LoadError, Pixels, Vjepa2};
+use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, Vjepa2};
 use std::path::{Path, PathBuf};
 use tch::Device;
 
 /// The encoders this build offers, as `--encoder` takes them.
-pub const AVAILABLE: [&str; 3] = ["pixels", "dinov2", "vjepa2"];
+pub const AVAILABLE: [&str; 4] = ["pixels", "dinov2", "vjepa2", "videomaev2"];
 /// Encoders of PROTOCOL.md not in this build yet.
-pub const PLANNED: [&str; 3] = ["vjepa2.1", "videomaev2", "videoprism"];
+pub const PLANNED: [&str; 2] = ["vjepa2.1", "videoprism"];
 
 /// Why an encoder could not be had.
 #[derive(Debug, thiserror::Error)]
@@ -20,12 +20,12 @@ pub enum ZooError {
         name: String,
     },
     /// A pretrained encoder without `--weights`.
-    #[error("--encoder {name} needs --weights DIR: a Hugging Face folder with config.json and model.safetensors (e.g. a download of {example})")]
+    #[error("--encoder {name} needs --weights DIR: a folder with config.json and model.safetensors ({source_hint})")]
     NeedsWeights {
         /// The encoder.
         name: String,
-        /// A folder users download for it.
-        example: &'static str,
+        /// Where such a folder comes from.
+        source_hint: &'static str,
     },
     /// `--weights` for the weight-free default.
     #[error("--weights does not apply to the weight-free `pixels` encoder")]
@@ -55,10 +55,10 @@ pub struct Loaded {
 
 /// Loads the encoder `name` (weights from `weights` where it needs them) onto `device`.
 pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded, ZooError> {
-    let need = |example| {
+    let need = |source_hint| {
         weights.ok_or(ZooError::NeedsWeights {
             name: name.to_string(),
-            example,
+            source_hint,
         })
     };
     let hash = |dir: &Path| {
@@ -77,7 +77,7 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
             }),
         },
         "dinov2" => {
-            let dir = need("facebook/dinov2-large or facebook/dinov2-with-registers-large")?;
+            let dir = need("a download of facebook/dinov2-large or facebook/dinov2-with-registers-large")?;
             Ok(Loaded {
                 encoder: Box::new(Dinov2::load(dir, device)?),
                 preprocessing: "last frame; BitImageProcessor: shortest edge 256 bicubic, center crop 224, rescale 1/255, ImageNet mean/std; position embeddings interpolated to 16x16",
@@ -85,10 +85,18 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
             })
         }
         "vjepa2" => {
-            let dir = need("facebook/vjepa2-vitl-fpc64-256")?;
+            let dir = need("a download of facebook/vjepa2-vitl-fpc64-256")?;
             Ok(Loaded {
                 encoder: Box::new(Vjepa2::load(dir, device)?),
                 preprocessing: "16 frames; VJEPA2VideoProcessor: shortest edge 292 bilinear (antialias), center crop 256, rescale 1/255, ImageNet mean/std; tubelet 2",
+                weights_sha256: hash(dir)?,
+            })
+        }
+        "videomaev2" => {
+            let dir = need("written by `plannable convert-weights --encoder videomaev2` from an OpenGVLab/VideoMAEv2 ViT-L .pth")?;
+            Ok(Loaded {
+                encoder: Box::new(VideoMaeV2::load(dir, device)?),
+                preprocessing: "16 frames; VideoMAEv2 validation transform: shortest edge 224 with OpenCV INTER_LINEAR, center crop 224, rescale 1/255, ImageNet mean/std; tubelet 2",
                 weights_sha256: hash(dir)?,
             })
         }
@@ -105,7 +113,10 @@ mod tests {
     #[test]
     fn names_and_weights_are_checked() {
         let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
-        assert!(err.contains("available: pixels, dinov2, vjepa2"), "{err}");
+        assert!(
+            err.contains("available: pixels, dinov2, vjepa2, videomaev2"),
+            "{err}"
+        );
         let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
         assert!(err.contains("needs --weights"), "{err}");
         assert!(matches!(
@@ -123,5 +134,12 @@ mod tests {
             .err()
             .unwrap();
         assert!(wrong.to_string().contains("model_type"), "{wrong}");
+        let videomae = load(
+            "videomaev2",
+            Some(&fixtures.join("videomaev2")),
+            Device::Cpu,
+        )
+        .unwrap();
+        assert_eq!(videomae.encoder.output_shape(), ([8, 14, 14], 16));
     }
 }

@@ -3,27 +3,10 @@
 
 mod common;
 
-use common::fixture;
+use common::{edited_copy, fixture};
 use plannable_encoders::{Dinov2, LoadError, Vjepa2, WeightError};
 use std::path::Path;
-use tch::{Device, Tensor};
-
-/// A copy of fixture folder `name` in a temporary directory, with `edit`
-/// applied to its tensors (by name) and to its config.json text.
-fn edited_copy(
-    name: &str,
-    edit_tensors: impl FnOnce(&mut Vec<(String, Tensor)>),
-    edit_config: impl FnOnce(String) -> String,
-) -> tempfile::TempDir {
-    let src = fixture(name);
-    let dir = tempfile::tempdir().unwrap();
-    let mut weights = Tensor::read_safetensors(src.join("model.safetensors")).unwrap();
-    edit_tensors(&mut weights);
-    Tensor::write_safetensors(&weights, dir.path().join("model.safetensors")).unwrap();
-    let config = std::fs::read_to_string(src.join("config.json")).unwrap();
-    std::fs::write(dir.path().join("config.json"), edit_config(config)).unwrap();
-    dir
-}
+use tch::Device;
 
 fn dinov2_err(dir: &Path) -> LoadError {
     Dinov2::load(dir, Device::Cpu)

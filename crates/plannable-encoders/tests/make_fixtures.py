@@ -2,18 +2,30 @@
 
 The Rust encoders are checked against the reference implementation, Hugging
 Face transformers, on tiny random-weight models: the model classes are the
-real ones (Dinov2Model, Dinov2WithRegistersModel, VJEPA2Model), only the sizes
-in config.json are small, and the folders are written by `save_pretrained`, so
-config.json and model.safetensors have the key names of the real checkpoints
+real ones (Dinov2Model, Dinov2WithRegistersModel, VJEPA2Model,
+VideoPrismVisionModel, VideoMAEModel), only the sizes in config.json are small,
+and the folders are written by `save_pretrained`, so config.json and
+model.safetensors have the key names of the real checkpoints
 (facebook/dinov2-large, facebook/dinov2-with-registers-large,
-facebook/vjepa2-vitl-fpc64-256). The Rust tests load these folders through the
-same loader as the real weights.
+facebook/vjepa2-vitl-fpc64-256, google/videoprism-large-f8r288 as converted by
+transformers). The Rust tests load these folders through the same loader as
+the real weights.
+
+VideoMAEv2 has no transformers class, but transformers' VideoMAEModel is the
+same network (pre-norm blocks, query and value biases without a key bias, the
+fixed sine-cosine table): its tiny random model is renamed into the official
+OpenGVLab/VideoMAEv2 layout (`hf_videomae_to_official`), saved as a `.pth`
+shaped like a released file, and converted by plannable's own converter
+(python/plannable_tools/convert_weights.py), so the fixture is what
+`plannable convert-weights` makes of a release.
 
 What it writes:
 
   fixtures/dinov2/                config.json, model.safetensors, reference.safetensors
   fixtures/dinov2_with_registers/ the same
   fixtures/vjepa2/                the same
+  fixtures/videomaev2/            config.json and model.safetensors from convert-weights, reference.safetensors
+  fixtures/videoprism/            config.json, model.safetensors, reference.safetensors
   fixtures/preprocess.safetensors the reference image/video processors' outputs
 
 Each reference.safetensors holds
@@ -21,8 +33,14 @@ Each reference.safetensors holds
                    path: reference processor, then the model; DINOv2 [B,1,16,16,D]
                    from the last frame, V-JEPA 2 [B,8,16,16,D] from all 16 frames
                    with B = 1 to keep the file small);
+                   VideoMAEv2 [1,8,14,14,D] from all 16 frames prepared by
+                   its official transform (OpenCV resize), after the final
+                   norm, and `encode_unnormed`, the same tokens before it
+                   (what a mean-pooling checkpoint outputs); VideoPrism
+                   [1,8,16,16,D] from history frames 1, 3, ..., 15;
   `pixels_in`/`pixels_out`  a model-level check on a differently sized input
-                   (`last_hidden_state` for given pixel values); V-JEPA 2 also
+                   (`last_hidden_state` for given pixel values; not for
+                   VideoMAEv2, which takes one size only); V-JEPA 2 also
                    `single_in`/`single_out`, a one-frame clip.
 
 The observation histories are not stored: `synthetic_histories` is a 32-bit
@@ -31,17 +49,21 @@ integer hash that tests/parity.rs computes identically.
 To regenerate (needs network access to PyPI only, never to a model hub):
 
     cd /work/main   # the workspace root
-    .venv/bin/pip install transformers torchvision==0.28.0   # torchvision 0.28 pairs with torch 2.13
+    .venv/bin/pip install transformers torchvision==0.28.0 opencv-python-headless   # torchvision 0.28 pairs with torch 2.13
     .venv/bin/python crates/plannable-encoders/tests/make_fixtures.py
 
-transformers is needed only here, never by the tests. The fixtures were made
-with transformers 5.27.1, torchvision 0.28.0 and torch 2.13.0 on an AVX512 CPU.
+transformers and OpenCV are needed only here, never by the tests. The
+fixtures were made with transformers 5.27.1, torchvision 0.28.0,
+opencv-python-headless 5.1.0.95 and torch 2.13.0 on an AVX512 CPU.
 """
 
 import json
 import math
 import pathlib
+import sys
+import tempfile
 
+import cv2
 import numpy as np
 import torch
 from safetensors.torch import save_file
@@ -51,6 +73,11 @@ from transformers import (
     Dinov2Model,
     Dinov2WithRegistersConfig,
     Dinov2WithRegistersModel,
+    LlavaOnevisionVideoProcessor,
+    VideoMAEConfig,
+    VideoMAEModel,
+    VideoPrismVisionConfig,
+    VideoPrismVisionModel,
     VJEPA2Config,
     VJEPA2Model,
     VJEPA2VideoProcessor,
@@ -58,6 +85,8 @@ from transformers import (
 from transformers.image_utils import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD, PILImageResampling
 
 FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
+sys.path.insert(0, str(FIXTURES.parents[3] / "python"))
+from plannable_tools import convert_weights  # noqa: E402
 HISTORY_SEED = 7
 
 
@@ -85,7 +114,9 @@ def randomize(model, seed):
     with torch.no_grad():
         for name, p in sorted(model.named_parameters()):
             noise = torch.randn(p.shape, generator=gen)
-            if name.endswith(("norm1.weight", "norm2.weight", "layernorm.weight", "lambda1")):
+            if name.endswith(
+                ("norm1.weight", "norm2.weight", "layernorm.weight", "layernorm_before.weight", "layernorm_after.weight", "lambda1")
+            ):
                 p.copy_(1.0 + 0.2 * noise)
             elif p.ndim == 1:
                 p.copy_(0.2 * noise)
@@ -163,6 +194,116 @@ def make_vjepa2():
     save_folder(model, "vjepa2", dict(tensors, single_in=single_in, single_out=single_out))
 
 
+def videomaev2_transform(frames, size=224):
+    """OpenGVLab/VideoMAEv2's evaluation transform (dataset/datasets.py, VideoClsDataset, mode='validation'):
+    video_transforms.Resize(size, 'bilinear') = cv2.resize INTER_LINEAR on the uint8 frames (shortest edge to
+    `size`, get_resize_sizes), CenterCrop(size) at int(round((w - size) / 2.)), ClipToTensor (/ 255),
+    Normalize(ImageNet mean, std). uint8 [T, H, W, 3] -> float32 [T, 3, size, size]."""
+    h, w = frames.shape[1:3]
+    if min(h, w) != size:
+        oh, ow = (int(size * h / w), size) if w < h else (size, int(size * w / h))
+        frames = np.stack([cv2.resize(f, (ow, oh), interpolation=cv2.INTER_LINEAR) for f in frames])
+    h, w = frames.shape[1:3]
+    top, left = int(round((h - size) / 2.0)), int(round((w - size) / 2.0))
+    frames = frames[:, top : top + size, left : left + size]
+    x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float() / 255.0
+    mean = torch.tensor(IMAGENET_DEFAULT_MEAN).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_DEFAULT_STD).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+def hf_videomae_to_official(state, layers):
+    """transformers' VideoMAEModel tensors under the names of OpenGVLab/VideoMAEv2's VisionTransformer."""
+    out = {
+        "patch_embed.proj.weight": state["embeddings.patch_embeddings.projection.weight"],
+        "patch_embed.proj.bias": state["embeddings.patch_embeddings.projection.bias"],
+        "norm.weight": state["layernorm.weight"],
+        "norm.bias": state["layernorm.bias"],
+    }
+    for i in range(layers):
+        p, q = f"encoder.layer.{i}.", f"blocks.{i}."
+        a = p + "attention.attention."
+        out[q + "attn.qkv.weight"] = torch.cat([state[a + n + ".weight"] for n in ("query", "key", "value")])
+        out[q + "attn.q_bias"] = state[a + "query.bias"]
+        out[q + "attn.v_bias"] = state[a + "value.bias"]
+        for ours, theirs in (
+            ("attn.proj", "attention.output.dense"),
+            ("norm1", "layernorm_before"),
+            ("norm2", "layernorm_after"),
+            ("mlp.fc1", "intermediate.dense"),
+            ("mlp.fc2", "output.dense"),
+        ):
+            for kind in ("weight", "bias"):
+                out[f"{q}{ours}.{kind}"] = state[f"{p}{theirs}.{kind}"]
+    return out
+
+
+def make_videomaev2():
+    config = VideoMAEConfig(
+        image_size=224,
+        patch_size=16,
+        num_frames=16,
+        tubelet_size=2,
+        hidden_size=16,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+        intermediate_size=64,
+        layer_norm_eps=1e-6,  # the released models' (partial(nn.LayerNorm, eps=1e-6))
+        qv_bias=True,
+        use_mean_pooling=False,  # keeps the final layer norm, the `norm` of a checkpoint without fc_norm
+        attn_implementation="eager",
+    )
+    model = VideoMAEModel(config)
+    randomize(model, 5)
+    official = hf_videomae_to_official(model.state_dict(), config.num_hidden_layers)
+    with tempfile.TemporaryDirectory() as tmp:
+        # shaped like a released file: the state dict under "model", with a prefix and a classifier head
+        checkpoint = {"module." + k: v for k, v in official.items()}
+        checkpoint["module.head.weight"] = torch.zeros(3, config.hidden_size)
+        path = pathlib.Path(tmp) / "videomaev2_tiny.pth"
+        torch.save({"model": checkpoint, "epoch": 1}, path)
+        convert_weights.convert("videomaev2", path, FIXTURES / "videomaev2", num_heads=config.num_attention_heads)
+    pixels = videomaev2_transform(synthetic_histories(1)[0])[None]
+    with torch.no_grad():
+        out = model(pixel_values=pixels, output_hidden_states=True)
+    grid = (1, 8, 14, 14, config.hidden_size)
+    unnormed = out.hidden_states[-1]
+    assert torch.allclose(model.layernorm(unnormed), out.last_hidden_state)
+    tensors = {"encode": out.last_hidden_state.reshape(grid), "encode_unnormed": unnormed.reshape(grid)}
+    save_file({k: v.contiguous() for k, v in tensors.items()}, FIXTURES / "videomaev2" / "reference.safetensors")
+
+
+def make_videoprism():
+    config = VideoPrismVisionConfig(
+        image_size=288,
+        num_frames=8,
+        tubelet_size=[1, 18, 18],
+        hidden_size=16,
+        num_attention_heads=2,
+        intermediate_size=32,
+        num_spatial_layers=2,
+        num_temporal_layers=1,
+        attn_logit_softcapping=50.0,
+        attn_implementation="eager",
+    )
+    model = VideoPrismVisionModel(config)
+    randomize(model, 6)
+    with torch.no_grad():
+        # logits large enough for the tanh cap to matter: scale the query projections up
+        for layer in list(model.spatial_layers) + list(model.temporal_layers):
+            layer.attention.q_proj.weight.mul_(30.0)
+    # transformers' VideoPrism processor: LlavaOnevisionVideoProcessor at 288 x 288, rescaled, not normalised
+    processor = LlavaOnevisionVideoProcessor(size={"height": 288, "width": 288}, do_normalize=False, do_sample_frames=False)
+    frames = synthetic_histories(1)[0][1::2]  # history frames 1, 3, ..., 15
+    pixels = processor(videos=[frames], return_tensors="pt")["pixel_values_videos"]
+    with torch.no_grad():
+        encode = model(pixel_values_videos=pixels).last_hidden_state.reshape(1, 8, 16, 16, config.hidden_size)
+        # 3 frames of 36 x 54 pixels: both position tables interpolated (to 3 frames, 2 x 3 patches)
+        pixels_in = torch.rand(1, 3, 3, 36, 54, generator=torch.Generator().manual_seed(7))
+        pixels_out = model(pixel_values_videos=pixels_in, interpolate_pos_encoding=True).last_hidden_state
+    save_folder(model, "videoprism", {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
+
+
 def make_preprocess():
     """Reference processor outputs: the two real transforms, and two small odd-sized cases."""
     frames = synthetic_histories(1)[0]
@@ -186,6 +327,10 @@ def make_preprocess():
         "small_video": VJEPA2VideoProcessor(crop_size=20)(videos=[small_video], return_tensors="pt")[
             "pixel_values_videos"
         ][0],
+        # VideoMAEv2: the last frame resized 256 -> 224 by OpenCV (uint8, before normalisation), and
+        # the whole transform on 30 x 26 frames (resized to 25 x 22, cropped at round(1.5) = 2)
+        "videomaev2_resized": torch.from_numpy(cv2.resize(frames[-1], (224, 224), interpolation=cv2.INTER_LINEAR)),
+        "videomaev2_small": videomaev2_transform(small_video, size=22),
     }
     save_file({k: v.contiguous() for k, v in out.items()}, FIXTURES / "preprocess.safetensors")
 
@@ -210,6 +355,8 @@ def main():
         1,
     )
     make_vjepa2()
+    make_videomaev2()
+    make_videoprism()
     make_preprocess()
     sizes = {str(p.relative_to(FIXTURES)): p.stat().st_size for p in sorted(FIXTURES.rglob("*")) if p.is_file()}
     print(json.dumps(sizes, indent=1), "total", sum(sizes.values()))

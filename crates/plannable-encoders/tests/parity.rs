@@ -4,8 +4,8 @@
 
 mod common;
 
-use common::{fixture, max_abs, synthetic_histories, tensors, HISTORY_SEED};
-use plannable_encoders::{Dinov2, Encoder, Vjepa2};
+use common::{edited_copy, fixture, max_abs, synthetic_histories, tensors, HISTORY_SEED};
+use plannable_encoders::{Dinov2, Encoder, VideoMaeV2, Vjepa2};
 use tch::Device;
 
 /// The tolerance of every model-output comparison.
@@ -73,6 +73,42 @@ fn vjepa2_matches_the_reference() {
         &hidden,
         &reference["single_out"],
     );
+}
+
+/// transformers' VideoMAEModel, renamed into the VideoMAEv2 layout by
+/// convert-weights (see make_fixtures.py), on frames prepared by
+/// VideoMAEv2's own transform (OpenCV resize).
+#[test]
+fn videomaev2_matches_the_reference() {
+    let model = VideoMaeV2::load(&fixture("videomaev2"), Device::Cpu).unwrap();
+    let reference = tensors("videomaev2/reference.safetensors");
+    assert_eq!(model.name(), "videomaev2-vit-w16-d2-p16-224");
+    assert_eq!(model.output_shape(), ([8, 14, 14], 16));
+    let histories = synthetic_histories(1, HISTORY_SEED, 16, 256);
+    let tokens = model.encode(&histories).unwrap();
+    assert_eq!(tokens.size(), [1, 8, 14, 14, 16]);
+    check("videomaev2 encode", &tokens, &reference["encode"]);
+
+    // A mean-pooling checkpoint (fc_norm, no final norm) outputs the tokens before that norm.
+    let pooling = edited_copy(
+        "videomaev2",
+        |_| {},
+        |c| c.replace("\"use_mean_pooling\": false", "\"use_mean_pooling\": true"),
+    );
+    let model = VideoMaeV2::load(pooling.path(), Device::Cpu).unwrap();
+    check(
+        "videomaev2 encode (mean pooling)",
+        &model.encode(&histories).unwrap(),
+        &reference["encode_unnormed"],
+    );
+    let err = model.forward_pixels(&tch::Tensor::zeros(
+        [1, 8, 3, 224, 224],
+        (tch::Kind::Float, Device::Cpu),
+    ));
+    assert!(err
+        .unwrap_err()
+        .to_string()
+        .contains("[B, 16, 3, 224, 224]"));
 }
 
 #[test]

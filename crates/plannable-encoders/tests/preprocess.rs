@@ -1,6 +1,6 @@
 //! The evaluation transforms against the reference processors
 //! (transformers' BitImageProcessor and VJEPA2VideoProcessor, torchvision
-//! backend), see make_fixtures.py.
+//! backend; VideoMAEv2's own transform with OpenCV), see make_fixtures.py.
 
 mod common;
 
@@ -56,5 +56,33 @@ fn odd_sizes_match_the_reference_processors() {
         &EvalTransform::vjepa2(20),
         &reference["small_video_in"],
         &reference["small_video"],
+    );
+}
+
+#[test]
+fn videomaev2_resizes_like_opencv_bit_for_bit() {
+    let reference = tensors("preprocess.safetensors");
+    let frame = synthetic_histories(1, HISTORY_SEED, 16, 256)
+        .get(0)
+        .narrow(0, 15, 1);
+    // cv2.resize(.., (224, 224), INTER_LINEAR) in uint8, normalised here as the transform does.
+    let resized = reference["videomaev2_resized"]
+        .permute([2, 0, 1])
+        .unsqueeze(0);
+    let mean = tch::Tensor::from_slice(&IMAGENET_MEAN.map(|m| (255.0 * m) as f32)).view([3, 1, 1]);
+    let std = tch::Tensor::from_slice(&IMAGENET_STD.map(|s| (255.0 * s) as f32)).view([3, 1, 1]);
+    let want = (resized.to_kind(tch::Kind::Float) - mean) / std;
+    check(
+        "videomaev2 256x256",
+        &EvalTransform::videomaev2(224),
+        &frame,
+        &want,
+    );
+    // 30 x 26 resized to 25 x 22, cropped at int(round(1.5)) = 2 rows from the top.
+    check(
+        "videomaev2 30x26",
+        &EvalTransform::videomaev2(22),
+        &reference["small_video_in"],
+        &reference["videomaev2_small"],
     );
 }

@@ -1,0 +1,1 @@
+"""plannable's Python tools that run beside the Rust binary (weight conversion, reference benchmarks)."""
