@@ -8,6 +8,8 @@
 
 #![warn(missing_docs)]
 
+pub mod identify;
+pub mod probe;
 pub mod range;
 pub mod stats;
 pub mod world_model;

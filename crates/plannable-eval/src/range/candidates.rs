@@ -1,7 +1,8 @@
 //! The alternatives the expert's actions are ranked against (PROTOCOL.md
 //! section 4): `M` random `K`-block sequences, standard Gaussian clipped to
 //! [-1, 1] per action dimension, or perturbations of the expert's own blocks
-//! by Gaussian noise of std `sigma` (clipped).
+//! by Gaussian noise of std `sigma` (clipped); and, for action
+//! identification, uniform sequences in [-1, 1] ([`uniform_alternatives`]).
 //!
 //! Determinism: candidate `i` of a window draws from its own stream, named by
 //! the seed, the task, the episode, the window's start and `i`, block after
@@ -12,6 +13,7 @@
 use plannable_data::latents::BLOCK_DIM;
 use plannable_data::seeding::rng_for;
 use rand::Rng;
+use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::Serialize;
 
@@ -79,21 +81,61 @@ pub fn alternatives(
     window: WindowKey,
 ) -> Vec<f32> {
     assert_eq!(expert.len(), horizon * BLOCK_DIM, "expert blocks");
+    per_candidate_streams(
+        "range-candidates",
+        count,
+        horizon,
+        seed,
+        window,
+        |rng, v| {
+            let noise: f64 = rng.sample(StandardNormal);
+            let value = match kind {
+                Alternatives::Random => noise,
+                Alternatives::Perturbed { sigma } => expert[v] as f64 + sigma * noise,
+            };
+            value.clamp(-1.0, 1.0)
+        },
+    )
+}
+
+/// `count` sequences of `horizon` blocks, uniform in [-1, 1] per action
+/// dimension, candidate-major `[count, horizon, 8]` (the alternatives of
+/// action identification, PROTOCOL.md section 4). Seeded per window and
+/// candidate like [`alternatives`], on streams of their own.
+pub fn uniform_alternatives(
+    count: usize,
+    horizon: usize,
+    seed: u64,
+    window: WindowKey,
+) -> Vec<f32> {
+    per_candidate_streams(
+        "uniform-candidates",
+        count,
+        horizon,
+        seed,
+        window,
+        |rng, _| rng.random_range(-1.0..=1.0),
+    )
+}
+
+/// Draws `count` candidates of `horizon` blocks, candidate `i` from the
+/// stream named by `stream`, the seed, the window and `i`; `value(rng, v)`
+/// gives the candidate's `v`-th value (block-major within the candidate).
+fn per_candidate_streams(
+    stream: &str,
+    count: usize,
+    horizon: usize,
+    seed: u64,
+    window: WindowKey,
+    mut value: impl FnMut(&mut ChaCha8Rng, usize) -> f64,
+) -> Vec<f32> {
     let (episode, start) = (window.episode_index.to_string(), window.start.to_string());
     let mut out = Vec::with_capacity(count * horizon * BLOCK_DIM);
     for i in 0..count {
         let index = i.to_string();
-        let mut rng = rng_for(
-            seed,
-            &["range-candidates", window.task, &episode, &start, &index],
-        );
-        for e in expert {
-            let noise: f64 = rng.sample(StandardNormal);
-            let value = match kind {
-                Alternatives::Random => noise,
-                Alternatives::Perturbed { sigma } => *e as f64 + sigma * noise,
-            };
-            out.push(value.clamp(-1.0, 1.0) as f32);
+        let mut rng = rng_for(seed, &[stream, window.task, &episode, &start, &index]);
+        for v in 0..horizon * BLOCK_DIM {
+            out.push(value(&mut rng, v) as f32);
         }
     }
     out
@@ -173,6 +215,34 @@ mod tests {
             / p.len() as f64;
         // E|N(0, 0.1)| = 0.08.
         assert!((0.06..0.1).contains(&mean_abs), "{mean_abs}");
+    }
+
+    #[test]
+    fn uniform_alternatives_are_deterministic_uniform_and_prefix_stable() {
+        let a = uniform_alternatives(15, 10, 0, key(4));
+        assert_eq!(a.len(), 15 * 10 * BLOCK_DIM);
+        assert_eq!(a, uniform_alternatives(15, 10, 0, key(4)));
+        assert_ne!(a, uniform_alternatives(15, 10, 1, key(4)));
+        assert_ne!(a, uniform_alternatives(15, 10, 0, key(5)));
+        assert!(a.iter().all(|v| (-1.0..=1.0).contains(v)));
+        // Uniform, not clipped Gaussian: no mass piles up at the bounds, the
+        // mean is near 0 and the variance near 1/3.
+        assert!(a.iter().filter(|v| v.abs() == 1.0).count() < 2);
+        let n = a.len() as f64;
+        let mean = a.iter().map(|v| *v as f64).sum::<f64>() / n;
+        let var = a.iter().map(|v| (*v as f64 - mean).powi(2)).sum::<f64>() / n;
+        assert!(
+            mean.abs() < 0.05 && (var - 1.0 / 3.0).abs() < 0.03,
+            "{mean} {var}"
+        );
+        // A shorter rollout horizon gets a prefix of every candidate.
+        let short = uniform_alternatives(15, 5, 0, key(4));
+        for i in 0..15 {
+            assert_eq!(
+                short[i * 5 * BLOCK_DIM..(i + 1) * 5 * BLOCK_DIM],
+                a[i * 10 * BLOCK_DIM..i * 10 * BLOCK_DIM + 5 * BLOCK_DIM]
+            );
+        }
     }
 
     #[test]

@@ -1,0 +1,83 @@
+//! Test doubles shared by the diagnostics' tests: an oracle world model that
+//! knows the recorded futures.
+
+use plannable_data::latents::LatentCache;
+use plannable_eval::probe::Replay;
+use plannable_eval::range::Imaginer;
+use plannable_eval::world_model::{ExpertEpisode, ModelInfo};
+use plannable_model::{PredictorConfig, Standardiser};
+use tch::{Device, Kind, Tensor};
+
+/// libtorch's global RNG (the oracle's noise, random-init weights) must not
+/// be shared by tests running at the same time.
+pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Imagines the true future for the recorded blocks and noise for any other
+/// candidate; replays recorded blocks into the true future.
+pub struct Oracle {
+    info: ModelInfo,
+    standardiser: Standardiser,
+}
+
+impl Oracle {
+    /// An oracle for the latents of `cache`.
+    pub fn new(cache: &LatentCache) -> Oracle {
+        let m = &cache.manifest;
+        Oracle {
+            info: ModelInfo {
+                label: "oracle".into(),
+                checkpoint: None,
+                weights_sha256: None,
+                parameters: 0,
+                config: PredictorConfig::baseline(m.dim, m.tokens_per_state),
+            },
+            standardiser: Standardiser::of_cache(cache),
+        }
+    }
+}
+
+impl Imaginer for Oracle {
+    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        let (b, k) = (candidates.size()[0], candidates.size()[1]);
+        let recorded = episode.actions.narrow(0, start as i64, k);
+        let truth = episode.latents.narrow(0, start as i64 + 1, k);
+        let rows: Vec<Tensor> = (0..b)
+            .map(|i| {
+                if candidates.get(i).allclose(&recorded, 0.0, 0.0, false) {
+                    truth.shallow_clone()
+                } else {
+                    Tensor::randn(truth.size(), (Kind::Float, Device::Cpu))
+                }
+            })
+            .collect();
+        Tensor::stack(&rows, 0)
+    }
+
+    fn history(&self) -> usize {
+        4
+    }
+
+    fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    fn standardiser(&self) -> &Standardiser {
+        &self.standardiser
+    }
+}
+
+impl Replay for Oracle {
+    fn replay(&self, latents: &Tensor, _: &Tensor, starts: &[usize], horizon: usize) -> Tensor {
+        let last = latents.size()[0] - 1;
+        let rows: Vec<Tensor> = starts
+            .iter()
+            .map(|&t| {
+                let index: Vec<i64> = (1..=horizon as i64)
+                    .map(|k| (t as i64 + k).min(last))
+                    .collect();
+                latents.index_select(0, &Tensor::from_slice(&index))
+            })
+            .collect();
+        Tensor::stack(&rows, 0)
+    }
+}

@@ -1,0 +1,474 @@
+//! The prediction-error probe: its decoder against scikit-learn on the same
+//! data; its baselines and decoder on a synthetic cache whose latents are a
+//! linear view of an object moving at constant velocity (so the
+//! constant-velocity baseline and the decoder are exact, and an oracle's
+//! imagined states decode exactly as well as the real ones); the batched
+//! replay of a real predictor against its one-window rollout; determinism of
+//! the decoder's row sample; refusals of bad input.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{Oracle, SERIAL};
+use plannable_data::latents::{
+    CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype, LatentEpisode, Split,
+    BLOCK_DIM, STATE_DIM,
+};
+use plannable_eval::probe::linalg::RidgeDecoder;
+use plannable_eval::probe::rows::training_rows;
+use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult, Replay};
+use plannable_eval::range::Imaginer;
+use plannable_eval::world_model::{expert_episodes, load_models};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::{Device, Kind, Tensor};
+
+const TOKENS: usize = 2;
+const DIM: usize = 4;
+
+/// One synthetic episode: its object starts at `p0` and moves `velocity`
+/// (metres per block) for `blocks` blocks.
+struct Motion {
+    task: &'static str,
+    split: Split,
+    blocks: usize,
+    p0: [f32; 3],
+    velocity: [f32; 3],
+}
+
+/// A cache whose latents are a fixed linear map of the object position
+/// (plus a constant), episodes alternating expert and random.
+fn write_cache(dir: &Path, motions: &[Motion]) -> LatentCache {
+    let manifest = CacheManifest {
+        encoder: "synthetic".into(),
+        pretrained: false,
+        weights_sha256: None,
+        tokens: format!("{TOKENS} tokens"),
+        tokens_per_state: TOKENS,
+        dim: DIM,
+        dtype: LatentDtype::F32,
+        dataset: "/synthetic".into(),
+        dataset_sha256: "0".into(),
+        preprocessing: "none".into(),
+        env_steps_per_state: 2,
+        history_frames: 16,
+        plannable_version: "test".into(),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let map: Vec<[f32; 4]> = (0..TOKENS * DIM)
+        .map(|_| std::array::from_fn(|_| rng.random_range(-20.0..20.0)))
+        .collect();
+    let mut writer = LatentCacheWriter::open(dir, manifest).unwrap();
+    for (e, m) in motions.iter().enumerate() {
+        let states = m.blocks + 1;
+        let mut latents = Vec::new();
+        let mut state = Vec::new();
+        for s in 0..states {
+            let p: [f32; 3] = std::array::from_fn(|i| m.p0[i] + m.velocity[i] * s as f32);
+            latents.extend(
+                map.iter()
+                    .map(|a| a[0] * p[0] + a[1] * p[1] + a[2] * p[2] + a[3]),
+            );
+            let mut row = [0.1f32; STATE_DIM];
+            row[4..7].copy_from_slice(&p);
+            state.extend(row);
+        }
+        let actions = (0..m.blocks * BLOCK_DIM)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        writer
+            .write(&LatentEpisode {
+                entry: EpisodeEntry {
+                    episode_index: e as u64,
+                    task: m.task.into(),
+                    mode: if e % 2 == 0 { "expert" } else { "random" }.into(),
+                    episode: e as u64,
+                    split: m.split,
+                    states,
+                    success: Some(true),
+                },
+                latents,
+                actions,
+                state,
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap()
+}
+
+/// Two tasks, four training episodes each moving at assorted velocities,
+/// one validation episode each: task-a's object moves 2 mm per block,
+/// task-b's 3 mm.
+fn moving_cache(dir: &Path) -> LatentCache {
+    let mut motions = Vec::new();
+    for (task, val_speed) in [("task-a", 0.002f32), ("task-b", 0.003)] {
+        for e in 0..4 {
+            let f = e as f32;
+            motions.push(Motion {
+                task,
+                split: Split::Train,
+                blocks: 40,
+                p0: [-0.05 + 0.03 * f, 0.6 - 0.02 * f, 0.02 * f],
+                velocity: [0.001 * (f - 1.5), 0.002, -0.0005 * f],
+            });
+        }
+        motions.push(Motion {
+            task,
+            split: Split::Validation,
+            blocks: 30,
+            p0: [0.0, 0.65, 0.02],
+            velocity: [val_speed, 0.0, 0.0],
+        });
+    }
+    write_cache(dir, &motions)
+}
+
+fn curve<'a>(
+    result: &'a ProbeResult,
+    estimate: &Estimate,
+) -> &'a plannable_eval::probe::ErrorCurve {
+    result
+        .curves
+        .iter()
+        .find(|c| c.estimate == *estimate)
+        .unwrap()
+}
+
+fn errors(result: &ProbeResult, estimate: &Estimate) -> Vec<(usize, Option<f64>)> {
+    curve(result, estimate)
+        .points
+        .iter()
+        .map(|p| (p.lookahead, p.error_mm))
+        .collect()
+}
+
+#[test]
+fn baselines_and_an_oracle_on_constant_velocity_motion() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = moving_cache(dir.path());
+    let result = run_probe(
+        &cache,
+        &[Oracle::new(&cache)],
+        &ProbeConfig::default(),
+        Device::Cpu,
+        |_, _| {},
+    )
+    .unwrap();
+    let oracle = "oracle".to_string();
+    // Transitions: 2 mm (task-a) and 3 mm (task-b) per block; more than 5 mm
+    // needs L >= 3 for task-a and L >= 2 for task-b. Starts 3..=30-L.
+    let nm = curve(&result, &Estimate::NoMotion);
+    let at = |l: usize| nm.points.iter().find(|p| p.lookahead == l).unwrap();
+    assert_eq!((at(1).transitions, at(1).error_mm), (0, None));
+    assert_eq!((at(2).transitions, at(2).tasks), (26, 1));
+    assert_eq!((at(3).transitions, at(3).tasks), (2 * 25, 2));
+    // No-motion errs by the displacement: task mean of 2L and 3L mm.
+    assert!(
+        (at(10).error_mm.unwrap() - 25.0).abs() < 1e-3,
+        "{:?}",
+        at(10)
+    );
+    assert!((at(2).error_mm.unwrap() - 6.0).abs() < 1e-3);
+    // Constant velocity is exact here.
+    for (l, e) in errors(&result, &Estimate::ConstantVelocity) {
+        assert!(e.is_none_or(|e| e < 1e-3), "L = {l}: {e:?}");
+    }
+    // The latents are a linear view of the position: the decoder is nearly
+    // exact, and the oracle's imagined states are the real ones.
+    let floor = errors(
+        &result,
+        &Estimate::DecoderFloor {
+            model: oracle.clone(),
+        },
+    );
+    assert!(
+        floor.iter().all(|(_, e)| e.is_none_or(|e| e < 1.0)),
+        "{floor:?}"
+    );
+    assert_eq!(
+        floor,
+        errors(&result, &Estimate::Imagined { model: oracle })
+    );
+    // Predict-the-mean is far off: the validation objects are centimetres
+    // from the training mean.
+    let mean = errors(&result, &Estimate::TrainingMean);
+    assert!(
+        mean.iter().all(|(_, e)| e.is_none_or(|e| e > 10.0)),
+        "{mean:?}"
+    );
+    let d = &result.decoders[0];
+    assert_eq!(
+        (d.rows, d.available_rows, d.features, d.components),
+        (8 * 41, 8 * 41, TOKENS * DIM, TOKENS * DIM)
+    );
+    assert!(d.fit_error_mm < 1.0, "{d:?}");
+    // 1 model x (imagined, floor) + 3 baselines.
+    assert_eq!(result.curves.len(), 5);
+    assert!(result.curves.iter().all(|c| c.tasks.len() == 2));
+}
+
+#[test]
+fn a_predictor_that_imagines_no_motion_is_as_wrong_as_the_no_motion_baseline() {
+    /// Replays every start as standing still.
+    struct Still(Oracle);
+    impl Imaginer for Still {
+        fn imagine(
+            &self,
+            e: &plannable_eval::world_model::ExpertEpisode,
+            t: usize,
+            c: &Tensor,
+        ) -> Tensor {
+            self.0.imagine(e, t, c)
+        }
+        fn history(&self) -> usize {
+            self.0.history()
+        }
+        fn info(&self) -> &plannable_eval::world_model::ModelInfo {
+            self.0.info()
+        }
+        fn standardiser(&self) -> &plannable_model::Standardiser {
+            self.0.standardiser()
+        }
+    }
+    impl Replay for Still {
+        fn replay(&self, latents: &Tensor, _: &Tensor, starts: &[usize], horizon: usize) -> Tensor {
+            let rows: Vec<Tensor> = starts
+                .iter()
+                .map(|&t| {
+                    let z = latents.get(t as i64).unsqueeze(0);
+                    z.expand([horizon as i64, TOKENS as i64, DIM as i64], false)
+                })
+                .collect();
+            Tensor::stack(&rows, 0)
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let cache = moving_cache(dir.path());
+    let result = run_probe(
+        &cache,
+        &[Still(Oracle::new(&cache))],
+        &ProbeConfig::default(),
+        Device::Cpu,
+        |_, _| {},
+    )
+    .unwrap();
+    let imagined = errors(
+        &result,
+        &Estimate::Imagined {
+            model: "oracle".into(),
+        },
+    );
+    let still = errors(&result, &Estimate::NoMotion);
+    for ((l, a), (_, b)) in imagined.iter().zip(&still) {
+        match (a, b) {
+            (Some(a), Some(b)) => assert!((a - b).abs() < 1.0, "L = {l}: {a} vs {b}"),
+            _ => assert_eq!(a, b),
+        }
+    }
+}
+
+#[test]
+fn the_batched_replay_of_a_predictor_matches_its_one_window_rollout() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cache = moving_cache(dir.path());
+    let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
+    let model = &models[0];
+    let ep = &expert_episodes(&cache, model.standardiser()).unwrap()[0];
+    let replayed = model.replay(&ep.latents, &ep.actions, &[5, 9, 38], 4);
+    assert_eq!(replayed.size(), [3, 4, TOKENS as i64, DIM as i64]);
+    for (row, t) in [(0i64, 5i64), (1, 9)] {
+        let blocks = ep.actions.narrow(0, t, 4).unsqueeze(0);
+        let one = model.imagine(ep, t as usize, &blocks).get(0);
+        assert!(
+            replayed.get(row).allclose(&one, 1e-5, 1e-5, false),
+            "start {t}"
+        );
+    }
+    // Start 38 of 40 blocks: two recorded blocks, then padding; the first
+    // two imagined states are those of the recorded blocks alone.
+    let one = model
+        .imagine(ep, 38, &ep.actions.narrow(0, 38, 2).unsqueeze(0))
+        .get(0);
+    assert!(replayed
+        .get(2)
+        .narrow(0, 0, 2)
+        .allclose(&one, 1e-5, 1e-5, false));
+    // The whole probe runs on it and repeats exactly.
+    let cfg = ProbeConfig {
+        lookaheads: vec![2, 5],
+        ..ProbeConfig::default()
+    };
+    let run = || {
+        run_probe(&cache, &models, &cfg, Device::Cpu, |_, _| {})
+            .unwrap()
+            .transitions
+    };
+    let first = run();
+    assert_eq!(first, run());
+    assert!(first.iter().all(|r| r.models[0].imagined_mm.is_finite()));
+}
+
+#[test]
+fn the_decoder_rows_are_a_deterministic_sample_of_the_training_split() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = moving_cache(dir.path());
+    let all = training_rows(&cache, 8000, 0).unwrap();
+    assert_eq!((all.count(), all.available), (8 * 41, 8 * 41));
+    let a = training_rows(&cache, 100, 0).unwrap();
+    assert_eq!(a.count(), 100);
+    let b = training_rows(&cache, 100, 0).unwrap();
+    assert!(a.latents.equal(&b.latents) && a.positions.equal(&b.positions));
+    let c = training_rows(&cache, 100, 1).unwrap();
+    assert!(!a.positions.equal(&c.positions));
+    // A sample of the training rows, never a validation state.
+    let full: Vec<f64> = Vec::try_from(all.positions.reshape([-1])).unwrap();
+    let rows: Vec<f64> = Vec::try_from(a.positions.reshape([-1])).unwrap();
+    for r in rows.chunks(3) {
+        assert!(full.chunks(3).any(|f| f == r), "{r:?}");
+    }
+}
+
+#[test]
+fn refusals_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let moving = moving_cache(&dir.path().join("moving"));
+    let run = |cache: &LatentCache, cfg: &ProbeConfig| {
+        let err = run_probe(cache, &[Oracle::new(cache)], cfg, Device::Cpu, |_, _| {}).unwrap_err();
+        assert!(err.is_input_error(), "{err}");
+        err.to_string()
+    };
+    let err = run(
+        &moving,
+        &ProbeConfig {
+            lookaheads: vec![31, 40],
+            ..ProbeConfig::default()
+        },
+    );
+    assert!(
+        err.starts_with("--lookahead") && err.contains("the longest has 30 control steps"),
+        "{err}"
+    );
+    let err = run(
+        &moving,
+        &ProbeConfig {
+            max_components: 0,
+            ..ProbeConfig::default()
+        },
+    );
+    assert!(err.starts_with("--max-components"), "{err}");
+
+    let still = |split: Split| Motion {
+        task: "task-a",
+        split,
+        blocks: 30,
+        p0: [0.0, 0.6, 0.02],
+        velocity: [0.0001, 0.0, 0.0],
+    };
+    let resting = write_cache(
+        &dir.path().join("resting"),
+        &[still(Split::Train), still(Split::Validation)],
+    );
+    let err = run(&resting, &ProbeConfig::default());
+    assert!(
+        err.contains("no validation transition moves the object more than 5 mm"),
+        "{err}"
+    );
+
+    let train_only = write_cache(&dir.path().join("train-only"), &[still(Split::Train)]);
+    let err = run(&train_only, &ProbeConfig::default());
+    assert!(err.contains("no validation episode"), "{err}");
+}
+
+/// The project virtualenv's Python, if it exists.
+fn venv_python() -> Option<std::path::PathBuf> {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
+    python.exists().then_some(python)
+}
+
+fn write_f64(path: &Path, t: &Tensor) {
+    let v: Vec<f64> = Vec::try_from(t.to_kind(Kind::Double).reshape([-1])).unwrap();
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    std::fs::write(path, bytes).unwrap();
+}
+
+/// Correlated features with a constant column and a duplicated one, targets
+/// linear in them plus noise; test rows from the same distribution.
+fn regression_data(rows: i64, cols: i64, seed: i64) -> (Tensor, Tensor, Tensor) {
+    tch::manual_seed(seed);
+    let opts = (Kind::Double, Device::Cpu);
+    let mixing = Tensor::randn([cols, cols], opts);
+    let features = |n: i64| {
+        let x = Tensor::randn([n, cols], opts).matmul(&mixing) + 3.0;
+        let _ = x.narrow(1, 0, 1).fill_(2.5);
+        x.narrow(1, 1, 1).copy_(&x.narrow(1, 2, 1));
+        x
+    };
+    let (x, xt) = (features(rows), features(20));
+    let w = Tensor::randn([cols, 3], opts);
+    let y = x.matmul(&w) + 0.1 * Tensor::randn([rows, 3], opts);
+    (x, y, xt)
+}
+
+#[test]
+fn the_decoder_predicts_what_scikit_learn_predicts() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(python) = venv_python() else {
+        eprintln!("skipped: no project virtualenv at .venv/ (make setup) to run scikit-learn");
+        return;
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ridge_reference.py");
+    // (rows, cols, max components): all components; truncated; fewer rows
+    // than columns; more than 512 columns and rows (the protocol's cap).
+    for (case, &(rows, cols, max_components)) in [
+        (300, 40, 512),
+        (300, 40, 10),
+        (30, 50, 512),
+        (700, 600, 512),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let (x, y, xt) = regression_data(rows, cols, case as i64);
+        let decoder = RidgeDecoder::fit(&x, &y, max_components, 1.0);
+        assert_eq!(
+            decoder.components() as i64,
+            (max_components as i64).min(rows).min(cols)
+        );
+        let ours = decoder.predict(&xt);
+        let dir = tempfile::tempdir().unwrap();
+        for (name, t) in [("x.f64", &x), ("y.f64", &y), ("xt.f64", &xt)] {
+            write_f64(&dir.path().join(name), t);
+        }
+        let out = Command::new(&python)
+            .arg(&script)
+            .arg(dir.path())
+            .args([rows, cols, 3, 20, max_components as i64].map(|v| v.to_string()))
+            .arg("1.0")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let bytes = std::fs::read(dir.path().join("pred.f64")).unwrap();
+        let theirs: Vec<f64> = bytes
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        let ours: Vec<f64> = Vec::try_from(ours.reshape([-1])).unwrap();
+        assert_eq!(ours.len(), theirs.len());
+        let worst = ours
+            .iter()
+            .zip(&theirs)
+            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-6,
+            "case {rows}x{cols} (<= {max_components} components): relative difference {worst}"
+        );
+    }
+}
