@@ -1,15 +1,20 @@
-//! Timing the predictor's share of one CEM decision (DESIGN, "Performance
-//! model"): `iterations` cached rollouts of `candidates` x `K` blocks from a
+//! Timing the predictor (DESIGN, "Performance model"): its share of one CEM
+//! decision (`iterations` cached rollouts of `candidates` x `K` blocks from a
 //! shared history, with FLOPs counted analytically so the achieved rate can
-//! be set against the machine's peak.
+//! be set against the machine's peak), and one training step (recursive
+//! rollout, backward pass and AdamW update of a micro-batch). The comparison
+//! with the same model in PyTorch eager is [`crate::bench_reference`].
 
 use std::time::Instant;
 
 use serde::Serialize;
-use tch::{Kind, Tensor};
+use tch::{Device, Kind, Tensor};
 
+use crate::adamw::AdamW;
+use crate::checkpoint::Checkpoint;
 use crate::config::PredictorConfig;
 use crate::predictor::Predictor;
+use crate::train::{window_losses, TrainConfig};
 
 /// The timing of one CEM decision's predictor work.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -76,10 +81,30 @@ pub fn rollout_flops(
     prefill + imagined
 }
 
+/// The median wall time in seconds of `repeats` (at least one) calls of `timed`.
+fn median_seconds(repeats: usize, mut timed: impl FnMut()) -> f64 {
+    let mut times: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            timed();
+            start.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+/// Waits for the device's queued work (a no-op on the CPU).
+fn synchronise(device: Device) {
+    if let Device::Cuda(index) = device {
+        tch::Cuda::synchronize(index as i64);
+    }
+}
+
 /// Times one CEM decision's predictor work on the predictor's device:
 /// `iterations` rollouts of `candidates` random `horizon`-block sequences
 /// from one random history of `history` states, without gradients. Runs one
-/// warm-up decision, then `repeats` timed ones, and reports the median.
+/// warm-up rollout, then `repeats` timed decisions, and reports the median.
 /// Threads are libtorch's as set (`tch::set_num_threads`).
 pub fn time_decision(
     predictor: &Predictor,
@@ -100,27 +125,19 @@ pub fn time_decision(
     let history_latents = Tensor::randn([1, h, n, d], options);
     let history_actions = Tensor::randn([1, h - 1, a], options);
     let plans = Tensor::randn([candidates as i64, horizon as i64, a], options).clamp(-1.0, 1.0);
-    let decide = || {
-        tch::no_grad(|| {
-            let mut checksum = 0.0;
-            for _ in 0..iterations {
-                let imagined = predictor.rollout(&history_latents, &history_actions, &plans);
-                // Reading a value back waits for the device to finish.
-                checksum += imagined.mean(Kind::Float).double_value(&[]);
-            }
-            checksum
-        })
+    // Reading a value back waits for the device to finish.
+    let imagine = || {
+        let imagined = predictor.rollout(&history_latents, &history_actions, &plans);
+        imagined.mean(Kind::Float).double_value(&[])
     };
-    decide();
-    let mut times: Vec<f64> = (0..repeats.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            decide();
-            start.elapsed().as_secs_f64()
+    let seconds = tch::no_grad(|| {
+        imagine();
+        median_seconds(repeats, || {
+            for _ in 0..iterations {
+                imagine();
+            }
         })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    let seconds = times[times.len() / 2];
+    });
     let flops = iterations as f64 * rollout_flops(cfg, history, horizon, candidates);
     DecisionTiming {
         latent_dim: cfg.latent_dim,
@@ -133,5 +150,72 @@ pub fn time_decision(
         ms: seconds * 1e3,
         flops,
         gflop_per_s: flops / seconds / 1e9,
+    }
+}
+
+/// The timing of one training step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrainStepTiming {
+    /// Latent width `D`.
+    pub latent_dim: usize,
+    /// Visual tokens per state `N`.
+    pub tokens_per_state: usize,
+    /// Windows per step.
+    pub micro_batch: usize,
+    /// Recursive rollout steps per window.
+    pub h_train: usize,
+    /// libtorch's intra-op threads during the measurement.
+    pub threads: i32,
+    /// Median wall time of one step, milliseconds.
+    pub ms: f64,
+    /// Training windows per second.
+    pub samples_per_s: f64,
+}
+
+/// Times training steps of `checkpoint` as [`crate::train::train`] takes
+/// them: the recursive rollout of a random micro-batch of `micro_batch`
+/// windows (history `history` states, `h_train` steps), the loss, the
+/// backward pass and an AdamW update with the protocol's hyper-parameters.
+/// One warm-up step, then the median of `repeats`. The weights change.
+pub fn time_train_step(
+    checkpoint: &Checkpoint,
+    history: usize,
+    h_train: usize,
+    micro_batch: usize,
+    repeats: usize,
+) -> TrainStepTiming {
+    let predictor = &checkpoint.predictor;
+    let cfg = predictor.config();
+    let device = predictor.device();
+    let options = (Kind::Float, device);
+    let (b, h, k) = (micro_batch as i64, history as i64, h_train as i64);
+    let (n, d, a) = (
+        cfg.tokens_per_state as i64,
+        cfg.latent_dim as i64,
+        cfg.action_dim as i64,
+    );
+    let history_latents = Tensor::randn([b, h, n, d], options);
+    let history_actions = Tensor::randn([b, h - 1, a], options);
+    let future_actions = Tensor::randn([b, k, a], options).clamp(-1.0, 1.0);
+    let targets = Tensor::randn([b, k, n, d], options);
+    let train_cfg = TrainConfig::default();
+    let mut opt = AdamW::new(&checkpoint.vs, train_cfg.adamw());
+    let mut step = || {
+        opt.zero_grad();
+        let predicted = predictor.rollout(&history_latents, &history_actions, &future_actions);
+        window_losses(&predicted, &targets).mean(None).backward();
+        opt.step(train_cfg.lr);
+        synchronise(device);
+    };
+    step();
+    let seconds = median_seconds(repeats, step);
+    TrainStepTiming {
+        latent_dim: cfg.latent_dim,
+        tokens_per_state: cfg.tokens_per_state,
+        micro_batch,
+        h_train,
+        threads: tch::get_num_threads(),
+        ms: seconds * 1e3,
+        samples_per_s: micro_batch as f64 / seconds,
     }
 }

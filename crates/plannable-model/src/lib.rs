@@ -6,6 +6,7 @@
 
 pub mod adamw;
 pub mod bench;
+pub mod bench_reference;
 pub mod checkpoint;
 pub mod config;
 pub mod device;

@@ -1,6 +1,7 @@
 //! The CEM-decision benchmark: the analytic FLOP count, and (ignored by
 //! default) the timing table of the protocol's sizes.
 
+use plannable_model::bench::time_train_step;
 use plannable_model::{rollout_flops, time_decision, Checkpoint, PredictorConfig};
 use tch::Device;
 
@@ -39,6 +40,27 @@ fn a_small_decision_is_timed() {
     assert!(timing.ms > 0.0 && timing.gflop_per_s > 0.0, "{timing:?}");
 }
 
+#[test]
+fn a_small_training_step_is_timed_and_changes_the_weights() {
+    let cfg = PredictorConfig {
+        width: 32,
+        depth: 1,
+        heads: 2,
+        ..PredictorConfig::baseline(16, 2)
+    };
+    let ckpt = Checkpoint::random_init(cfg, 0, Device::Cpu).unwrap();
+    let head = || ckpt.vs.variables()["head.weight"].copy();
+    let before = head();
+    let timing = time_train_step(&ckpt, 4, 3, 8, 2);
+    assert_eq!((timing.micro_batch, timing.h_train), (8, 3));
+    assert!(timing.ms > 0.0, "{timing:?}");
+    assert!((timing.samples_per_s - 8.0 / (timing.ms * 1e-3)).abs() < 1e-6 * timing.samples_per_s);
+    assert!(
+        !before.equal(&head()),
+        "three AdamW steps left the head unchanged"
+    );
+}
+
 /// One CEM decision (100 candidates x K x 3 iterations) of the baseline, for
 /// K = 5 and 30, pooled 1024-d and 32x1024-d latents, one JSON line each.
 /// `PLANNABLE_BENCH_DEVICE` picks the device (default cpu),
@@ -67,4 +89,36 @@ fn cem_decision_timing() {
             println!("{}", serde_json::to_string(&timing).unwrap());
         }
     }
+}
+
+/// The PyTorch reference (`bench/predictor_reference.py` in the project's
+/// `.venv`) computes the Rust predictor's rollout from the same weights, and
+/// every case gets a time on both sides.
+#[test]
+fn the_pytorch_reference_is_the_same_model_and_every_case_is_timed() {
+    use plannable_model::bench_reference::{bench_predictor, PredictorBench};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let bench = PredictorBench {
+        latent_dim: 16,
+        token_counts: vec![1, 3],
+        horizons: vec![2, 6],
+        ..PredictorBench::quick(1)
+    };
+    let report = bench_predictor(
+        &bench,
+        &root.join(".venv/bin/python"),
+        &root.join("bench/predictor_reference.py"),
+    )
+    .unwrap();
+    assert_eq!(report.decisions.len(), 4);
+    assert_eq!(report.training.len(), 2);
+    for c in &report.checks {
+        assert_eq!(c.horizon, 6);
+        assert!(c.max_abs > 0.1, "{c:?}");
+        assert!(c.max_abs_diff < 1e-5 * c.max_abs.max(1.0), "{c:?}");
+    }
+    let table = report.table();
+    eprintln!("{table}");
+    assert_eq!(table.matches("| pooled (1 x 16) |").count(), 3, "{table}");
+    assert_eq!(table.matches("| 3 tokens x 16 |").count(), 3, "{table}");
 }

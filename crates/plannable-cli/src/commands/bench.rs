@@ -15,6 +15,25 @@ pub enum BenchCommand {
     Sim(SimArgs),
     /// Decisions/s of the exact-dynamics planner on one and on several workers.
     Plan(PlanBenchArgs),
+    /// The predictor's CEM-decision and training-step times beside the same model in PyTorch eager.
+    Predictor(PredictorBenchArgs),
+}
+
+/// Arguments of `plannable bench predictor`.
+#[derive(Args)]
+pub struct PredictorBenchArgs {
+    /// libtorch and PyTorch threads (default: the number of cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Timed repetitions per case, the median reported (default 3; 1 with --quick).
+    #[arg(long)]
+    repeats: Option<usize>,
+    /// Every case in seconds: one repeat, decisions of 4 candidates x K x 1 iteration.
+    #[arg(long)]
+    quick: bool,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
 }
 
 /// Arguments of `plannable bench plan`.
@@ -69,6 +88,7 @@ pub struct SimArgs {
 /// Runs a benchmark and prints its table.
 pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
+        BenchCommand::Predictor(args) => bench_predictor_command(venv, args),
         BenchCommand::Sim(args) => {
             let python = PythonEnv::discover(venv)?;
             let cfg = SimBenchConfig {
@@ -141,6 +161,33 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
             write_json(args.out.as_deref(), &rows)
         }
     }
+}
+
+/// `plannable bench predictor`: Rust and the PyTorch reference script
+/// (`bench/predictor_reference.py`, in the project's Python) side by side.
+fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> anyhow::Result<()> {
+    use plannable_model::bench_reference::{bench_predictor, PredictorBench};
+    let threads = args.threads.unwrap_or_else(plannable_sim::default_jobs);
+    let mut bench = if args.quick {
+        PredictorBench::quick(threads)
+    } else {
+        PredictorBench::protocol(threads)
+    };
+    bench.repeats = args.repeats.unwrap_or(bench.repeats);
+    if threads == 0 || bench.repeats == 0 {
+        return Err(UsageError("--threads and --repeats must be at least 1".into()).into());
+    }
+    let python = PythonEnv::discover(venv)?;
+    let script = PythonEnv::source_root().join("bench/predictor_reference.py");
+    if !script.is_file() {
+        anyhow::bail!(
+            "the PyTorch reference script {} is missing (it ships with the plannable checkout)",
+            script.display()
+        );
+    }
+    let report = bench_predictor(&bench, &python.python, &script)?;
+    print!("{}", report.table());
+    write_json(args.out.as_deref(), &report)
 }
 
 fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> anyhow::Result<()> {

@@ -1,11 +1,18 @@
 //! `plannable train`.
 
+use crate::progress;
 use clap::Args;
+use indicatif::ProgressBar;
 use plannable_data::fsutil::write_atomic;
-use plannable_model::train::{train, EpochRecord, TrainConfig, TRAIN_LOG_FILE};
+use plannable_model::train::{
+    train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainMonitor, TrainSummary,
+    TRAIN_LOG_FILE,
+};
 use plannable_report::chart::svg_to_png;
 use plannable_report::line_chart::{LineChart, Series};
+use std::ops::ControlFlow;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Arguments of `plannable train` (the rest of the protocol's settings are
 /// [`TrainConfig::default`]).
@@ -38,10 +45,19 @@ pub struct TrainArgs {
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
+    /// libtorch threads (default: libtorch's choice). A run repeats bit for
+    /// bit, and resumes to the same bytes, for the same thread count.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Continue the run in --out from its resume state (saved after every
+    /// epoch) with the same settings; a finished run is left as it is, a
+    /// folder without a resume state starts a new run.
+    #[arg(long)]
+    resume: bool,
 }
 
-/// Trains, printing each epoch's losses beside the no-motion baseline, and
-/// reports where the outputs went.
+/// Trains (or resumes), showing a progress bar and each epoch's losses
+/// beside the no-motion baseline, and reports where the outputs went.
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let cfg = TrainConfig {
         h_train: args.h_train,
@@ -51,11 +67,92 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         heads: args.heads,
         seed: args.seed,
         device: args.device,
+        threads: args.threads,
         ..TrainConfig::default()
     };
-    let mut epochs: Vec<EpochRecord> = Vec::new();
-    let summary = train(&args.latents, &args.out, &cfg, |r| {
-        epochs.push(r.clone());
+    let mode = if args.resume {
+        RunMode::Resume
+    } else {
+        RunMode::New
+    };
+    let mut monitor = Monitor::default();
+    let summary = train(&args.latents, &args.out, &cfg, mode, &mut monitor)?;
+    if let Some(bar) = monitor.bar.take() {
+        bar.finish_and_clear();
+    }
+    if summary.resumed_after == summary.epochs_run && summary.finished {
+        println!(
+            "the run in {} had already finished after {} epochs; nothing to do",
+            args.out.display(),
+            summary.epochs_run
+        );
+    } else if summary.resumed_after > 0 {
+        println!(
+            "resumed after epoch {} of the run in {}",
+            summary.resumed_after,
+            args.out.display()
+        );
+    }
+    report(&summary);
+    if summary.resumed_after < summary.epochs_run {
+        let svg = args.out.join("loss_curve.svg");
+        write_atomic(&svg, loss_curve(&summary.epochs).to_svg().as_bytes())?;
+        svg_to_png(&svg)?;
+    }
+    println!(
+        "checkpoint: {} (log: {}; loss curve: {})",
+        args.out.display(),
+        args.out.join(TRAIN_LOG_FILE).display(),
+        args.out.join("loss_curve.png").display()
+    );
+    Ok(())
+}
+
+/// Prints the best validation loss against the no-motion baseline.
+fn report(summary: &TrainSummary) {
+    println!(
+        "best validation loss {:.5} at epoch {} of {} ({}); no-motion baseline {:.5} ({:.1}% of it)",
+        summary.best_val_loss,
+        summary.best_epoch,
+        summary.epochs_run,
+        if summary.stopped_early {
+            "stopped early"
+        } else {
+            "all epochs"
+        },
+        summary.no_motion_val_loss,
+        100.0 * summary.best_val_loss / summary.no_motion_val_loss
+    );
+    println!(
+        "{} parameters, {} training / {} validation windows",
+        summary.parameters, summary.train_windows, summary.val_windows
+    );
+}
+
+/// A progress bar over each epoch's training windows (samples/s and the
+/// current loss), and one line per finished epoch.
+#[derive(Default)]
+struct Monitor {
+    bar: Option<ProgressBar>,
+    epoch_started: Option<Instant>,
+}
+
+impl TrainMonitor for Monitor {
+    fn step(&mut self, p: &StepProgress) {
+        let started = *self.epoch_started.get_or_insert_with(Instant::now);
+        let bar = self.bar.get_or_insert_with(|| {
+            progress::bar(p.windows as u64, &format!("epoch {}/{}", p.epoch, p.epochs))
+        });
+        bar.set_position(p.windows_done as u64);
+        let rate = p.windows_done as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_message(format!("{rate:.0} samples/s, loss {:.5}", p.loss));
+    }
+
+    fn epoch(&mut self, r: &EpochRecord) -> ControlFlow<()> {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+        self.epoch_started = None;
         eprintln!(
             "epoch {:>3}  train {:.5}  val {:.5}  no-motion {:.5}  lr {:.2e}  {:.1}s{}",
             r.epoch,
@@ -66,33 +163,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             r.seconds,
             if r.improved { "  (kept)" } else { "" }
         );
-    })?;
-    println!(
-        "best validation loss {:.5} at epoch {} of {} ({}); no-motion baseline {:.5}",
-        summary.best_val_loss,
-        summary.best_epoch,
-        summary.epochs_run,
-        if summary.stopped_early {
-            "stopped early"
-        } else {
-            "all epochs"
-        },
-        summary.no_motion_val_loss
-    );
-    println!(
-        "{} parameters, {} training / {} validation windows",
-        summary.parameters, summary.train_windows, summary.val_windows
-    );
-    let svg = args.out.join("loss_curve.svg");
-    write_atomic(&svg, loss_curve(&epochs).to_svg().as_bytes())?;
-    let png = svg_to_png(&svg)?;
-    println!(
-        "checkpoint: {} (log: {}; loss curve: {})",
-        args.out.display(),
-        args.out.join(TRAIN_LOG_FILE).display(),
-        png.display()
-    );
-    Ok(())
+        ControlFlow::Continue(())
+    }
 }
 
 /// Training and validation loss by epoch, with the no-motion baseline dashed.

@@ -1,0 +1,73 @@
+//! `plannable bench predictor --quick`: every case of the table is measured
+//! on both sides (Rust and the PyTorch reference) with finite positive times,
+//! and the reference is checked against the Rust rollout. No speed targets.
+
+use std::process::Command;
+
+/// The numeric cells of a Markdown table row (every cell after the first).
+fn numbers(row: &str) -> Vec<f64> {
+    row.trim_matches('|')
+        .split('|')
+        .skip(1)
+        .map(|cell| {
+            cell.trim()
+                .parse::<f64>()
+                .unwrap_or_else(|e| panic!("`{cell}` in `{row}`: {e}"))
+        })
+        .collect()
+}
+
+#[test]
+fn the_quick_benchmark_fills_every_row_on_both_sides() {
+    let out = Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .args(["bench", "predictor", "--quick", "--threads", "1"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = |latents: &str| -> Vec<Vec<f64>> {
+        stdout
+            .lines()
+            .filter(|l| l.starts_with(&format!("| {latents} |")))
+            .map(numbers)
+            .collect()
+    };
+    for latents in ["pooled (1 x 1024)", "32 tokens x 1024"] {
+        let rows = rows(latents);
+        // Decisions at K = 5 and 30 (K, GFLOP, Rust ms and GFLOP/s, PyTorch
+        // ms and GFLOP/s, ratio), then the training step (Rust ms and
+        // samples/s, PyTorch ms and samples/s, ratio).
+        assert_eq!(rows.len(), 3, "{latents}:\n{stdout}");
+        assert_eq!((rows[0][0], rows[1][0]), (5.0, 30.0), "{stdout}");
+        assert_eq!((rows[0].len(), rows[2].len()), (7, 5), "{stdout}");
+        for value in rows.iter().flatten() {
+            assert!(value.is_finite() && *value > 0.0, "{latents}:\n{stdout}");
+        }
+    }
+    let checks: Vec<&str> = stdout.lines().filter(|l| l.starts_with("- ")).collect();
+    assert_eq!(checks.len(), 2, "{stdout}");
+    for check in checks {
+        let gap: f64 = check[2..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        assert!(gap < 1e-3, "the reference is not the same model: {check}");
+    }
+}
+
+#[test]
+fn zero_threads_is_a_usage_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .args(["bench", "predictor", "--quick", "--threads", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--threads"), "{stderr}");
+}

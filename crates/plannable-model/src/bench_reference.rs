@@ -1,0 +1,466 @@
+//! The predictor benchmark against the same model in PyTorch eager.
+//!
+//! [`bench_predictor`] times, on the CPU with a fixed thread count, one CEM
+//! decision's predictor work for every rollout horizon and token count of a
+//! [`PredictorBench`] and one training step per token count (Rust:
+//! [`time_decision`], [`time_train_step`]), then runs the reference script
+//! `bench/predictor_reference.py` in the project's Python: the same
+//! architecture written in plain PyTorch (rotary time encoding, sliding
+//! window, KV-cached rollout), loading the very weights the Rust side used,
+//! timed the same way with the same thread count. The script also runs one
+//! rollout of saved inputs, whose gap to the Rust rollout shows it is the
+//! same model. [`PredictorBenchReport::table`] sets the times side by side.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor};
+
+use crate::bench::{time_decision, time_train_step};
+use crate::checkpoint::Checkpoint;
+use crate::config::PredictorConfig;
+use crate::resume::write_safetensors_atomic;
+
+/// What [`bench_predictor`] measures.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictorBench {
+    /// libtorch (and PyTorch) intra-op threads.
+    pub threads: usize,
+    /// Timed repetitions per case (the median is reported).
+    pub repeats: usize,
+    /// Width of a latent token.
+    pub latent_dim: usize,
+    /// Visual tokens per state to measure (1 = pooled, 32 = 2x4x4).
+    pub token_counts: Vec<usize>,
+    /// Rollout horizons K of the decisions.
+    pub horizons: Vec<usize>,
+    /// CEM candidates per iteration.
+    pub candidates: usize,
+    /// CEM iterations per decision.
+    pub iterations: usize,
+    /// History states.
+    pub history: usize,
+    /// Windows per training step.
+    pub micro_batch: usize,
+    /// Recursive rollout steps of a training window.
+    pub h_train: usize,
+}
+
+impl PredictorBench {
+    /// The protocol's sizes: 100 candidates x K x 3 iterations for K = 5 and
+    /// 30, pooled and 32-token 1024-d latents, training micro-batches of 16
+    /// windows at H_train 5; 3 repeats.
+    pub fn protocol(threads: usize) -> PredictorBench {
+        PredictorBench {
+            threads,
+            repeats: 3,
+            latent_dim: 1024,
+            token_counts: vec![1, 32],
+            horizons: vec![5, 30],
+            candidates: 100,
+            iterations: 3,
+            history: 4,
+            micro_batch: 16,
+            h_train: 5,
+        }
+    }
+
+    /// Every case of [`PredictorBench::protocol`], shrunk to seconds: one
+    /// repeat, decisions of 4 candidates x K x 1 iteration.
+    pub fn quick(threads: usize) -> PredictorBench {
+        PredictorBench {
+            repeats: 1,
+            candidates: 4,
+            iterations: 1,
+            ..PredictorBench::protocol(threads)
+        }
+    }
+
+    /// The baseline predictor for latents of `tokens` tokens.
+    fn model(&self, tokens: usize) -> PredictorConfig {
+        PredictorConfig {
+            history: self.history,
+            ..PredictorConfig::baseline(self.latent_dim, tokens)
+        }
+    }
+}
+
+/// One decision case: Rust and PyTorch medians.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DecisionRow {
+    /// Visual tokens per state.
+    pub tokens: usize,
+    /// Rollout horizon K.
+    pub horizon: usize,
+    /// Analytic FLOPs of one decision.
+    pub flops: f64,
+    /// Rust (tch) milliseconds per decision.
+    pub rust_ms: f64,
+    /// PyTorch eager milliseconds per decision.
+    pub pytorch_ms: f64,
+}
+
+/// One training case: Rust and PyTorch medians per step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrainRow {
+    /// Visual tokens per state.
+    pub tokens: usize,
+    /// Rust (tch) milliseconds per step.
+    pub rust_ms: f64,
+    /// PyTorch eager milliseconds per step.
+    pub pytorch_ms: f64,
+}
+
+/// How far the PyTorch reference's rollout is from the Rust one on the same
+/// weights and inputs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckRow {
+    /// Visual tokens per state.
+    pub tokens: usize,
+    /// Rollout horizon of the check.
+    pub horizon: usize,
+    /// The largest absolute difference.
+    pub max_abs_diff: f64,
+    /// The largest absolute value of the Rust rollout.
+    pub max_abs: f64,
+}
+
+/// The benchmark's results.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PredictorBenchReport {
+    /// What was measured.
+    pub bench: PredictorBench,
+    /// The PyTorch version the reference ran on.
+    pub pytorch: String,
+    /// One row per token count and horizon.
+    pub decisions: Vec<DecisionRow>,
+    /// One row per token count.
+    pub training: Vec<TrainRow>,
+    /// One row per token count.
+    pub checks: Vec<CheckRow>,
+}
+
+/// What the reference script prints, one JSON object a line.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+enum ReferenceLine {
+    Torch {
+        version: String,
+    },
+    Decision {
+        tokens: usize,
+        horizon: usize,
+        ms: f64,
+    },
+    Train {
+        tokens: usize,
+        ms: f64,
+    },
+    Check(CheckRow),
+}
+
+/// What can go wrong running the benchmark.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A file of the benchmark's work folder could not be written.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The reference script failed or printed something unexpected.
+    #[error("the PyTorch reference `{python} {script}` {problem}")]
+    Reference {
+        /// The interpreter.
+        python: PathBuf,
+        /// The script.
+        script: PathBuf,
+        /// What went wrong, with the end of its stderr.
+        problem: String,
+    },
+}
+
+/// A work folder removed when dropped.
+struct WorkDir(PathBuf);
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The horizon of the sameness check: the longest one measured.
+fn check_horizon(bench: &PredictorBench) -> usize {
+    bench.horizons.iter().copied().max().unwrap_or(1)
+}
+
+/// Writes the checkpoint of `tokens` tokens (seed 0) and the check's inputs
+/// and Rust rollout into `dir/tokens-<n>/`; returns the checkpoint.
+fn prepare_model(
+    bench: &PredictorBench,
+    tokens: usize,
+    dir: &Path,
+) -> Result<Checkpoint, BenchError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| BenchError::Io { path, source }
+    };
+    let folder = dir.join(format!("tokens-{tokens}"));
+    let cfg = bench.model(tokens);
+    let checkpoint = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu)
+        .expect("the baseline configuration is valid");
+    checkpoint.save(&folder).map_err(|e| BenchError::Io {
+        path: folder.clone(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    let options = (Kind::Float, Device::Cpu);
+    let (n, d, a, h) = (
+        tokens as i64,
+        cfg.latent_dim as i64,
+        cfg.action_dim as i64,
+        cfg.history as i64,
+    );
+    let history_latents = Tensor::randn([1, h, n, d], options);
+    let history_actions = Tensor::randn([1, h - 1, a], options);
+    let candidates = Tensor::randn([3, check_horizon(bench) as i64, a], options).clamp(-1.0, 1.0);
+    let expected = tch::no_grad(|| {
+        checkpoint
+            .predictor
+            .rollout(&history_latents, &history_actions, &candidates)
+    });
+    let named = [
+        ("history_latents", history_latents),
+        ("history_actions", history_actions),
+        ("candidates", candidates),
+        ("expected", expected),
+    ]
+    .map(|(name, t)| (name.to_string(), t));
+    let path = folder.join("check.safetensors");
+    write_safetensors_atomic(&path, &named).map_err(io(&path))?;
+    Ok(checkpoint)
+}
+
+/// Runs the benchmark (see the module documentation) with the reference
+/// `script` in the interpreter `python`. Sets libtorch's thread count.
+pub fn bench_predictor(
+    bench: &PredictorBench,
+    python: &Path,
+    script: &Path,
+) -> Result<PredictorBenchReport, BenchError> {
+    tch::set_num_threads(bench.threads as i32);
+    let work = WorkDir(
+        std::env::temp_dir().join(format!("plannable-bench-predictor-{}", std::process::id())),
+    );
+    let mut decisions = Vec::new();
+    let mut training = Vec::new();
+    for &tokens in &bench.token_counts {
+        let checkpoint = prepare_model(bench, tokens, &work.0)?;
+        for &horizon in &bench.horizons {
+            let t = time_decision(
+                &checkpoint.predictor,
+                bench.history,
+                horizon,
+                bench.candidates,
+                bench.iterations,
+                bench.repeats,
+            );
+            decisions.push(DecisionRow {
+                tokens,
+                horizon,
+                flops: t.flops,
+                rust_ms: t.ms,
+                pytorch_ms: f64::NAN,
+            });
+        }
+        let t = time_train_step(
+            &checkpoint,
+            bench.history,
+            bench.h_train,
+            bench.micro_batch,
+            bench.repeats,
+        );
+        training.push(TrainRow {
+            tokens,
+            rust_ms: t.ms,
+            pytorch_ms: f64::NAN,
+        });
+    }
+    let lines = run_reference(bench, python, script, &work.0)?;
+    let mut report = PredictorBenchReport {
+        bench: bench.clone(),
+        pytorch: String::new(),
+        decisions,
+        training,
+        checks: Vec::new(),
+    };
+    for line in lines {
+        report.take(line);
+    }
+    report
+        .check_complete()
+        .map_err(|problem| BenchError::Reference {
+            python: python.to_path_buf(),
+            script: script.to_path_buf(),
+            problem,
+        })?;
+    Ok(report)
+}
+
+/// Runs the reference script on the models in `dir`; returns its lines.
+fn run_reference(
+    bench: &PredictorBench,
+    python: &Path,
+    script: &Path,
+    dir: &Path,
+) -> Result<Vec<ReferenceLine>, BenchError> {
+    let fail = |problem: String| BenchError::Reference {
+        python: python.to_path_buf(),
+        script: script.to_path_buf(),
+        problem,
+    };
+    let list = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+    let output = Command::new(python)
+        .arg(script)
+        .arg("--models")
+        .arg(dir)
+        .args(["--threads", &bench.threads.to_string()])
+        .args(["--repeats", &bench.repeats.to_string()])
+        .args(["--tokens", &list(&bench.token_counts)])
+        .args(["--horizons", &list(&bench.horizons)])
+        .args(["--candidates", &bench.candidates.to_string()])
+        .args(["--iterations", &bench.iterations.to_string()])
+        .args(["--micro-batch", &bench.micro_batch.to_string()])
+        .args(["--h-train", &bench.h_train.to_string()])
+        .output()
+        .map_err(|e| fail(format!("could not start: {e}")))?;
+    if !output.status.success() {
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
+        let tail: Vec<&str> = tail.into_iter().rev().collect();
+        return Err(fail(format!(
+            "failed ({}): {}",
+            output.status,
+            tail.join(" | ")
+        )));
+    }
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter(|l| l.starts_with('{'))
+        .map(|l| serde_json::from_str(l).map_err(|e| fail(format!("printed `{l}`: {e}"))))
+        .collect()
+}
+
+impl PredictorBenchReport {
+    /// Files one line of the reference's output.
+    fn take(&mut self, line: ReferenceLine) {
+        match line {
+            ReferenceLine::Torch { version } => self.pytorch = version,
+            ReferenceLine::Decision {
+                tokens,
+                horizon,
+                ms,
+            } => {
+                let mut rows = self.decisions.iter_mut();
+                if let Some(r) = rows.find(|r| r.tokens == tokens && r.horizon == horizon) {
+                    r.pytorch_ms = ms;
+                }
+            }
+            ReferenceLine::Train { tokens, ms } => {
+                if let Some(r) = self.training.iter_mut().find(|r| r.tokens == tokens) {
+                    r.pytorch_ms = ms;
+                }
+            }
+            ReferenceLine::Check(row) => self.checks.push(row),
+        }
+    }
+
+    /// Every case has a positive PyTorch time and every model a check.
+    fn check_complete(&self) -> Result<(), String> {
+        let times = self
+            .decisions
+            .iter()
+            .map(|r| r.pytorch_ms)
+            .chain(self.training.iter().map(|r| r.pytorch_ms));
+        if times.into_iter().any(|ms| !(ms > 0.0 && ms.is_finite())) {
+            return Err("left a case without a positive time".to_string());
+        }
+        if self.checks.len() != self.bench.token_counts.len() {
+            return Err("did not check every model against the Rust rollout".to_string());
+        }
+        Ok(())
+    }
+
+    /// The results as Markdown tables, with what was measured.
+    pub fn table(&self) -> String {
+        let b = &self.bench;
+        let latents = |tokens: usize| match tokens {
+            1 => format!("pooled (1 x {})", b.latent_dim),
+            n => format!("{n} tokens x {}", b.latent_dim),
+        };
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "Baseline predictor (width 256, depth 4, heads 4, history {}) on the CPU, {} threads, \
+             median of {} (PyTorch {} eager as the reference; ratio < 1: Rust faster).\n",
+            b.history, b.threads, b.repeats, self.pytorch
+        );
+        let _ = writeln!(
+            s,
+            "One CEM decision's predictor work ({} candidates x K x {} iterations, KV-cached rollout):\n",
+            b.candidates, b.iterations
+        );
+        s.push_str("| latents | K | GFLOP | Rust ms | Rust GFLOP/s | PyTorch ms | PyTorch GFLOP/s | Rust / PyTorch |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|\n");
+        for r in &self.decisions {
+            let rate = |ms: f64| r.flops / (ms * 1e-3) / 1e9;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                latents(r.tokens),
+                r.horizon,
+                r.flops / 1e9,
+                r.rust_ms,
+                rate(r.rust_ms),
+                r.pytorch_ms,
+                rate(r.pytorch_ms),
+                r.rust_ms / r.pytorch_ms
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nTraining step (micro-batch {}, H_train {}: recursive rollout, backward, AdamW):\n",
+            b.micro_batch, b.h_train
+        );
+        s.push_str("| latents | Rust ms | Rust samples/s | PyTorch ms | PyTorch samples/s | Rust / PyTorch |\n");
+        s.push_str("|---|---:|---:|---:|---:|---:|\n");
+        for r in &self.training {
+            let rate = |ms: f64| b.micro_batch as f64 / (ms * 1e-3);
+            let _ = writeln!(
+                s,
+                "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                latents(r.tokens),
+                r.rust_ms,
+                rate(r.rust_ms),
+                r.pytorch_ms,
+                rate(r.pytorch_ms),
+                r.rust_ms / r.pytorch_ms
+            );
+        }
+        s.push_str("\nSame model: the reference's rollout of the Rust weights and inputs differs by at most\n");
+        for c in &self.checks {
+            let _ = writeln!(
+                s,
+                "- {:.1e} for {} (K = {}; largest |z| {:.2})",
+                c.max_abs_diff,
+                latents(c.tokens),
+                c.horizon,
+                c.max_abs
+            );
+        }
+        s
+    }
+}
