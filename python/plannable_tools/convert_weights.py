@@ -69,15 +69,20 @@ def load_torch(path, allow_pickle):
         from safetensors.torch import load_file
 
         return load_file(str(path))
+    first_line = lambda err: str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__  # noqa: E731
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
+        if "Weights only load failed" not in str(err):
+            raise ConversionError(f"{path} is not a PyTorch checkpoint ({first_line(err)})") from None
         if not allow_pickle:
             raise ConversionError(
-                f"{path} holds Python objects besides tensors ({str(err).splitlines()[0]}); "
+                f"{path} holds Python objects besides tensors, which torch.load(weights_only=True) refuses; "
                 "rerun with --allow-pickle only if you trust the file"
             ) from None
         return torch.load(path, map_location="cpu", weights_only=False)
+    except (RuntimeError, EOFError, OSError, ValueError) as err:
+        raise ConversionError(f"{path} is not a PyTorch checkpoint ({first_line(err)})") from None
 
 
 def tensors_of(obj, path):

@@ -8,6 +8,7 @@
 //! reference evaluation transform does. Weights are loaded from the files
 //! users download (safetensors) and checked name by name and shape by shape.
 
+pub mod convert;
 pub mod dinov2;
 mod opencv;
 pub mod pixels;
@@ -18,6 +19,7 @@ pub mod stage;
 pub mod videomaev2;
 pub mod vit;
 pub mod vjepa2;
+pub mod vjepa2_1;
 pub mod weights;
 pub mod zoo;
 
@@ -27,6 +29,7 @@ pub use pooling::{TokenSpec, TokenSpecError};
 pub use videomaev2::VideoMaeV2;
 pub use vit::LoadError;
 pub use vjepa2::Vjepa2;
+pub use vjepa2_1::Vjepa21;
 pub use weights::{WeightError, Weights};
 
 /// The number of env-step frames in an observation history.

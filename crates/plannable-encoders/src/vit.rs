@@ -139,11 +139,6 @@ impl<C: DeserializeOwned> HfFolder<C> {
         Ok(self.weights.get(name, shape)?.to_device(self.device))
     }
 
-    /// Whether the weights hold a tensor named `name`.
-    pub(crate) fn contains(&self, name: &str) -> bool {
-        self.weights.contains(name)
-    }
-
     /// The fixed-shape layers of one pre-norm transformer block.
     pub(crate) fn block(
         &self,

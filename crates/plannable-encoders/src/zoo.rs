@@ -1,14 +1,18 @@
 //! Choosing an encoder by name, with its weights, for `plannable encode`.
+//!
+//! Every encoder's manifest name starts with its zoo name and a dash
+//! (`vjepa2.1-vitl16-384`), which is how a cache or checkpoint finds its
+//! encoder again.
 
 use crate::stage::sha256_file;
-use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, Vjepa2};
+use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, Vjepa2, Vjepa21};
 use std::path::{Path, PathBuf};
 use tch::Device;
 
 /// The encoders this build offers, as `--encoder` takes them.
-pub const AVAILABLE: [&str; 4] = ["pixels", "dinov2", "vjepa2", "videomaev2"];
+pub const AVAILABLE: [&str; 5] = ["pixels", "dinov2", "vjepa2", "vjepa2.1", "videomaev2"];
 /// Encoders of PROTOCOL.md not in this build yet.
-pub const PLANNED: [&str; 2] = ["vjepa2.1", "videoprism"];
+pub const PLANNED: [&str; 1] = ["videoprism"];
 
 /// Why an encoder could not be had.
 #[derive(Debug, thiserror::Error)]
@@ -89,6 +93,14 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
             Ok(Loaded {
                 encoder: Box::new(Vjepa2::load(dir, device)?),
                 preprocessing: "16 frames; VJEPA2VideoProcessor: shortest edge 292 bilinear (antialias), center crop 256, rescale 1/255, ImageNet mean/std; tubelet 2",
+                weights_sha256: hash(dir)?,
+            })
+        }
+        "vjepa2.1" => {
+            let dir = need("written by `plannable convert-weights --encoder vjepa2.1` from facebookresearch/vjepa2's vjepa2_1_vitl_dist_vitG_384.pt")?;
+            Ok(Loaded {
+                encoder: Box::new(Vjepa21::load(dir, device)?),
+                preprocessing: "16 frames; V-JEPA 2 evaluation transform at 384: shortest edge 438 bilinear (antialias), center crop 384, rescale 1/255, ImageNet mean/std; tubelet 2",
                 weights_sha256: hash(dir)?,
             })
         }

@@ -14,8 +14,8 @@ the real weights.
 VideoMAEv2 has no transformers class, but transformers' VideoMAEModel is the
 same network (pre-norm blocks, query and value biases without a key bias, the
 fixed sine-cosine table): its tiny random model is renamed into the official
-OpenGVLab/VideoMAEv2 layout (`hf_videomae_to_official`), saved as a `.pth`
-shaped like a released file, and converted by plannable's own converter
+OpenGVLab/VideoMAEv2 layout (`plannable_tools.checkpoints.hf_videomae_to_official`),
+saved as a `.pth` shaped like a released file, and converted by plannable's own converter
 (python/plannable_tools/convert_weights.py), so the fixture is what
 `plannable convert-weights` makes of a release.
 
@@ -87,6 +87,7 @@ from transformers.image_utils import IMAGENET_DEFAULT_MEAN, IMAGENET_DEFAULT_STD
 FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
 sys.path.insert(0, str(FIXTURES.parents[3] / "python"))
 from plannable_tools import convert_weights  # noqa: E402
+from plannable_tools.checkpoints import hf_videomae_to_official  # noqa: E402
 HISTORY_SEED = 7
 
 
@@ -210,32 +211,6 @@ def videomaev2_transform(frames, size=224):
     mean = torch.tensor(IMAGENET_DEFAULT_MEAN).view(1, 3, 1, 1)
     std = torch.tensor(IMAGENET_DEFAULT_STD).view(1, 3, 1, 1)
     return (x - mean) / std
-
-
-def hf_videomae_to_official(state, layers):
-    """transformers' VideoMAEModel tensors under the names of OpenGVLab/VideoMAEv2's VisionTransformer."""
-    out = {
-        "patch_embed.proj.weight": state["embeddings.patch_embeddings.projection.weight"],
-        "patch_embed.proj.bias": state["embeddings.patch_embeddings.projection.bias"],
-        "norm.weight": state["layernorm.weight"],
-        "norm.bias": state["layernorm.bias"],
-    }
-    for i in range(layers):
-        p, q = f"encoder.layer.{i}.", f"blocks.{i}."
-        a = p + "attention.attention."
-        out[q + "attn.qkv.weight"] = torch.cat([state[a + n + ".weight"] for n in ("query", "key", "value")])
-        out[q + "attn.q_bias"] = state[a + "query.bias"]
-        out[q + "attn.v_bias"] = state[a + "value.bias"]
-        for ours, theirs in (
-            ("attn.proj", "attention.output.dense"),
-            ("norm1", "layernorm_before"),
-            ("norm2", "layernorm_after"),
-            ("mlp.fc1", "intermediate.dense"),
-            ("mlp.fc2", "output.dense"),
-        ):
-            for kind in ("weight", "bias"):
-                out[f"{q}{ours}.{kind}"] = state[f"{p}{theirs}.{kind}"]
-    return out
 
 
 def make_videomaev2():
