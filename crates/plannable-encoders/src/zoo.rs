@@ -126,7 +126,7 @@ mod tests {
     fn names_and_weights_are_checked() {
         let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
         assert!(
-            err.contains("available: pixels, dinov2, vjepa2, videomaev2"),
+            err.contains("available: pixels, dinov2, vjepa2, vjepa2.1, videomaev2"),
             "{err}"
         );
         let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
