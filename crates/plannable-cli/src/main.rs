@@ -45,6 +45,8 @@ enum Command {
     Summary(commands::summary::SummaryArgs),
     /// Pair two conditions episode by episode: gains/losses, McNemar, sign test, task bootstrap.
     Compare(commands::compare::CompareArgs),
+    /// One HTML page (index.html) showing every figure and table under a results folder.
+    Report(commands::report::ReportArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -66,6 +68,7 @@ fn main() {
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),
         Command::Compare(args) => commands::compare::run(args),
+        Command::Report(args) => commands::report::run(args),
         Command::Bench(cmd) => commands::bench::run(venv, cmd),
     };
     if let Err(err) = result {

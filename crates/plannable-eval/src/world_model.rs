@@ -95,12 +95,14 @@ pub fn parse_model_spec(spec: &str) -> (String, String) {
     (label, spec.to_string())
 }
 
-/// Loads every model of `specs` (each `[label=]DIR` or `random-init`, the
-/// latter seeded with `seed` and shaped as the protocol's baseline for the
-/// cache's latents) for evaluation on `cache`. Refuses checkpoints trained
-/// on other latents than the cache's (another encoder, weights or token
-/// reduction), which also refuses checkpoints of different latent specs
-/// passed together; labels must be distinct.
+/// Loads every model of `specs` (each `[label=]DIR` or `random-init`) for
+/// evaluation on `cache`. `random-init`, the untrained control, takes the
+/// shape of the first checkpoint folder in `specs` (the protocol's baseline
+/// for the cache's latents when there is none) and weights seeded with
+/// `seed`. Refuses checkpoints trained on other latents than the cache's
+/// (another encoder, weights or token reduction), which also refuses
+/// checkpoints of different latent specs passed together; labels must be
+/// distinct.
 pub fn load_models(
     specs: &[String],
     cache: &LatentCache,
@@ -112,32 +114,48 @@ pub fn load_models(
             "--checkpoint: give at least one checkpoint folder (or random-init)".into(),
         ));
     }
-    let mut models: Vec<WorldModel> = Vec::new();
-    for spec in specs {
-        let (label, path) = parse_model_spec(spec);
-        if models.iter().any(|m| m.info.label == label) {
+    let parsed: Vec<(String, String)> = specs.iter().map(|s| parse_model_spec(s)).collect();
+    for (i, (label, _)) in parsed.iter().enumerate() {
+        if parsed[..i].iter().any(|(l, _)| l == label) {
             return Err(DiagError::Input(format!(
                 "--checkpoint: two models are labelled `{label}`; name them with LABEL=DIR"
             )));
         }
-        let model = if path == RANDOM_INIT {
-            random_init(label, cache, seed, device)?
-        } else {
-            load_checkpoint(label, Path::new(&path), cache, device)?
-        };
-        models.push(model);
     }
-    Ok(models)
+    let mut loaded: Vec<Option<WorldModel>> = Vec::new();
+    for (label, path) in &parsed {
+        loaded.push(match path.as_str() {
+            RANDOM_INIT => None,
+            dir => Some(load_checkpoint(
+                label.clone(),
+                Path::new(dir),
+                cache,
+                device,
+            )?),
+        });
+    }
+    let m = &cache.manifest;
+    let shape = loaded.iter().flatten().next().map_or_else(
+        || PredictorConfig::baseline(m.dim, m.tokens_per_state),
+        |w| w.info.config.clone(),
+    );
+    parsed
+        .into_iter()
+        .zip(loaded)
+        .map(|((label, _), model)| match model {
+            Some(model) => Ok(model),
+            None => random_init(label, shape.clone(), cache, seed, device),
+        })
+        .collect()
 }
 
 fn random_init(
     label: String,
+    config: PredictorConfig,
     cache: &LatentCache,
     seed: i64,
     device: Device,
 ) -> Result<WorldModel, DiagError> {
-    let m = &cache.manifest;
-    let config = PredictorConfig::baseline(m.dim, m.tokens_per_state);
     let checkpoint = Checkpoint::random_init(config.clone(), seed, device)
         .map_err(|e| DiagError::Input(format!("random-init: {e}")))?;
     Ok(WorldModel {

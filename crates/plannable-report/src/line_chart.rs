@@ -52,22 +52,30 @@ impl LineChart {
     /// The chart as an SVG document: each series a line through its points,
     /// every point marked.
     pub fn to_svg(&self) -> String {
-        self.render(true)
+        self.render(true, None)
+    }
+
+    /// [`LineChart::to_svg`] with the y axis spanning `lo..=hi` (e.g. 0 to
+    /// 100 for percentiles) whatever the data; linear axes only.
+    pub fn to_svg_with_y(&self, lo: f64, hi: f64) -> String {
+        self.render(true, Some((lo, hi)))
     }
 
     /// The chart as a scatter plot: the points of each series marked, not joined.
     pub fn to_scatter_svg(&self) -> String {
-        self.render(false)
+        self.render(false, None)
     }
 
-    fn render(&self, lines: bool) -> String {
+    fn render(&self, lines: bool, y_range: Option<(f64, f64)>) -> String {
         let pts = || self.series.iter().flat_map(|s| s.points.iter());
         let (mut x0, mut x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
             (a.min(p.0), b.max(p.0))
         });
-        let (mut y0, mut y1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
-            let y = ty(self.log_y, p.1);
-            (a.min(y), b.max(y))
+        let (mut y0, mut y1) = y_range.unwrap_or_else(|| {
+            pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                let y = ty(self.log_y, p.1);
+                (a.min(y), b.max(y))
+            })
         });
         if !x0.is_finite() {
             (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
@@ -93,10 +101,9 @@ impl LineChart {
             r#"<text x="{LEFT}" y="22" font-size="13" font-weight="bold">{}</text>"#,
             escape(&self.title)
         );
-        for i in 0..=4 {
-            let t = y0 + (y1 - y0) * f64::from(i) / 4.0;
+        for t in y_ticks(y0, y1, self.log_y) {
             let value = if self.log_y { 10f64.powf(t) } else { t };
-            let y = TOP + (H - TOP - BOTTOM) * (1.0 - f64::from(i) / 4.0);
+            let y = TOP + (H - TOP - BOTTOM) * (1.0 - (t - y0) / (y1 - y0));
             let _ = writeln!(
                 svg,
                 r##"<line x1="{LEFT}" x2="{:.1}" y1="{y:.1}" y2="{y:.1}" stroke="#ddd"/><text x="{:.0}" y="{:.1}" text-anchor="end">{}</text>"##,
@@ -105,7 +112,8 @@ impl LineChart {
                 y + 4.0,
                 format_tick(value)
             );
-            let xt = x0 + (x1 - x0) * f64::from(i) / 4.0;
+        }
+        for xt in self.x_ticks(x0, x1) {
             let _ = writeln!(
                 svg,
                 r#"<text x="{:.1}" y="{:.0}" text-anchor="middle">{}</text>"#,
@@ -180,6 +188,47 @@ impl LineChart {
     }
 }
 
+impl LineChart {
+    /// The data's own x values when there are few (lookaheads, epochs),
+    /// else five evenly spaced ticks.
+    fn x_ticks(&self, x0: f64, x1: f64) -> Vec<f64> {
+        let mut xs: Vec<f64> = self
+            .series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0))
+            .collect();
+        xs.sort_by(f64::total_cmp);
+        xs.dedup();
+        if (1..=12).contains(&xs.len()) {
+            xs
+        } else {
+            (0..=4)
+                .map(|i| x0 + (x1 - x0) * f64::from(i) / 4.0)
+                .collect()
+        }
+    }
+}
+
+/// Y ticks on round values (1, 2 or 5 times a power of ten apart, four to
+/// seven of them) inside `y0..=y1`; on a log axis, five evenly spaced exponents.
+fn y_ticks(y0: f64, y1: f64, log_y: bool) -> Vec<f64> {
+    if log_y {
+        return (0..=4)
+            .map(|i| y0 + (y1 - y0) * f64::from(i) / 4.0)
+            .collect();
+    }
+    let raw = (y1 - y0) / 4.0;
+    let magnitude = 10f64.powf(raw.log10().floor());
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .iter()
+        .map(|m| m * magnitude)
+        .find(|s| *s >= raw / 1.5)
+        .unwrap_or(10.0 * magnitude);
+    let first = (y0 / step).ceil() as i64;
+    let last = (y1 / step + 1e-9).floor() as i64;
+    (first..=last).map(|i| i as f64 * step).collect()
+}
+
 fn format_tick(v: f64) -> String {
     if v == 0.0 {
         "0".into()
@@ -193,6 +242,18 @@ fn format_tick(v: f64) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn y_ticks_are_round_numbers_inside_the_range() {
+        assert_eq!(
+            y_ticks(0.0, 100.0, false),
+            vec![0.0, 20.0, 40.0, 60.0, 80.0, 100.0]
+        );
+        assert_eq!(
+            y_ticks(0.13, 0.97, false),
+            vec![0.2, 0.4, 0.6000000000000001, 0.8]
+        );
+    }
 
     #[test]
     fn one_path_and_legend_entry_per_series() {
@@ -227,6 +288,10 @@ mod tests {
             "the first point sits on the left edge"
         );
         assert_eq!(svg.matches("<circle").count(), 5, "every point marked");
+        assert!(
+            svg.contains(">1</text>") && svg.contains(">3</text>"),
+            "x ticks at the data"
+        );
         let scatter = chart.to_scatter_svg();
         assert_eq!(scatter.matches("<path").count(), 0);
         assert_eq!(scatter.matches("<circle").count(), 5);

@@ -9,6 +9,7 @@ pub mod gate;
 pub mod merge;
 pub mod plan;
 pub mod range;
+pub mod report;
 pub mod summary;
 pub mod tasks;
 pub mod train;

@@ -18,7 +18,8 @@ use crate::progress;
 #[derive(Args)]
 pub struct RangeArgs {
     /// A predictor checkpoint folder (written by `plannable train`), as DIR
-    /// or LABEL=DIR, or `random-init` for the untrained control. Repeat (or
+    /// or LABEL=DIR, or `random-init` for the untrained control (shaped like
+    /// the first checkpoint folder given, else the baseline). Repeat (or
     /// separate with commas) to put several on the same axes.
     #[arg(
         long = "checkpoint",

@@ -1,0 +1,35 @@
+//! `plannable report`: one HTML page for a folder of results.
+
+use clap::Args;
+use plannable_data::fsutil::write_atomic;
+use plannable_report::html::index_page;
+use std::path::PathBuf;
+
+use crate::exit::UsageError;
+
+/// Arguments of `plannable report`.
+#[derive(Args)]
+pub struct ReportArgs {
+    /// The folder of results (e.g. out/demo); index.html is written into it.
+    #[arg(value_name = "DIR")]
+    dir: PathBuf,
+    /// The page title.
+    #[arg(long, default_value = "plannable results")]
+    title: String,
+}
+
+/// Writes DIR/index.html showing every figure and table under DIR.
+pub fn run(args: ReportArgs) -> anyhow::Result<()> {
+    if !args.dir.is_dir() {
+        return Err(UsageError(format!(
+            "{}: not a folder; give the folder of results to index",
+            args.dir.display()
+        ))
+        .into());
+    }
+    let page = index_page(&args.dir, &args.title)?;
+    let path = args.dir.join("index.html");
+    write_atomic(&path, page.as_bytes())?;
+    println!("wrote {}", path.display());
+    Ok(())
+}

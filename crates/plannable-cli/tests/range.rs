@@ -1,0 +1,201 @@
+//! `plannable range` through the binary on synthetic latent caches (no
+//! simulator needed: the measurement reads only a cache and checkpoints):
+//! the result folder, several models on one table, determinism, and the
+//! refusals of bad input.
+
+use plannable_data::synthetic::write_random_walk_cache;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn plannable(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A tiny predictor trained for one epoch on `cache`.
+fn train(cache: &Path, out: &Path) {
+    let o = plannable(&[
+        "train",
+        "--latents",
+        path(cache),
+        "--out",
+        path(out),
+        "--width",
+        "16",
+        "--depth",
+        "1",
+        "--heads",
+        "2",
+        "--epochs",
+        "1",
+        "--threads",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn writes_the_result_folder_for_several_models_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    write_random_walk_cache(&cache, &[30, 26, 34, 28, 31], "expert", 1, 6).unwrap();
+    let ckpt = dir.path().join("trained");
+    train(&cache, &ckpt);
+    let run = |out: &Path| {
+        let models = format!("trained={},random-init", path(&ckpt));
+        let o = plannable(&[
+            "range",
+            "--checkpoint",
+            &models,
+            "--cache",
+            path(&cache),
+            "--out",
+            path(out),
+            "--lookahead",
+            "1,3,10",
+            "--candidates",
+            "20",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let printed = run(&a);
+    run(&b);
+    assert!(
+        printed.contains("| trained | 5 |") && printed.contains("| random-init | 5 |"),
+        "{printed}"
+    );
+    for file in [
+        "manifest.json",
+        "range.json",
+        "range.md",
+        "range.csv",
+        "windows.csv",
+        "percentile_by_lookahead.svg",
+        "percentile_by_lookahead.png",
+        "range_vs_task_length.svg",
+        "dispersion_by_lookahead.png",
+    ] {
+        assert!(a.join(file).is_file(), "{file} missing");
+    }
+    let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    assert_eq!(read(&a, "windows.csv"), read(&b, "windows.csv"));
+    assert_eq!(read(&a, "range.csv"), read(&b, "range.csv"));
+    let md = read(&a, "range.md");
+    assert!(
+        md.contains("synthetic (not pretrained)") && md.contains("P*@10"),
+        "{md}"
+    );
+    // Long CSV: 2 models x 3 lookaheads x (all + 2 tasks).
+    assert_eq!(read(&a, "range.csv").lines().count(), 1 + 2 * 3 * 3);
+    let json: serde_json::Value = serde_json::from_str(&read(&a, "range.json")).unwrap();
+    assert_eq!(json["curves"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn a_horizon_sweep_draws_the_family_of_curves() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    write_random_walk_cache(&cache, &[45, 40], "expert", 1, 4).unwrap();
+    let out = dir.path().join("out");
+    let o = plannable(&[
+        "range",
+        "--checkpoint",
+        "random-init",
+        "--cache",
+        path(&cache),
+        "--out",
+        path(&out),
+        "--horizon",
+        "5,10,20",
+        "--lookahead",
+        "1,5",
+        "--candidates",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("horizon_sweep.svg").is_file());
+    let svg = std::fs::read_to_string(out.join("horizon_sweep.svg")).unwrap();
+    assert!(svg.contains("random-init, K=20"), "one curve per horizon");
+}
+
+#[test]
+fn bad_inputs_are_refused_with_one_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    write_random_walk_cache(&cache, &[12, 14], "expert", 1, 6).unwrap();
+    let random = dir.path().join("random");
+    write_random_walk_cache(&random, &[30], "random", 1, 6).unwrap();
+    let other = dir.path().join("other");
+    write_random_walk_cache(&other, &[30, 30, 30, 30, 30], "expert", 1, 5).unwrap();
+    let other_ckpt = dir.path().join("other-ckpt");
+    train(&other, &other_ckpt);
+    let out = dir.path().join("out");
+    let range = |cache: &Path, extra: &[&str]| {
+        let mut args = vec!["range", "--cache", path(cache), "--out", path(&out)];
+        args.extend_from_slice(extra);
+        plannable(&args)
+    };
+    let cases: Vec<(Output, &str)> = vec![
+        (
+            range(&random, &["--checkpoint", "random-init"]),
+            "no successful expert episode",
+        ),
+        (
+            range(
+                &cache,
+                &["--checkpoint", "random-init", "--lookahead", "15,20"],
+            ),
+            "every lookahead is longer than every expert episode",
+        ),
+        (
+            range(
+                &cache,
+                &["--checkpoint", "random-init", "--thresholds", "10,150"],
+            ),
+            "(0, 100]",
+        ),
+        (
+            range(
+                &cache,
+                &[
+                    "--checkpoint",
+                    &format!("random-init,{}", path(&other_ckpt)),
+                ],
+            ),
+            "latent_dim",
+        ),
+        (
+            range(&cache, &["--checkpoint", "random-init", "--horizon", "0"]),
+            "--horizon",
+        ),
+        (
+            range(
+                &cache,
+                &["--checkpoint", "random-init", "--alternatives", "perturbed"],
+            ),
+            "perturbed:SIGMA",
+        ),
+        (
+            range(&cache, &["--checkpoint", "/nonexistent"]),
+            "/nonexistent",
+        ),
+    ];
+    for (o, expected) in cases {
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(expected), "expected `{expected}` in: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
+    }
+}
