@@ -8,7 +8,7 @@ use std::path::Path;
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
-use plannable_eval::world_model::{load_models, ExpertEpisode, ModelInfo};
+use plannable_eval::world_model::{expert_episodes, load_models, ExpertEpisode, ModelInfo};
 use plannable_model::{PredictorConfig, Standardiser};
 use tch::{Device, Tensor};
 
@@ -237,4 +237,25 @@ fn refusals_name_the_problem() {
     .unwrap_err()
     .to_string();
     assert!(err.contains("labelled `a`"), "{err}");
+}
+
+#[test]
+fn batched_windows_imagine_what_single_windows_do() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let cache = write_cache(dir.path(), &[30], "expert");
+    let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
+    let episodes = expert_episodes(&cache, &models[0].standardiser).unwrap();
+    let starts = [4usize, 9, 17];
+    let candidates = Tensor::rand([3, 7, 5, 8], (tch::Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+    let batched = models[0].imagine_windows(&episodes[0], &starts, &candidates);
+    assert_eq!(batched.size(), vec![3, 7, 5, 1, DIM as i64]);
+    for (w, &t) in starts.iter().enumerate() {
+        let single = models[0].imagine(&episodes[0], t, &candidates.get(w as i64));
+        let diff = (batched.get(w as i64) - single)
+            .abs()
+            .max()
+            .double_value(&[]);
+        assert!(diff < 1e-5, "window {t}: {diff}");
+    }
 }

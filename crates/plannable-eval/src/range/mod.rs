@@ -235,6 +235,24 @@ pub trait Imaginer {
     /// blocks between them); returns `[B, K, N, D]`.
     fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor;
 
+    /// [`Imaginer::imagine`] for several windows of one episode at once:
+    /// `candidates` `[W, B, K, 8]` for the windows at `starts` (`W` of them);
+    /// returns `[W, B, K, N, D]`. By default one window after the other;
+    /// a predictor runs them as one batch.
+    fn imagine_windows(
+        &self,
+        episode: &ExpertEpisode,
+        starts: &[usize],
+        candidates: &Tensor,
+    ) -> Tensor {
+        let each: Vec<Tensor> = starts
+            .iter()
+            .enumerate()
+            .map(|(w, &t)| self.imagine(episode, t, &candidates.get(w as i64)))
+            .collect();
+        Tensor::stack(&each, 0)
+    }
+
     /// The history length `H` in states.
     fn history(&self) -> usize;
 
@@ -247,21 +265,38 @@ pub trait Imaginer {
 
 impl Imaginer for WorldModel {
     fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        self.imagine_windows(episode, &[start], &candidates.unsqueeze(0))
+            .squeeze_dim(0)
+    }
+
+    /// All windows' candidates in one rollout batch: each window's history
+    /// repeated for its `B` candidates.
+    fn imagine_windows(
+        &self,
+        episode: &ExpertEpisode,
+        starts: &[usize],
+        candidates: &Tensor,
+    ) -> Tensor {
         let predictor = self.predictor();
         let h = predictor.config().history as i64;
-        let first = start as i64 - h + 1;
         let device = predictor.device();
-        let latents = episode
-            .latents
-            .narrow(0, first, h)
-            .unsqueeze(0)
-            .to_device(device);
-        let actions = episode
-            .actions
-            .narrow(0, first, h - 1)
-            .unsqueeze(0)
-            .to_device(device);
-        tch::no_grad(|| predictor.rollout(&latents, &actions, &candidates.to_device(device)))
+        let size = candidates.size();
+        let (w, b, k) = (size[0], size[1], size[2]);
+        let history = |t: &Tensor, len: i64| {
+            let windows: Vec<Tensor> = starts
+                .iter()
+                .map(|&s| t.narrow(0, s as i64 - h + 1, len))
+                .collect();
+            Tensor::stack(&windows, 0)
+                .repeat_interleave_self_int(b, 0, None::<i64>)
+                .to_device(device)
+        };
+        let latents = history(&episode.latents, h);
+        let actions = history(&episode.actions, h - 1);
+        let flat = candidates.reshape([w * b, k, -1]).to_device(device);
+        let imagined = tch::no_grad(|| predictor.rollout(&latents, &actions, &flat));
+        let rest = imagined.size()[2..].to_vec();
+        imagined.reshape([&[w, b, k][..], &rest].concat())
     }
 
     fn history(&self) -> usize {
@@ -392,7 +427,11 @@ fn measure_pass(
             pass.max_horizon,
             pass.fixed_for(),
         );
-        for t in starts {
+        if starts.is_empty() {
+            continue;
+        }
+        let mut blocks = Vec::with_capacity(starts.len() * (m + 1) * k * BLOCK_DIM);
+        for &t in &starts {
             let expert: Vec<f32> = Vec::try_from(
                 ep.actions
                     .narrow(0, t as i64, k as i64)
@@ -405,7 +444,7 @@ fn measure_pass(
                 episode_index: ep.episode_index,
                 start: t,
             };
-            let mut blocks = expert.clone();
+            blocks.extend_from_slice(&expert);
             blocks.extend(alternatives(
                 pass.cfg.alternatives,
                 &expert,
@@ -414,9 +453,16 @@ fn measure_pass(
                 pass.cfg.seed,
                 key,
             ));
-            let candidates =
-                Tensor::from_slice(&blocks).reshape([(m + 1) as i64, k as i64, BLOCK_DIM as i64]);
-            let imagined = model.imagine(ep, t, &candidates);
+        }
+        let candidates = Tensor::from_slice(&blocks).reshape([
+            starts.len() as i64,
+            (m + 1) as i64,
+            k as i64,
+            BLOCK_DIM as i64,
+        ]);
+        let all = model.imagine_windows(ep, &starts, &candidates);
+        for (w, &t) in starts.iter().enumerate() {
+            let imagined = all.get(w as i64);
             for &l in pass.lookaheads {
                 if !target_exists(t, l, n) {
                     continue;
