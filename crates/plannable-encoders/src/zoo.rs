@@ -5,20 +5,27 @@
 //! encoder again.
 
 use crate::stage::sha256_file;
-use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, Vjepa2, Vjepa21};
+use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, VideoPrism, Vjepa2, Vjepa21};
 use std::path::{Path, PathBuf};
 use tch::Device;
 
 /// The encoders this build offers, as `--encoder` takes them.
-pub const AVAILABLE: [&str; 5] = ["pixels", "dinov2", "vjepa2", "vjepa2.1", "videomaev2"];
-/// Encoders of PROTOCOL.md not in this build yet.
-pub const PLANNED: [&str; 1] = ["videoprism"];
+pub const AVAILABLE: [&str; 6] = [
+    "pixels",
+    "dinov2",
+    "vjepa2",
+    "vjepa2.1",
+    "videomaev2",
+    "videoprism",
+];
+/// Encoders of PROTOCOL.md not in this build yet: none now, every one is in.
+pub const PLANNED: [&str; 0] = [];
 
 /// Why an encoder could not be had.
 #[derive(Debug, thiserror::Error)]
 pub enum ZooError {
     /// Not a known encoder name.
-    #[error("--encoder `{name}` is not available (available: {}; not yet in this build: {})", AVAILABLE.join(", "), PLANNED.join(", "))]
+    #[error("--encoder `{name}` is not available (available: {})", AVAILABLE.join(", "))]
     Unknown {
         /// The name given.
         name: String,
@@ -112,6 +119,14 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
                 weights_sha256: hash(dir)?,
             })
         }
+        "videoprism" => {
+            let dir = need("written by `plannable convert-weights --encoder videoprism` from google-deepmind/videoprism's flax_large_f8r288_repeated.npz")?;
+            Ok(Loaded {
+                encoder: Box::new(VideoPrism::load(dir, device)?),
+                preprocessing: "8 frames (history frames 1, 3, ..., 15); VideoPrism processor: resized to 288 x 288 bicubic (antialias), rescale 1/255, not normalised",
+                weights_sha256: hash(dir)?,
+            })
+        }
         other => Err(ZooError::Unknown {
             name: other.to_string(),
         }),
@@ -126,7 +141,7 @@ mod tests {
     fn names_and_weights_are_checked() {
         let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
         assert!(
-            err.contains("available: pixels, dinov2, vjepa2, vjepa2.1, videomaev2"),
+            err.contains("available: pixels, dinov2, vjepa2, vjepa2.1, videomaev2, videoprism"),
             "{err}"
         );
         let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
@@ -153,5 +168,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(videomae.encoder.output_shape(), ([8, 14, 14], 16));
+        let prism = load(
+            "videoprism",
+            Some(&fixtures.join("videoprism")),
+            Device::Cpu,
+        )
+        .unwrap();
+        assert_eq!(prism.encoder.output_shape(), ([8, 16, 16], 16));
     }
 }

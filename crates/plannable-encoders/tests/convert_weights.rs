@@ -106,6 +106,16 @@ fn a_vjepa2_1_release_converts_loads_and_encodes() {
 }
 
 #[test]
+fn a_videoprism_release_converts_loads_and_encodes() {
+    round_trip(
+        "videoprism",
+        "videoprism-vit-w16-d2-p18-288",
+        [8, 16, 16],
+        16,
+    );
+}
+
+#[test]
 fn refusals_are_input_errors_with_the_converters_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let refusal = |encoder: &str, input: PathBuf| {
@@ -122,7 +132,7 @@ fn refusals_are_input_errors_with_the_converters_reason() {
         }
     };
     let npz = checkpoint("videoprism", tmp.path());
-    let msg = refusal("vjepa2.1", npz.clone());
+    let msg = refusal("vjepa2.1", npz);
     assert!(msg.contains("is not a PyTorch checkpoint"), "{msg}");
     let pth = checkpoint("videomaev2", tmp.path());
     let msg = refusal("vjepa2.1", pth.clone());

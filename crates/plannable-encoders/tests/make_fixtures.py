@@ -258,15 +258,13 @@ def make_videoprism():
         intermediate_size=32,
         num_spatial_layers=2,
         num_temporal_layers=1,
-        attn_logit_softcapping=50.0,
+        # the released models cap at 50, far above this tiny model's logits (about 1 in size); a cap of 2
+        # bends them, so that the test exercises the cap (the same code path as 50)
+        attn_logit_softcapping=2.0,
         attn_implementation="eager",
     )
     model = VideoPrismVisionModel(config)
     randomize(model, 6)
-    with torch.no_grad():
-        # logits large enough for the tanh cap to matter: scale the query projections up
-        for layer in list(model.spatial_layers) + list(model.temporal_layers):
-            layer.attention.q_proj.weight.mul_(30.0)
     # transformers' VideoPrism processor: LlavaOnevisionVideoProcessor at 288 x 288, rescaled, not normalised
     processor = LlavaOnevisionVideoProcessor(size={"height": 288, "width": 288}, do_normalize=False, do_sample_frames=False)
     frames = synthetic_histories(1)[0][1::2]  # history frames 1, 3, ..., 15

@@ -5,7 +5,7 @@
 mod common;
 
 use common::{edited_copy, fixture, max_abs, synthetic_histories, tensors, HISTORY_SEED};
-use plannable_encoders::{Dinov2, Encoder, VideoMaeV2, Vjepa2};
+use plannable_encoders::{Dinov2, Encoder, VideoMaeV2, VideoPrism, Vjepa2};
 use tch::Device;
 
 /// The tolerance of every model-output comparison.
@@ -109,6 +109,52 @@ fn videomaev2_matches_the_reference() {
         .unwrap_err()
         .to_string()
         .contains("[B, 16, 3, 224, 224]"));
+}
+
+/// transformers' VideoPrismVisionModel (attention logits soft-capped; the
+/// tiny fixture caps at 2, where its logits of about 1 bend, instead of the
+/// released 50).
+#[test]
+fn videoprism_matches_the_reference() {
+    let model = VideoPrism::load(&fixture("videoprism"), Device::Cpu).unwrap();
+    let reference = tensors("videoprism/reference.safetensors");
+    assert_eq!(model.name(), "videoprism-vit-w16-d2-p18-288");
+    assert_eq!(model.output_shape(), ([8, 16, 16], 16));
+    let tokens = model
+        .encode(&synthetic_histories(1, HISTORY_SEED, 16, 256))
+        .unwrap();
+    assert_eq!(tokens.size(), [1, 8, 16, 16, 16]);
+    check("videoprism encode", &tokens, &reference["encode"]);
+    // 3 frames of 36 x 54 pixels: both position tables interpolated.
+    let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
+    check(
+        "videoprism forward_pixels 3x36x54",
+        &hidden,
+        &reference["pixels_out"],
+    );
+}
+
+/// Without its soft cap the fixture's attention would differ: the cap is
+/// exercised, not idle.
+#[test]
+fn the_videoprism_fixture_needs_its_logit_cap() {
+    let uncapped = edited_copy(
+        "videoprism",
+        |_| {},
+        |c| {
+            c.replace(
+                "\"attn_logit_softcapping\": 2.0",
+                "\"attn_logit_softcapping\": null",
+            )
+        },
+    );
+    let model = VideoPrism::load(uncapped.path(), Device::Cpu).unwrap();
+    let reference = tensors("videoprism/reference.safetensors");
+    let tokens = model
+        .encode(&synthetic_histories(1, HISTORY_SEED, 16, 256))
+        .unwrap();
+    let err = max_abs(&tokens, &reference["encode"]);
+    assert!(err > 1e-2, "max abs error without the cap {err:e}");
 }
 
 #[test]
