@@ -33,6 +33,8 @@ enum Command {
     Collect(commands::collect::CollectArgs),
     /// Encode a collected dataset with a frozen encoder into a latent cache.
     Encode(commands::encode::EncodeArgs),
+    /// Convert an official encoder checkpoint (.pt/.pth/.npz) into a weights folder.
+    ConvertWeights(commands::convert::ConvertArgs),
     /// Train the action-conditioned predictor on a latent cache.
     Train(commands::train::TrainArgs),
     /// The plannable range: expert percentile by target lookahead, P*, dispersion.
@@ -62,6 +64,7 @@ fn main() {
         Command::Gate(args) => commands::gate::run(venv, args),
         Command::Collect(args) => commands::collect::run(venv, args),
         Command::Encode(args) => commands::encode::run(args),
+        Command::ConvertWeights(args) => commands::convert::run(venv, args),
         Command::Train(args) => commands::train::run(args),
         Command::Range(args) => commands::range::run(args),
         Command::Plan(args) => commands::plan::run(venv, args),

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod collect;
 pub mod compare;
+pub mod convert;
 pub mod doctor;
 pub mod encode;
 pub mod gate;
