@@ -3,7 +3,10 @@
 //! critic's time spent in IPC rather than simulation.
 
 use crate::cem::{env_actions, CemConfig};
-use crate::closed_loop::{record_demonstration, Controller, LoopConfig, PlanEpisode, SimPlanner};
+use crate::closed_loop::{
+    record_demonstration, Controller, Demonstrations, LoopConfig, PlanEpisode,
+};
+use crate::sim_planner::SimPlanner;
 use crate::targets::TargetSpec;
 use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, SimError, Task};
 use serde::Serialize;
@@ -64,9 +67,12 @@ pub fn bench_plan(
         let timings: Vec<(Duration, Duration, Duration)> = pool.run_all(
             items,
             |env, item| {
-                let demo = record_demonstration(env, task, item.0.seed, cfg.max_steps)?;
                 let target = TargetSpec::Subgoal { lookahead: 5 };
-                let mut planner = SimPlanner::new(cem.clone(), target, &demo, None, &cfg, &item.0);
+                let demos = Demonstrations {
+                    own: record_demonstration(env, task, item.0.seed, cfg.max_steps, false)?,
+                    other: None,
+                };
+                let mut planner = SimPlanner::new(cem.clone(), target, &demos, &cfg, &item.0);
                 let (mut obs, _) = env.reset(item.0.seed, false)?;
                 let t = Instant::now();
                 for _ in 0..decisions {

@@ -10,6 +10,7 @@
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
 /// Values in one action block: two consecutive 4-d env actions.
 pub const BLOCK_DIM: usize = 8;
@@ -98,13 +99,18 @@ pub struct Decision {
 pub struct Cem {
     config: CemConfig,
     mean: Vec<f32>,
+    bookkeeping: Duration,
 }
 
 impl Cem {
     /// A planner at the start of an episode (zero mean).
     pub fn new(config: CemConfig) -> Cem {
         let mean = vec![0.0; config.horizon * BLOCK_DIM];
-        Cem { config, mean }
+        Cem {
+            config,
+            mean,
+            bookkeeping: Duration::ZERO,
+        }
     }
 
     /// The settings.
@@ -117,6 +123,12 @@ impl Cem {
         &self.mean
     }
 
+    /// Wall time spent so far in the search itself (sampling, elite
+    /// selection, moments), i.e. every decision's time outside the critic.
+    pub fn bookkeeping(&self) -> Duration {
+        self.bookkeeping
+    }
+
     /// Runs the iterations against `critic` and returns the decision; the
     /// next decision starts from its mean shifted one block (when warm
     /// starting) or from zero.
@@ -125,6 +137,8 @@ impl Cem {
         critic: &mut C,
         rng: &mut impl Rng,
     ) -> Result<Decision, C::Error> {
+        let start = Instant::now();
+        let mut in_critic = Duration::ZERO;
         let cfg = &self.config;
         let dim = cfg.horizon * BLOCK_DIM;
         let mut mean = self.mean.clone();
@@ -137,7 +151,9 @@ impl Cem {
                 let z: f32 = StandardNormal.sample(rng);
                 *x = (mean[d] + std[d] * z).clamp(-1.0, 1.0);
             }
+            let scored = Instant::now();
             let scores = critic.score(&samples, cfg.horizon)?;
+            in_critic += scored.elapsed();
             assert_eq!(
                 scores.len(),
                 cfg.candidates,
@@ -153,6 +169,7 @@ impl Cem {
         } else {
             vec![0.0; dim]
         };
+        self.bookkeeping += start.elapsed().saturating_sub(in_critic);
         Ok(Decision {
             block,
             mean,
@@ -345,6 +362,32 @@ mod tests {
         );
         assert!(d1.block[0] < -0.5, "the critic prefers a low first value");
         assert_ne!(run(4).1, s1);
+    }
+
+    #[test]
+    fn bookkeeping_leaves_out_the_critics_time() {
+        struct Slow(Bowl);
+        impl Critic for Slow {
+            type Error = Infallible;
+            fn score(&mut self, c: &[f32], horizon: usize) -> Result<Vec<f64>, Infallible> {
+                std::thread::sleep(Duration::from_millis(40));
+                self.0.score(c, horizon)
+            }
+        }
+        let mut cem = Cem::new(CemConfig {
+            iterations: 2,
+            ..CemConfig::default()
+        });
+        let start = Instant::now();
+        cem.decide(&mut Slow(bowl(5)), &mut ChaCha8Rng::seed_from_u64(0))
+            .unwrap();
+        let total = start.elapsed();
+        assert!(cem.bookkeeping() > Duration::ZERO);
+        assert!(
+            cem.bookkeeping() + Duration::from_millis(80) <= total,
+            "{:?} of {total:?}",
+            cem.bookkeeping()
+        );
     }
 
     #[test]

@@ -1,15 +1,15 @@
 //! The closed-loop episode every planner shares (PROTOCOL.md section 5):
 //! reset with the episode's seed, record the expert rollout of the same reset
 //! (the episode is omitted, and says so, if the expert fails), then plan and
-//! execute one block per control step until success or the step limit.
+//! execute one block per control step until success or the step limit. The
+//! planners differ only in their [`Controller`] (and through it their critic).
 
-use crate::cem::{env_actions, Cem, CemConfig, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
-use crate::sim_critic::SimCritic;
-use crate::targets::{neg_euclidean, target_index, GoalReset, TargetSpec};
+use crate::cem::{env_actions, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::targets::{GoalReset, TargetSpec};
 use plannable_data::episode::{run_episode, EpisodeSpec, Mode, RandomActions};
-use plannable_data::seeding::rng_for;
-use plannable_sim::{Action, Env, Observation, RenderWhen, SimError, State7, Task};
-use rand_chacha::ChaCha8Rng;
+use plannable_sim::{
+    Action, Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome, Task,
+};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -39,6 +39,9 @@ pub struct Demonstration {
     /// Observations at every control step (every second env step), ending
     /// with the final observation.
     pub points: Vec<Observation>,
+    /// The frame of every env step `0..=steps`, when recorded with rendering
+    /// (empty otherwise).
+    pub frames: Vec<Frame>,
     /// Whether the expert succeeded within the limit.
     pub success: bool,
     /// Env steps the expert took.
@@ -50,15 +53,30 @@ impl Demonstration {
     pub fn states(&self) -> Vec<State7> {
         self.points.iter().map(Observation::state7).collect()
     }
+
+    /// The env step of each point: every second one, and the last.
+    pub fn point_steps(&self) -> Vec<usize> {
+        point_steps(self.steps)
+    }
 }
 
-/// Runs the scripted expert from `seed` (no rendering) and keeps its
-/// observation at every control step.
+/// Env steps `0, 2, 4, ...` up to `steps`, and `steps` itself when odd.
+fn point_steps(steps: usize) -> Vec<usize> {
+    let mut at: Vec<usize> = (0..=steps).step_by(ENV_STEPS_PER_BLOCK).collect();
+    if !steps.is_multiple_of(ENV_STEPS_PER_BLOCK) {
+        at.push(steps);
+    }
+    at
+}
+
+/// Runs the scripted expert from `seed` and keeps its observation at every
+/// control step (and, when `render`, the frame of every env step).
 pub fn record_demonstration(
     env: &mut impl Env,
     task: Task,
     seed: u64,
     max_steps: usize,
+    render: bool,
 ) -> Result<Demonstration, SimError> {
     let spec = EpisodeSpec {
         task,
@@ -67,36 +85,93 @@ pub fn record_demonstration(
         seed,
         max_steps,
         stop_on_success: true,
-        render: false,
+        render,
         random_actions: RandomActions::Uniform,
         action_seed: 0,
     };
     let rec = run_episode(env, &spec)?;
-    let last = rec.obs.len() - 1;
-    let mut points: Vec<Observation> = rec
-        .obs
-        .iter()
-        .step_by(ENV_STEPS_PER_BLOCK)
-        .copied()
-        .collect();
-    if last % ENV_STEPS_PER_BLOCK != 0 {
-        points.push(rec.obs[last]);
-    }
+    let steps = rec.actions.len();
     Ok(Demonstration {
-        points,
+        points: point_steps(steps).iter().map(|&s| rec.obs[s]).collect(),
         success: rec.succeeded(),
-        steps: rec.actions.len(),
+        steps,
+        frames: rec.frames,
     })
 }
 
-/// Chooses the block to execute at each control step.
+/// The demonstrations an episode's targets come from.
+#[derive(Clone, Debug)]
+pub struct Demonstrations {
+    /// The expert rollout of the episode's own reset.
+    pub own: Demonstration,
+    /// For a goal of another reset (the next episode's seed), its expert rollout.
+    pub other: Option<Demonstration>,
+}
+
+/// Records the demonstrations `target` needs (with frames when `render`).
+/// An episode whose expert fails (of its own reset, or of the other reset a
+/// goal comes from) is omitted: `Ok(Err(outcome))`.
+pub fn record_demonstrations(
+    env: &mut impl Env,
+    ep: &PlanEpisode,
+    target: &TargetSpec,
+    max_steps: usize,
+    render: bool,
+) -> Result<Result<Demonstrations, EpisodeOutcome>, SimError> {
+    let own = record_demonstration(env, ep.task, ep.seed, max_steps, render)?;
+    if !own.success {
+        let reason = format!("the scripted expert failed from seed {}", ep.seed);
+        return Ok(Err(omitted(reason, &own)));
+    }
+    let other = match target {
+        TargetSpec::Goal {
+            reset: GoalReset::Other,
+        } => {
+            let seed = ep.seed + 1;
+            let other = record_demonstration(env, ep.task, seed, max_steps, render)?;
+            if !other.success {
+                let reason = format!("the scripted expert of the other reset (seed {seed}) failed");
+                return Ok(Err(omitted(reason, &own)));
+            }
+            Some(other)
+        }
+        _ => None,
+    };
+    Ok(Ok(Demonstrations { own, other }))
+}
+
+/// Chooses the block to execute at each control step. The loop tells it
+/// what it observes: the first observation, then after every executed block
+/// (but the last) the observations and the frames it asked for.
 pub trait Controller<E: Env> {
     /// The controller's error.
     type Error: From<SimError>;
 
+    /// The frames to render with the next executed block; asked before the
+    /// reset too, where anything but [`RenderWhen::Never`] renders the first
+    /// frame. Default: none.
+    fn frames_wanted(&self) -> RenderWhen {
+        RenderWhen::Never
+    }
+
+    /// The episode's first observation, with its frame when one was asked for.
+    fn start(&mut self, _obs: &Observation, _frame: Option<Frame>) -> Result<(), Self::Error> {
+        Ok(())
+    }
+
     /// The block for the current state (`obs`) of `env`; `env` must be left
     /// in that state.
     fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<[f32; BLOCK_DIM], Self::Error>;
+
+    /// The executed `block` and what its two env steps produced; not called
+    /// after the episode's last block.
+    fn observe(
+        &mut self,
+        _block: &[f32; BLOCK_DIM],
+        _step: StepOutcome,
+    ) -> Result<(), Self::Error> {
+        Ok(())
+    }
 
     /// Time spent so far, split by part, for the episode's record.
     fn timing(&self) -> Vec<(String, Duration)>;
@@ -119,13 +194,15 @@ pub struct EpisodeOutcome {
     pub wall_s: f64,
     /// Mean planning time per decision, seconds.
     pub plan_s_per_decision: f64,
-    /// Time by part (e.g. `simulate`, `ipc`, `cem`, `execute`), seconds.
+    /// Time by part, seconds: the controller's (e.g. `simulate`, `ipc`,
+    /// `encode`, `predict`, `cem`), then the loop's `reset` and `execute`
+    /// (the executed env steps with their frames: simulator and IPC).
     pub timing: Vec<(String, f64)>,
     /// The executed env actions.
     pub actions: Vec<Action>,
 }
 
-/// Runs one episode: demonstration, then `controller` until success or the limit.
+/// Runs one episode: `controller` from the reset of `ep` until success or the limit.
 pub fn run_closed_loop<E: Env, C: Controller<E>>(
     env: &mut E,
     ep: &PlanEpisode,
@@ -135,7 +212,10 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
 ) -> Result<EpisodeOutcome, C::Error> {
     let start = Instant::now();
     let mut out = EpisodeOutcome::not_started(demo);
-    let (mut obs, _) = env.reset(ep.seed, false)?;
+    let render_first = controller.frames_wanted() != RenderWhen::Never;
+    let (mut obs, frame) = env.reset(ep.seed, render_first)?;
+    let reset_time = start.elapsed();
+    controller.start(&obs, frame)?;
     let mut plan_time = Duration::ZERO;
     let mut exec_time = Duration::ZERO;
     while out.steps < cfg.max_steps {
@@ -146,7 +226,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
         let n = ENV_STEPS_PER_BLOCK.min(cfg.max_steps - out.steps);
         let actions = env_actions(&block[..n * 4]);
         let t = Instant::now();
-        let step = env.step(&actions, RenderWhen::Never)?;
+        let step = env.step(&actions, controller.frames_wanted())?;
         exec_time += t.elapsed();
         let done = step.success.iter().position(|s| *s);
         let taken = done.map_or(actions.len(), |i| i + 1);
@@ -157,6 +237,9 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
             out.success = true;
             break;
         }
+        if out.steps < cfg.max_steps {
+            controller.observe(&block, step)?;
+        }
     }
     out.wall_s = start.elapsed().as_secs_f64();
     out.plan_s_per_decision = plan_time.as_secs_f64() / out.decisions.max(1) as f64;
@@ -164,7 +247,10 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
         .timing()
         .into_iter()
         .map(|(k, d)| (k, d.as_secs_f64()))
-        .chain([("execute".to_string(), exec_time.as_secs_f64())])
+        .chain([
+            ("reset".to_string(), reset_time.as_secs_f64()),
+            ("execute".to_string(), exec_time.as_secs_f64()),
+        ])
         .collect();
     Ok(out)
 }
@@ -194,115 +280,14 @@ pub fn omitted(reason: String, demo: &Demonstration) -> EpisodeOutcome {
     }
 }
 
-/// The exact-dynamics planner: CEM over real-simulator branch rollouts,
-/// targets in 7-d state space.
-pub struct SimPlanner {
-    cem: Cem,
-    target: TargetSpec,
-    demo_states: Vec<State7>,
-    goal: State7,
-    rng: ChaCha8Rng,
-    simulate: Duration,
-    branch: Duration,
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-impl SimPlanner {
-    /// A planner for one episode with its demonstration (and, for a goal
-    /// from another reset, that reset's final state).
-    pub fn new(
-        cem: CemConfig,
-        target: TargetSpec,
-        demo: &Demonstration,
-        other_goal: Option<State7>,
-        cfg: &LoopConfig,
-        ep: &PlanEpisode,
-    ) -> SimPlanner {
-        let demo_states = demo.states();
-        let goal = other_goal.unwrap_or(*demo_states.last().expect("a demonstration point"));
-        SimPlanner {
-            cem: Cem::new(cem),
-            target,
-            demo_states,
-            goal,
-            rng: rng_for(
-                cfg.plan_seed,
-                &["cem", ep.task.name(), &ep.episode.to_string()],
-            ),
-            simulate: Duration::ZERO,
-            branch: Duration::ZERO,
-        }
+    #[test]
+    fn points_are_every_second_step_and_the_last() {
+        assert_eq!(point_steps(0), vec![0]);
+        assert_eq!(point_steps(4), vec![0, 2, 4]);
+        assert_eq!(point_steps(5), vec![0, 2, 4, 5]);
     }
-
-    /// Time the critic spent so far: simulating in the worker, and in transport.
-    pub fn critic_time(&self) -> (Duration, Duration) {
-        (self.simulate, self.branch.saturating_sub(self.simulate))
-    }
-
-    fn target_state(&self, current: &State7) -> State7 {
-        match self.target {
-            TargetSpec::Goal { .. } => self.goal,
-            TargetSpec::Subgoal { .. } => {
-                let i = target_index(&self.target, &self.demo_states, current, |a, b| {
-                    neg_euclidean(a, b)
-                });
-                self.demo_states[i]
-            }
-        }
-    }
-}
-
-impl<E: Env> Controller<E> for SimPlanner {
-    type Error = SimError;
-
-    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<[f32; BLOCK_DIM], SimError> {
-        let target = self.target_state(&obs.state7());
-        let mut critic = SimCritic::new(env, target);
-        let decision = self.cem.decide(&mut critic, &mut self.rng)?;
-        self.branch += critic.elapsed;
-        self.simulate += critic.simulated;
-        Ok(decision.block)
-    }
-
-    fn timing(&self) -> Vec<(String, Duration)> {
-        let (simulate, ipc) = self.critic_time();
-        vec![("simulate".into(), simulate), ("ipc".into(), ipc)]
-    }
-}
-
-/// Runs one exact-dynamics episode end to end: the demonstration, the goal
-/// of another reset when asked, and the closed loop.
-pub fn run_sim_episode<E: Env>(
-    env: &mut E,
-    ep: &PlanEpisode,
-    cem: &CemConfig,
-    target: &TargetSpec,
-    cfg: &LoopConfig,
-) -> Result<EpisodeOutcome, SimError> {
-    let demo = record_demonstration(env, ep.task, ep.seed, cfg.max_steps)?;
-    if !demo.success {
-        return Ok(omitted(
-            format!("the scripted expert failed from seed {}", ep.seed),
-            &demo,
-        ));
-    }
-    let other_goal = match target {
-        TargetSpec::Goal {
-            reset: GoalReset::Other,
-        } => {
-            let other = record_demonstration(env, ep.task, ep.seed + 1, cfg.max_steps)?;
-            if !other.success {
-                return Ok(omitted(
-                    format!(
-                        "the scripted expert of the other reset (seed {}) failed",
-                        ep.seed + 1
-                    ),
-                    &demo,
-                ));
-            }
-            other.states().last().copied()
-        }
-        _ => None,
-    };
-    let mut planner = SimPlanner::new(cem.clone(), target.clone(), &demo, other_goal, cfg, ep);
-    run_closed_loop(env, ep, &demo, cfg, &mut planner)
 }

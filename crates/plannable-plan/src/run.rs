@@ -1,20 +1,24 @@
 //! `plannable plan`: many closed-loop episodes of one condition, in parallel
-//! workers, appended to a results file as they finish; reruns resume.
+//! workers, appended to a results file as they finish; reruns resume. The
+//! runner is the same for every critic; [`run_sim_condition`] runs the
+//! exact-dynamics planner, [`crate::model_run`] the learned one.
 
 use crate::cem::CemConfig;
-use crate::closed_loop::{run_sim_episode, LoopConfig, PlanEpisode};
+use crate::closed_loop::{EpisodeOutcome, LoopConfig, PlanEpisode};
 use crate::results::{Condition, ResultsError, ResultsFile, Shard};
+use crate::sim_planner::run_sim_episode;
 use crate::targets::TargetSpec;
-use plannable_sim::{JobError, Pool, PoolItem, PythonEnv, SimError, Task};
+use plannable_sim::{
+    JobError, MetaWorld, Pool, PoolItem, PythonEnv, RenderSettings, SimError, Task,
+};
 use serde::Serialize;
 use std::ops::ControlFlow;
 use std::path::Path;
 
-/// The settings that define a condition of the exact-dynamics planner.
+/// The settings every planner's condition shares: the search, the target
+/// and the episodes. Conditions differ only in their critic.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct SimCondition {
-    /// Always `sim`: the exact-dynamics reference.
-    pub critic: &'static str,
+pub struct PlanSettings {
     /// The target.
     pub target: TargetSpec,
     /// The CEM search.
@@ -25,6 +29,47 @@ pub struct SimCondition {
     pub episode_loop: LoopConfig,
     /// Episode `e` resets with `seed_base + e`.
     pub seed_base: u64,
+}
+
+/// The settings that define a condition of the exact-dynamics planner.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SimCondition {
+    /// Always `sim`: the exact-dynamics reference.
+    pub critic: &'static str,
+    /// Search, target and episodes.
+    #[serde(flatten)]
+    pub plan: PlanSettings,
+}
+
+/// Which episodes a run covers and how many run at once.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunScope {
+    /// The tasks.
+    pub tasks: Vec<Task>,
+    /// Episodes `0..episodes` of each task.
+    pub episodes: u64,
+    /// This run's slice of the (task, episode) list.
+    pub shard: Shard,
+    /// Parallel worker processes.
+    pub jobs: usize,
+}
+
+impl RunScope {
+    /// This shard's episodes, task by task, reset seeds from `seed_base`.
+    pub fn episodes(&self, seed_base: u64) -> Vec<PlanEpisode> {
+        let all = self
+            .tasks
+            .iter()
+            .flat_map(|&task| {
+                (0..self.episodes).map(move |e| PlanEpisode {
+                    task,
+                    episode: e,
+                    seed: seed_base + e,
+                })
+            })
+            .collect();
+        self.shard.select(all)
+    }
 }
 
 /// What can stop a planning run.
@@ -67,33 +112,28 @@ impl PoolItem for Item {
     }
 }
 
-/// Runs (or resumes) the exact-dynamics condition on episodes `0..episodes`
-/// of every task (this shard of them), appending to `out`.
+/// Runs (or resumes) `condition` on `episodes` (skipping those already in
+/// `out`) with `work` on `jobs` workers rendering with `render`, appending
+/// each outcome as it arrives and calling `on_episode(episode, outcome,
+/// done, total)`.
 #[allow(clippy::too_many_arguments)]
-pub fn run_sim_condition(
+pub fn run_condition<E, W>(
     python: &PythonEnv,
-    tasks: &[Task],
-    episodes: u64,
-    shard: Shard,
+    render: Option<RenderSettings>,
     jobs: usize,
-    condition: &SimCondition,
+    episodes: Vec<PlanEpisode>,
+    condition: Condition,
     out: &Path,
-    mut on_episode: impl FnMut(&PlanEpisode, &crate::closed_loop::EpisodeOutcome, usize, usize),
-) -> Result<PlanReport, PlanError> {
-    let mut results = ResultsFile::open(out, Condition::of(condition))?;
-    let all: Vec<PlanEpisode> = tasks
-        .iter()
-        .flat_map(|&task| {
-            (0..episodes).map(move |e| PlanEpisode {
-                task,
-                episode: e,
-                seed: condition.seed_base + e,
-            })
-        })
-        .collect();
-    let mine = shard.select(all);
-    let planned = mine.len();
-    let todo: Vec<Item> = mine
+    work: W,
+    mut on_episode: impl FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
+) -> Result<PlanReport, E>
+where
+    E: JobError + From<ResultsError> + Send,
+    W: Fn(&mut MetaWorld, &PlanEpisode) -> Result<EpisodeOutcome, E> + Sync,
+{
+    let mut results = ResultsFile::open(out, condition)?;
+    let planned = episodes.len();
+    let todo: Vec<Item> = episodes
         .into_iter()
         .filter(|ep| !results.contains(ep.task.name(), ep.episode))
         .map(Item)
@@ -103,20 +143,11 @@ pub fn run_sim_condition(
         skipped: planned - todo.len(),
         ..PlanReport::default()
     };
-    let pool = Pool::new(python.clone(), None, jobs);
+    let pool = Pool::new(python.clone(), render, jobs);
     let mut failure = None;
     pool.run(
         todo,
-        |env, item| {
-            run_sim_episode(
-                env,
-                &item.0,
-                &condition.cem,
-                &condition.target,
-                &condition.episode_loop,
-            )
-            .map_err(PlanError::from)
-        },
+        |env, item| work(env, &item.0),
         |_, item, result| {
             let outcome = match result {
                 Ok(o) => o,
@@ -140,5 +171,89 @@ pub fn run_sim_condition(
     match failure {
         Some(e) => Err(e),
         None => Ok(report),
+    }
+}
+
+/// Runs (or resumes) the exact-dynamics condition on `scope`, appending to `out`.
+pub fn run_sim_condition(
+    python: &PythonEnv,
+    scope: &RunScope,
+    condition: &SimCondition,
+    out: &Path,
+    on_episode: impl FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
+) -> Result<PlanReport, PlanError> {
+    let plan = &condition.plan;
+    run_condition(
+        python,
+        None,
+        scope.jobs,
+        scope.episodes(plan.seed_base),
+        Condition::of(condition),
+        out,
+        |env, ep| {
+            run_sim_episode(env, ep, &plan.cem, &plan.target, &plan.episode_loop)
+                .map_err(PlanError::from)
+        },
+        on_episode,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sim_condition_serialises_as_before_the_shared_settings() {
+        let condition = SimCondition {
+            critic: "sim",
+            plan: PlanSettings {
+                target: TargetSpec::Subgoal { lookahead: 5 },
+                cem: CemConfig::default(),
+                budget: CemConfig::default().budget(),
+                episode_loop: LoopConfig {
+                    max_steps: 200,
+                    plan_seed: 0,
+                },
+                seed_base: 10_000,
+            },
+        };
+        // The hash of results files written before the settings were shared
+        // (`plannable plan --critic sim` with every default).
+        let json = serde_json::json!({
+            "critic": "sim",
+            "target": {"kind": "subgoal", "lookahead": 5},
+            "cem": {"candidates": 100, "elites": 10, "iterations": 3, "horizon": 5,
+                    "init_std": 1.0, "warm_start": true},
+            "budget": "100x5x3",
+            "episode_loop": {"max_steps": 200, "plan_seed": 0},
+            "seed_base": 10000,
+        });
+        assert_eq!(Condition::of(&condition), Condition::of(&json));
+    }
+
+    #[test]
+    fn scopes_list_this_shards_episodes_with_their_seeds() {
+        let scope = RunScope {
+            tasks: vec![
+                Task::parse("reach").unwrap(),
+                Task::parse("door-open").unwrap(),
+            ],
+            episodes: 3,
+            shard: Shard::parse("1/2").unwrap(),
+            jobs: 1,
+        };
+        let eps = scope.episodes(100);
+        let keys: Vec<(&str, u64, u64)> = eps
+            .iter()
+            .map(|e| (e.task.name(), e.episode, e.seed))
+            .collect();
+        assert_eq!(
+            keys,
+            vec![
+                ("reach", 1, 101),
+                ("door-open", 0, 100),
+                ("door-open", 2, 102)
+            ]
+        );
     }
 }

@@ -46,17 +46,16 @@ impl TargetSpec {
     }
 }
 
-/// The index of the demonstration point most similar to `current`
-/// (`similarity`: higher is closer; the earliest wins ties).
-pub fn localise<S>(demo: &[S], current: &S, similarity: impl Fn(&S, &S) -> f64) -> usize {
+/// Localisation: the index of the highest of `similarities` (the current
+/// state's similarity to each demonstration point; the earliest wins ties).
+pub fn most_similar(similarities: &[f64]) -> usize {
     assert!(
-        !demo.is_empty(),
+        !similarities.is_empty(),
         "a demonstration has at least its first point"
     );
     let mut best = 0;
     let mut best_sim = f64::NEG_INFINITY;
-    for (i, d) in demo.iter().enumerate() {
-        let s = similarity(current, d);
+    for (i, &s) in similarities.iter().enumerate() {
         if s > best_sim {
             best = i;
             best_sim = s;
@@ -78,11 +77,18 @@ pub fn target_index<S>(
     current: &S,
     similarity: impl Fn(&S, &S) -> f64,
 ) -> usize {
+    let similarities: Vec<f64> = demo.iter().map(|d| similarity(current, d)).collect();
+    target_index_by_similarity(spec, &similarities)
+}
+
+/// [`target_index`] from the current state's similarity to every
+/// demonstration point, computed by the caller (e.g. on a device).
+pub fn target_index_by_similarity(spec: &TargetSpec, similarities: &[f64]) -> usize {
     match spec {
         TargetSpec::Subgoal { lookahead } => {
-            subgoal_index(localise(demo, current, similarity), *lookahead, demo.len())
+            subgoal_index(most_similar(similarities), *lookahead, similarities.len())
         }
-        TargetSpec::Goal { .. } => demo.len() - 1,
+        TargetSpec::Goal { .. } => similarities.len() - 1,
     }
 }
 
@@ -124,7 +130,26 @@ mod tests {
     #[test]
     fn ties_pick_the_earliest_point() {
         let demo = [1.0, 0.0, 1.0];
-        assert_eq!(localise(&demo, &1.0, sim), 0);
+        assert_eq!(most_similar(&demo.map(|d| sim(&1.0, &d))), 0);
+    }
+
+    #[test]
+    fn precomputed_similarities_give_the_same_targets() {
+        let demo = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
+        for spec in [
+            TargetSpec::Subgoal { lookahead: 2 },
+            TargetSpec::Goal {
+                reset: GoalReset::Other,
+            },
+        ] {
+            for current in [-9.0, 1.2, 4.6] {
+                let sims: Vec<f64> = demo.iter().map(|d| sim(&current, d)).collect();
+                assert_eq!(
+                    target_index_by_similarity(&spec, &sims),
+                    target_index(&spec, &demo, &current, sim)
+                );
+            }
+        }
     }
 
     #[test]

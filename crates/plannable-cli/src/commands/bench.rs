@@ -17,6 +17,8 @@ pub enum BenchCommand {
     Plan(PlanBenchArgs),
     /// The predictor's CEM-decision and training-step times beside the same model in PyTorch eager.
     Predictor(PredictorBenchArgs),
+    /// One learned-model control step (encode + plan + step) and the share of each part.
+    ControlStep(crate::commands::plan::ControlStepArgs),
 }
 
 /// Arguments of `plannable bench predictor`.
@@ -88,6 +90,9 @@ pub struct SimArgs {
 /// Runs a benchmark and prints its table.
 pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
+        BenchCommand::ControlStep(args) => {
+            crate::commands::plan::bench_control_step_command(venv, args)
+        }
         BenchCommand::Predictor(args) => bench_predictor_command(venv, args),
         BenchCommand::Sim(args) => {
             let python = PythonEnv::discover(venv)?;

@@ -1,12 +1,21 @@
-//! `plannable plan`.
+//! `plannable plan` (both critics) and `plannable bench control-step`.
 
 use crate::exit::UsageError;
 use crate::progress;
 use clap::{Args, ValueEnum};
-use plannable_plan::closed_loop::LoopConfig;
-use plannable_plan::run::{run_sim_condition, SimCondition};
-use plannable_plan::{CemConfig, Condition, GoalReset, Shard, TargetSpec};
-use plannable_sim::{default_jobs, parse_task_list, PythonEnv};
+use plannable_encoders::TokenSpec;
+use plannable_plan::bench_control_step::{bench_control_step, ControlStepBenchConfig};
+use plannable_plan::closed_loop::{EpisodeOutcome, LoopConfig, PlanEpisode};
+use plannable_plan::model_run::{
+    identify_world_model, run_model_condition, threads_per_job, ModelCondition, ModelRunError,
+};
+use plannable_plan::run::{run_sim_condition, PlanReport, PlanSettings, RunScope, SimCondition};
+use plannable_plan::world_model::WorldModelError;
+use plannable_plan::{
+    CemConfig, Condition, Feedback, GoalReset, ModelLoopConfig, PredictorChoice, Shard, TargetSpec,
+    WorldModelSpec,
+};
+use plannable_sim::{default_jobs, parse_task_list, PythonEnv, Task};
 use std::path::{Path, PathBuf};
 
 /// What scores the candidates.
@@ -14,7 +23,7 @@ use std::path::{Path, PathBuf};
 enum CriticKind {
     /// The exact-dynamics reference: real-simulator rollouts, 7-d state distance.
     Sim,
-    /// The learned world model (encoder + predictor checkpoint).
+    /// The learned world model: the checkpoint's encoder and predictor.
     Model,
 }
 
@@ -34,6 +43,33 @@ enum ResetKind {
     Same,
     /// Another reset of the task (the next episode's seed).
     Other,
+}
+
+/// Which predictor the learned critic runs.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum PredictorKind {
+    /// The checkpoint's trained weights.
+    Trained,
+    /// The untrained control: the checkpoint's shape, weights from --init-seed.
+    RandomInit,
+}
+
+/// Where the learned critic's latent states come from.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FeedbackKind {
+    /// Encode the real observation (every --observe-every control steps).
+    Mpc,
+    /// Pure imagination: encode only the first observation.
+    None,
+}
+
+/// The score's distance.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum DistanceKind {
+    /// 1 - cosine similarity (the protocol's score).
+    Cosine,
+    /// Squared Euclidean distance.
+    SquaredEuclidean,
 }
 
 /// Arguments of `plannable plan`.
@@ -57,9 +93,9 @@ pub struct PlanArgs {
     /// Target lookahead L in control steps (subgoals).
     #[arg(long, default_value_t = 5)]
     lookahead: usize,
-    /// Which reset the goal comes from (--target goal-image).
-    #[arg(long, value_enum, default_value = "same")]
-    goal_reset: ResetKind,
+    /// Which reset the goal comes from (--target goal-image; default same).
+    #[arg(long, value_enum)]
+    goal_reset: Option<ResetKind>,
     /// Rollout horizon K: control steps (blocks of two env actions) per candidate.
     #[arg(long, default_value_t = 5)]
     horizon: usize,
@@ -93,16 +129,65 @@ pub struct PlanArgs {
     /// Resume this existing results file (same as --out, but it must exist).
     #[arg(long, value_name = "FILE", conflicts_with = "out")]
     resume: Option<PathBuf>,
+    #[command(flatten)]
+    model: ModelArgs,
+}
+
+/// The learned critic's flags (`--critic model`).
+#[derive(Args)]
+struct ModelArgs {
+    /// The predictor checkpoint folder written by `plannable train` (its
+    /// config.json names the encoder and latents it was trained on).
+    #[arg(long, value_name = "DIR")]
+    checkpoint: Option<PathBuf>,
+    /// The trained predictor, or the untrained control of the same shape.
+    #[arg(long, value_enum)]
+    predictor: Option<PredictorKind>,
+    /// Seed of the random-init predictor's weights.
+    #[arg(long)]
+    init_seed: Option<u64>,
+    /// The encoder's weights folder (for checkpoints trained on a pretrained encoder's latents).
+    #[arg(long, value_name = "DIR")]
+    encoder_weights: Option<PathBuf>,
+    /// Feedback: encode real observations (mpc) or imagine after the first (none).
+    #[arg(long, value_enum)]
+    feedback: Option<FeedbackKind>,
+    /// With --feedback mpc, encode a new observation every N control steps, imagining in between.
+    #[arg(long, value_name = "N")]
+    observe_every: Option<usize>,
+    /// The score's distance between imagined and target latents.
+    #[arg(long, value_enum)]
+    distance: Option<DistanceKind>,
+    /// cpu, cuda or cuda:N (encoder and predictor).
+    #[arg(long)]
+    device: Option<String>,
+    /// libtorch intra-op threads per worker job (default: cores / jobs, at least 1).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+impl ModelArgs {
+    /// The learned-critic flags that were given.
+    fn given(&self) -> Vec<&'static str> {
+        [
+            ("--checkpoint", self.checkpoint.is_some()),
+            ("--predictor", self.predictor.is_some()),
+            ("--init-seed", self.init_seed.is_some()),
+            ("--encoder-weights", self.encoder_weights.is_some()),
+            ("--feedback", self.feedback.is_some()),
+            ("--observe-every", self.observe_every.is_some()),
+            ("--distance", self.distance.is_some()),
+            ("--device", self.device.is_some()),
+            ("--threads", self.threads.is_some()),
+        ]
+        .into_iter()
+        .filter_map(|(flag, given)| given.then_some(flag))
+        .collect()
+    }
 }
 
 /// Runs the condition and reports where its results went.
 pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
-    if args.critic == CriticKind::Model {
-        return Err(UsageError(
-            "--critic model needs the learned predictor, which this build does not have yet; use --critic sim (the exact-dynamics reference)".into(),
-        )
-        .into());
-    }
     let tasks = parse_task_list(&args.tasks)?;
     let shard = Shard::parse(&args.shard)?;
     let cem = CemConfig {
@@ -117,12 +202,18 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
     if args.max_steps == 0 || args.episodes == 0 {
         return Err(UsageError("--max-steps and --episodes must be at least 1".into()).into());
     }
-    let target = match args.target {
-        TargetKind::Subgoal => TargetSpec::Subgoal {
+    let target = match (args.target, args.goal_reset) {
+        (TargetKind::Subgoal, Some(_)) => {
+            return Err(UsageError(
+                "--goal-reset applies to --target goal-image, not to subgoals".into(),
+            )
+            .into())
+        }
+        (TargetKind::Subgoal, None) => TargetSpec::Subgoal {
             lookahead: args.lookahead,
         },
-        TargetKind::GoalImage => TargetSpec::Goal {
-            reset: match args.goal_reset {
+        (TargetKind::GoalImage, reset) => TargetSpec::Goal {
+            reset: match reset.unwrap_or(ResetKind::Same) {
                 ResetKind::Same => GoalReset::Same,
                 ResetKind::Other => GoalReset::Other,
             },
@@ -140,8 +231,7 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
         }
         (None, None) => unreachable!("clap requires --out or --resume"),
     };
-    let condition = SimCondition {
-        critic: "sim",
+    let plan = PlanSettings {
         budget: cem.budget(),
         target,
         cem,
@@ -151,47 +241,297 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
         },
         seed_base: args.seed_base,
     };
-    let python = PythonEnv::discover(venv)?;
     let jobs = args.jobs.unwrap_or_else(default_jobs);
+    let scope = RunScope {
+        tasks,
+        episodes: args.episodes,
+        shard,
+        jobs,
+    };
+    match args.critic {
+        CriticKind::Sim => {
+            let given = args.model.given();
+            if !given.is_empty() {
+                return Err(UsageError(format!(
+                    "{} apply to --critic model, not to the exact-dynamics critic",
+                    given.join(", ")
+                ))
+                .into());
+            }
+            let python = PythonEnv::discover(venv)?;
+            let condition = SimCondition {
+                critic: "sim",
+                plan,
+            };
+            let hash = Condition::of(&condition).hash;
+            announce(&hash, "exact dynamics", &condition.plan, &scope);
+            let report = with_progress(|on_episode| {
+                Ok(run_sim_condition(
+                    &python, &scope, &condition, &out, on_episode,
+                )?)
+            })?;
+            finish(&report, &out)
+        }
+        CriticKind::Model => run_model(venv, args.model, plan, &scope, &out),
+    }
+}
+
+/// `--critic model`: load the world model once here (to check it and to
+/// name the condition), then run the episodes, each worker with its own copy.
+fn run_model(
+    venv: Option<&Path>,
+    m: ModelArgs,
+    plan: PlanSettings,
+    scope: &RunScope,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let checkpoint = m.checkpoint.clone().ok_or_else(|| {
+        UsageError(
+            "--critic model needs --checkpoint DIR (a folder written by `plannable train`)".into(),
+        )
+    })?;
+    let predictor = match (m.predictor.unwrap_or(PredictorKind::Trained), m.init_seed) {
+        (PredictorKind::Trained, Some(_)) => {
+            return Err(UsageError("--init-seed applies to --predictor random-init".into()).into())
+        }
+        (PredictorKind::Trained, None) => PredictorChoice::Trained,
+        (PredictorKind::RandomInit, seed) => PredictorChoice::RandomInit {
+            seed: seed.unwrap_or(0),
+        },
+    };
+    let model_loop = ModelLoopConfig {
+        feedback: match m.feedback.unwrap_or(FeedbackKind::Mpc) {
+            FeedbackKind::Mpc => Feedback::Mpc,
+            FeedbackKind::None => Feedback::None,
+        },
+        observe_every: m.observe_every.unwrap_or(1),
+        distance: match m.distance.unwrap_or(DistanceKind::Cosine) {
+            DistanceKind::Cosine => plannable_model::Distance::Cosine,
+            DistanceKind::SquaredEuclidean => plannable_model::Distance::SquaredEuclidean,
+        },
+    };
+    model_loop.validate().map_err(UsageError)?;
+    if m.threads == Some(0) {
+        return Err(UsageError("--threads must be at least 1".into()).into());
+    }
+    let device = plannable_model::parse_device(m.device.as_deref().unwrap_or("cpu"))?;
+    let spec = WorldModelSpec {
+        checkpoint,
+        predictor,
+        encoder_weights: m.encoder_weights,
+        device,
+    };
+    let threads = m
+        .threads
+        .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs));
+    let world_model = identify_world_model(&spec, threads).map_err(world_model_error)?;
+    let python = PythonEnv::discover(venv)?;
+    let condition = ModelCondition {
+        critic: "model",
+        world_model,
+        model_loop,
+        plan,
+    };
+    let hash = Condition::of(&condition).hash;
+    let wm = &condition.world_model;
+    let critic = format!(
+        "learned model ({} {}, {} predictor {}, {}{})",
+        wm.encoder,
+        wm.tokens,
+        match wm.predictor {
+            PredictorChoice::Trained => "trained".to_string(),
+            PredictorChoice::RandomInit { seed } => format!("random-init seed {seed}"),
+        },
+        &wm.checkpoint_sha256[..12],
+        match condition.model_loop.feedback {
+            Feedback::Mpc => format!("MPC every {}", condition.model_loop.observe_every),
+            Feedback::None => "no feedback".to_string(),
+        },
+        format_args!(", {threads} libtorch threads per job"),
+    );
+    announce(&hash, &critic, &condition.plan, scope);
+    let report = with_progress(|on_episode| {
+        run_model_condition(&python, scope, &spec, threads, &condition, out, on_episode)
+            .map_err(model_run_error)
+    })?;
+    finish(&report, out)
+}
+
+/// A world-model error as the CLI reports it: the user's input (exit 2) or a failure.
+fn world_model_error(e: WorldModelError) -> anyhow::Error {
+    if e.is_input_error() {
+        UsageError(e.to_string()).into()
+    } else {
+        e.into()
+    }
+}
+
+/// A learned-model run's error, unwrapped so the exit code sees its cause.
+fn model_run_error(e: ModelRunError) -> anyhow::Error {
+    match e {
+        ModelRunError::Plan(plannable_plan::model_planner::ModelPlanError::Sim(e)) => e.into(),
+        ModelRunError::Results(e) => e.into(),
+        ModelRunError::WorldModel(e) => world_model_error(e),
+        other => other.into(),
+    }
+}
+
+fn announce(hash: &str, critic: &str, plan: &PlanSettings, scope: &RunScope) {
     println!(
-        "condition {}: exact dynamics, {}, CEM {} (candidates x rollout steps x iterations), {} tasks x {} episodes{}",
-        Condition::of(&condition).hash,
-        condition.target.label(),
-        condition.budget,
-        tasks.len(),
-        args.episodes,
-        if shard.count > 1 {
-            format!(", shard {}/{}", shard.index, shard.count)
+        "condition {hash}: {critic}, {}, CEM {} (candidates x rollout steps x iterations), {} tasks x {} episodes{}",
+        plan.target.label(),
+        plan.budget,
+        scope.tasks.len(),
+        scope.episodes,
+        if scope.shard.count > 1 {
+            format!(", shard {}/{}", scope.shard.index, scope.shard.count)
         } else {
             String::new()
         }
     );
+}
+
+/// Runs `body` with a progress bar fed by its per-episode callback.
+fn with_progress(
+    body: impl FnOnce(
+        &mut dyn FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
+    ) -> anyhow::Result<PlanReport>,
+) -> anyhow::Result<PlanReport> {
     let bar = progress::bar(0, "plan");
     let mut solved = 0;
-    let report = run_sim_condition(
-        &python,
-        &tasks,
-        args.episodes,
-        shard,
-        jobs,
-        &condition,
-        &out,
-        |ep, o, done, total| {
-            solved += usize::from(o.success);
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message(format!("{solved} solved"));
-            if let Some(why) = &o.omitted {
-                bar.println(format!("omitted {} episode {}: {why}", ep.task, ep.episode));
-            }
-        },
-    )?;
+    let report = body(&mut |ep, o, done, total| {
+        solved += usize::from(o.success);
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(format!("{solved} solved"));
+        if let Some(why) = &o.omitted {
+            bar.println(format!("omitted {} episode {}: {why}", ep.task, ep.episode));
+        }
+    })?;
     bar.finish_and_clear();
+    Ok(report)
+}
+
+fn finish(report: &PlanReport, out: &Path) -> anyhow::Result<()> {
     let evaluated = report.ran - report.omitted;
     println!(
         "ran {} episodes ({} already in the file, {} omitted: expert failed): {}/{} solved",
         report.ran, report.skipped, report.omitted, report.successes, evaluated
     );
     println!("results in {}", out.display());
+    Ok(())
+}
+
+/// Arguments of `plannable bench control-step`.
+#[derive(Args)]
+pub struct ControlStepArgs {
+    /// Task to measure on (episode 0's reset).
+    #[arg(long, default_value = "door-open")]
+    task: String,
+    /// The encoder (zoo name, as `plannable encode --encoder` takes it).
+    #[arg(long, default_value = "pixels")]
+    encoder: String,
+    /// The encoder's weights folder, if it has weights.
+    #[arg(long, value_name = "DIR")]
+    encoder_weights: Option<PathBuf>,
+    /// Token poolings to measure, comma-separated (`pooled`, `TxHxW`).
+    #[arg(long, default_value = "pooled,2x4x4")]
+    tokens: String,
+    /// CEM candidates.
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    /// CEM elites.
+    #[arg(long, default_value_t = 10)]
+    elites: usize,
+    /// Rollout horizon K (blocks).
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    /// CEM iterations.
+    #[arg(long, default_value_t = 3)]
+    iterations: usize,
+    /// Control steps timed per pooling (after two warm-up steps).
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// libtorch intra-op threads (default: libtorch's own choice).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+/// `plannable bench control-step`: one learned-model control step's wall
+/// time (encode + plan + step) and the share of each part.
+pub fn bench_control_step_command(
+    venv: Option<&Path>,
+    args: ControlStepArgs,
+) -> anyhow::Result<()> {
+    let tokens: Vec<TokenSpec> = args
+        .tokens
+        .split(',')
+        .map(|t| t.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let cem = CemConfig {
+        candidates: args.candidates,
+        elites: args.elites,
+        horizon: args.horizon,
+        iterations: args.iterations,
+        ..CemConfig::default()
+    };
+    cem.validate().map_err(UsageError)?;
+    if args.steps == 0 || args.threads == Some(0) {
+        return Err(UsageError("--steps and --threads must be at least 1".into()).into());
+    }
+    let cfg = ControlStepBenchConfig {
+        task: Task::parse(&args.task)?,
+        encoder: args.encoder,
+        encoder_weights: args.encoder_weights,
+        tokens,
+        cem,
+        steps: args.steps,
+        device: plannable_model::parse_device(&args.device)?,
+        threads: args.threads,
+    };
+    let python = PythonEnv::discover(venv)?;
+    let rows = bench_control_step(&python, &cfg)?;
+    println!(
+        "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, baseline predictor 256x4x4, {}):",
+        args.task,
+        cfg.cem.budget(),
+        args.device
+    );
+    let parts: Vec<&str> = rows
+        .first()
+        .map(|r| r.shares.iter().map(|(p, _)| p.as_str()).collect())
+        .unwrap_or_default();
+    println!(
+        "| encoder | tokens | N x D | threads | ms/step | {} |",
+        parts.join(" | ")
+    );
+    println!("|---|---|---|---:|---:|{}", "---:|".repeat(parts.len()));
+    for r in &rows {
+        let shares: Vec<String> = r
+            .shares
+            .iter()
+            .map(|(_, s)| format!("{:.1}%", 100.0 * s))
+            .collect();
+        println!(
+            "| {} | {} | {} x {} | {} | {:.0} | {} |",
+            r.encoder,
+            r.tokens,
+            r.tokens_per_state,
+            r.latent_dim,
+            r.threads,
+            r.ms_per_step,
+            shares.join(" | ")
+        );
+    }
+    if let Some(out) = &args.out {
+        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&rows)?)?;
+        println!("wrote {}", out.display());
+    }
     Ok(())
 }

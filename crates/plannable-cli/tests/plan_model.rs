@@ -1,0 +1,452 @@
+//! `plannable plan --critic model` end to end on the real Meta-World: a tiny
+//! checkpoint made here (collect -> encode with `pixels` -> train), a tiny
+//! search budget and short episodes; determinism, resume after a kill,
+//! shards, summary and compare; the untrained control and the other
+//! targets and feedback modes; the control-step benchmark; and the
+//! refusals of bad input.
+
+use plannable_plan::results::{read_records, same_outcome};
+use plannable_plan::EpisodeRecord;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// A fast condition: 8 candidates x 2 blocks x 1 iteration, on two
+/// workers with one libtorch thread each, 60-step episodes (reach's expert
+/// needs about 52).
+const TINY: [&str; 14] = [
+    "--candidates",
+    "8",
+    "--elites",
+    "2",
+    "--iterations",
+    "1",
+    "--horizon",
+    "2",
+    "--jobs",
+    "2",
+    "--threads",
+    "1",
+    "--max-steps",
+    "60",
+];
+
+fn plannable() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_plannable"))
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{cmd:?}: {}", stderr(&out));
+    out
+}
+
+/// The checkpoint every test plans with: 5 collected reach episodes, their
+/// `pixels` 2x4x4 cache, a one-epoch predictor of width 32.
+fn checkpoint() -> &'static Path {
+    static CHECKPOINT: OnceLock<PathBuf> = OnceLock::new();
+    CHECKPOINT.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("plan_model");
+        let _ = std::fs::remove_dir_all(&dir);
+        let p = |n: &str| dir.join(n).display().to_string();
+        let (ds, latents, model) = (p("ds"), p("latents"), p("model"));
+        ok(plannable().args([
+            "collect",
+            "--tasks",
+            "reach",
+            "--episodes",
+            "5",
+            "--max-steps",
+            "24",
+            "--seed-base",
+            "0",
+            "--out",
+            &ds,
+        ]));
+        ok(plannable().args([
+            "encode",
+            "--encoder",
+            "pixels",
+            "--dataset",
+            &ds,
+            "--out",
+            &latents,
+            "--tokens",
+            "2x4x4",
+        ]));
+        ok(plannable().args([
+            "train",
+            "--latents",
+            &latents,
+            "--out",
+            &model,
+            "--epochs",
+            "1",
+            "--h-train",
+            "2",
+            "--width",
+            "32",
+            "--depth",
+            "1",
+            "--heads",
+            "2",
+        ]));
+        dir.join("model")
+    })
+}
+
+/// `plan --critic model` on the test checkpoint with the tiny budget, plus `extra`.
+fn plan(tasks: &str, extra: &[&str], out: &Path) -> Command {
+    let mut cmd = plannable();
+    cmd.args(["plan", "--critic", "model", "--checkpoint"])
+        .arg(checkpoint())
+        .args(TINY)
+        .args(["--tasks", tasks])
+        .args(extra)
+        .arg("--out")
+        .arg(out);
+    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+    cmd
+}
+
+fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
+    let records = read_records(path).unwrap();
+    let n = records.len();
+    let map: BTreeMap<_, _> = records.into_iter().map(|r| (r.key(), r)).collect();
+    assert_eq!(map.len(), n, "{} holds an episode twice", path.display());
+    map
+}
+
+fn assert_same_outcomes(a: &Path, b: &Path) {
+    let (a, b) = (by_key(a), by_key(b));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (k, ra) in &a {
+        assert!(same_outcome(ra, &b[k]), "{k:?} differs");
+    }
+}
+
+fn error_line(out: &Output) -> String {
+    let text = stderr(out);
+    text.lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("no error line in:\n{text}"))
+        .to_string()
+}
+
+/// The timing parts of a learned-model episode's record.
+const PARTS: [&str; 7] = [
+    "encode",
+    "encode_demo",
+    "localise",
+    "predict",
+    "cem",
+    "reset",
+    "execute",
+];
+
+/// The timing parts recorded for an episode.
+fn timing_parts(r: &EpisodeRecord) -> Vec<&str> {
+    r.outcome.timing.iter().map(|(k, _)| k.as_str()).collect()
+}
+
+#[test]
+fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+
+    // The reference run: three episodes.
+    ok(&mut plan("reach", &["--episodes", "3"], &p("a")));
+    let a = by_key(&p("a"));
+    assert_eq!(a.len(), 3);
+    for r in a.values() {
+        assert!(
+            r.outcome.omitted.is_none(),
+            "the expert succeeds in 60 steps"
+        );
+        assert!(r.outcome.decisions > 0 && !r.outcome.actions.is_empty());
+        assert_eq!(timing_parts(r), PARTS);
+        let s = &r.settings;
+        assert_eq!(s["critic"], "model");
+        assert_eq!(s["budget"], "8x2x1");
+        assert_eq!(s["world_model"]["encoder"], "pixels");
+        assert_eq!(s["world_model"]["tokens"], "2x4x4");
+        assert_eq!(s["world_model"]["predictor"]["kind"], "trained");
+        assert_eq!(
+            s["world_model"]["checkpoint_sha256"]
+                .as_str()
+                .unwrap()
+                .len(),
+            64
+        );
+        assert_eq!(s["model_loop"]["feedback"], "mpc");
+        assert_eq!(s["model_loop"]["observe_every"], 1);
+    }
+
+    // A rerun appends nothing.
+    let before = std::fs::read(p("a")).unwrap();
+    let again = ok(plan("reach", &["--episodes", "3"], &p("a")).stdout(Stdio::piped()));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("ran 0 episodes (3 already"));
+    assert_eq!(std::fs::read(p("a")).unwrap(), before);
+
+    // Killed after its first episode, then resumed: the same outcomes as the
+    // reference run (so the same seed gives the same episodes).
+    let mut child = plan("reach", &["--episodes", "3"], &p("b"))
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while read_records(&p("b")).map(|r| r.len()).unwrap_or(0) < 1 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before the kill"
+        );
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let partial = read_records(&p("b")).unwrap().len();
+    assert!((1..3).contains(&partial), "killed after {partial}");
+    let mut resume = plannable();
+    resume
+        .args(["plan", "--critic", "model", "--checkpoint"])
+        .arg(checkpoint())
+        .args(TINY)
+        .args(["--tasks", "reach", "--episodes", "3", "--resume"])
+        .arg(p("b"));
+    ok(&mut resume);
+    assert_same_outcomes(&p("a"), &p("b"));
+
+    // One shard holds exactly its episode of the reference run.
+    ok(&mut plan(
+        "reach",
+        &["--episodes", "3", "--shard", "1/3"],
+        &p("s1"),
+    ));
+    let shard = by_key(&p("s1"));
+    assert_eq!(shard.keys().map(|k| k.1).collect::<Vec<_>>(), vec![1]);
+    assert!(same_outcome(
+        &shard[&("reach".into(), 1)],
+        &a[&("reach".into(), 1)]
+    ));
+
+    // Summary and compare read learned-critic results like any other.
+    let a_path = p("a").display().to_string();
+    let summary = ok(plannable().args(["summary", &a_path]));
+    assert!(String::from_utf8_lossy(&summary.stdout).contains("| reach |"));
+    let cmp = ok(plannable().args(["compare", &a_path, &p("b").display().to_string()]));
+    assert!(String::from_utf8_lossy(&cmp.stdout).contains("gains (B solved, A not): 0, losses: 0"));
+}
+
+#[test]
+fn the_untrained_control_other_targets_and_feedback_modes_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let control = [
+        "--episodes",
+        "1",
+        "--predictor",
+        "random-init",
+        "--init-seed",
+        "3",
+        "--target",
+        "goal-image",
+        "--goal-reset",
+        "other",
+        "--observe-every",
+        "3",
+    ];
+    ok(&mut plan("reach", &control, &p("control")));
+    let imagination = [
+        "--episodes",
+        "1",
+        "--feedback",
+        "none",
+        "--target",
+        "goal-image",
+        "--distance",
+        "squared-euclidean",
+    ];
+    ok(&mut plan("reach", &imagination, &p("none")));
+    let (control, none) = (by_key(&p("control")), by_key(&p("none")));
+    let (c, n) = (
+        control.values().next().unwrap(),
+        none.values().next().unwrap(),
+    );
+    assert_ne!(c.condition, n.condition);
+    assert_eq!(
+        c.settings["world_model"]["predictor"],
+        serde_json::json!({"kind": "random-init", "seed": 3})
+    );
+    assert_eq!(
+        c.settings["target"],
+        serde_json::json!({"kind": "goal", "reset": "other"})
+    );
+    assert_eq!(c.settings["model_loop"]["observe_every"], 3);
+    assert_eq!(n.settings["model_loop"]["feedback"], "none");
+    assert_eq!(n.settings["model_loop"]["distance"], "squared-euclidean");
+    for r in [c, n] {
+        assert!(r.outcome.omitted.is_none() && r.outcome.decisions > 0);
+        assert_eq!(timing_parts(r), PARTS);
+    }
+    let seconds =
+        |r: &EpisodeRecord, part: &str| r.outcome.timing.iter().find(|(k, _)| k == part).unwrap().1;
+    assert_eq!(seconds(n, "localise"), 0.0, "a goal needs no localisation");
+}
+
+#[test]
+fn the_control_step_benchmark_reports_the_share_of_each_part() {
+    let out = ok(plannable().args([
+        "bench",
+        "control-step",
+        "--task",
+        "reach",
+        "--tokens",
+        "pooled",
+        "--steps",
+        "2",
+        "--candidates",
+        "8",
+        "--elites",
+        "2",
+        "--horizon",
+        "2",
+        "--iterations",
+        "1",
+        "--threads",
+        "1",
+    ]));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("| encode | localise | predict | cem | execute | other |"),
+        "{table}"
+    );
+    assert!(table.contains("| pixels | pooled | 1 x 48 |"), "{table}");
+}
+
+#[test]
+fn bad_inputs_are_refused_with_one_sentence() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n);
+    let refused = |cmd: &mut Command| {
+        let out = cmd.output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{cmd:?}: {}", stderr(&out));
+        error_line(&out)
+    };
+    let with_checkpoint = |ckpt: &Path, extra: &[&str]| {
+        let mut cmd = plannable();
+        cmd.args([
+            "plan",
+            "--critic",
+            "model",
+            "--tasks",
+            "reach",
+            "--checkpoint",
+        ])
+        .arg(ckpt)
+        .args(extra)
+        .arg("--out")
+        .arg(p("r.jsonl"));
+        cmd
+    };
+
+    // A folder that is not a checkpoint.
+    std::fs::create_dir_all(p("empty")).unwrap();
+    let e = refused(&mut with_checkpoint(&p("empty"), &[]));
+    assert!(e.contains("is not a predictor checkpoint"), "{e}");
+
+    // A checkpoint whose encoder this build lacks, or that needs weights.
+    let copy = |name: &str, encoder: &str, sha: Option<&str>| {
+        let to = p(name);
+        std::fs::create_dir_all(&to).unwrap();
+        for f in ["model.safetensors", "stats.safetensors"] {
+            std::fs::copy(checkpoint().join(f), to.join(f)).unwrap();
+        }
+        let text = std::fs::read_to_string(checkpoint().join("config.json")).unwrap();
+        let mut config: serde_json::Value = serde_json::from_str(&text).unwrap();
+        config["training"]["latents"]["encoder"] = encoder.into();
+        config["training"]["latents"]["weights_sha256"] = sha.into();
+        std::fs::write(to.join("config.json"), config.to_string()).unwrap();
+        to
+    };
+    let unknown = copy("unknown", "clip-vitl14", None);
+    let e = refused(&mut with_checkpoint(&unknown, &[]));
+    assert!(
+        e.contains("`clip-vitl14`, which this build does not have"),
+        "{e}"
+    );
+    let weighted = copy("weighted", "dinov2-vitl14", Some("ab12"));
+    let e = refused(&mut with_checkpoint(&weighted, &[]));
+    assert!(e.contains("--encoder-weights DIR"), "{e}");
+    let e = refused(&mut with_checkpoint(
+        &weighted,
+        &[
+            "--encoder-weights",
+            &p("no-such-weights").display().to_string(),
+        ],
+    ));
+    assert!(
+        e.contains("--encoder-weights") && e.contains("no-such-weights"),
+        "{e}"
+    );
+    let e = refused(&mut with_checkpoint(
+        checkpoint(),
+        &["--encoder-weights", "/tmp"],
+    ));
+    assert!(e.contains("weight-free"), "{e}");
+
+    // Bad flag values and combinations.
+    let e = refused(&mut with_checkpoint(
+        checkpoint(),
+        &["--observe-every", "0"],
+    ));
+    assert!(e.contains("--observe-every 0"), "{e}");
+    let e = refused(&mut with_checkpoint(
+        checkpoint(),
+        &["--feedback", "none", "--observe-every", "5"],
+    ));
+    assert!(e.contains("applies to --feedback mpc"), "{e}");
+    let e = refused(&mut with_checkpoint(
+        checkpoint(),
+        &["--target", "goal-image", "--goal-reset", "previous"],
+    ));
+    assert!(
+        e.contains("'previous'") && e.contains("--goal-reset"),
+        "{e}"
+    );
+    let e = refused(&mut with_checkpoint(
+        checkpoint(),
+        &["--goal-reset", "other"],
+    ));
+    assert!(
+        e.contains("--goal-reset applies to --target goal-image"),
+        "{e}"
+    );
+    let e = refused(
+        plannable()
+            .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
+            .arg(p("r.jsonl")),
+    );
+    assert!(e.contains("--critic model needs --checkpoint"), "{e}");
+    let e = refused(
+        plannable()
+            .args([
+                "plan",
+                "--critic",
+                "sim",
+                "--tasks",
+                "reach",
+                "--feedback",
+                "none",
+                "--out",
+            ])
+            .arg(p("r.jsonl")),
+    );
+    assert!(e.contains("--feedback apply to --critic model"), "{e}");
+    assert!(!p("r.jsonl").exists(), "a refused run writes nothing");
+}

@@ -1,0 +1,214 @@
+//! `plannable bench control-step`: the wall time of one learned-model
+//! control step — encode the new observation, plan (CEM through the
+//! KV-cached rollout), execute the block with its frames — and the share of
+//! each part, for an encoder and token pooling with the baseline predictor
+//! (width 256, 4 blocks, 4 heads). The predictor is untrained and the
+//! statistics are unit: weights and values do not change the time.
+
+use crate::cem::CemConfig;
+use crate::closed_loop::{
+    record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
+};
+use crate::live_encoder::LiveEncoder;
+use crate::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
+use crate::targets::TargetSpec;
+use crate::world_model::{random_predictor, WorldModel, ENCODE_BATCH};
+use plannable_data::latents::LatentDtype;
+use plannable_encoders::zoo::{self, ZooError};
+use plannable_encoders::{TokenSpec, TokenSpecError};
+use plannable_model::{Distance, PredictorConfig, Standardiser};
+use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
+use serde::Serialize;
+use std::path::PathBuf;
+use tch::{Device, Kind, Tensor};
+
+/// What to measure.
+#[derive(Clone, Debug)]
+pub struct ControlStepBenchConfig {
+    /// The task the steps run on (episode 0's reset, seed 10000).
+    pub task: Task,
+    /// The encoder, by its zoo name.
+    pub encoder: String,
+    /// Its weights, if it has any.
+    pub encoder_weights: Option<PathBuf>,
+    /// The token poolings to measure, one row each.
+    pub tokens: Vec<TokenSpec>,
+    /// The CEM search of every decision.
+    pub cem: CemConfig,
+    /// Control steps timed per row (after two warm-up steps).
+    pub steps: usize,
+    /// Where the encoder and the predictor run.
+    pub device: Device,
+    /// libtorch intra-op threads (`None`: libtorch's default).
+    pub threads: Option<usize>,
+}
+
+/// One measured pooling.
+#[derive(Clone, Debug, Serialize)]
+pub struct ControlStepRow {
+    /// The encoder as it names itself.
+    pub encoder: String,
+    /// The token pooling.
+    pub tokens: String,
+    /// Tokens per latent state.
+    pub tokens_per_state: usize,
+    /// Width of a token.
+    pub latent_dim: usize,
+    /// The CEM budget, candidates x rollout steps x iterations.
+    pub budget: String,
+    /// libtorch's intra-op threads.
+    pub threads: i32,
+    /// Control steps timed.
+    pub steps: usize,
+    /// Mean wall time of one control step (the episode's reset left out), milliseconds.
+    pub ms_per_step: f64,
+    /// Share of the control steps' wall time by part: `encode`, `localise`,
+    /// `predict`, `cem`, `execute` (simulator, rendering and IPC) and
+    /// `other` (the rest: latent history, frame bookkeeping, the loop).
+    pub shares: Vec<(String, f64)>,
+}
+
+/// What can stop the benchmark.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlStepBenchError {
+    /// The simulator failed.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The encoder could not be loaded.
+    #[error(transparent)]
+    Encoder(#[from] ZooError),
+    /// A pooling does not fit the encoder.
+    #[error(transparent)]
+    Tokens(#[from] TokenSpecError),
+    /// Planning failed.
+    #[error(transparent)]
+    Plan(#[from] ModelPlanError),
+    /// The unit statistics could not be written and read back.
+    #[error("cannot make the benchmark's unit statistics: {0}")]
+    Stats(String),
+}
+
+/// Unit statistics (mean 0, std 1) for `tokens x dim` latents. `Standardiser`
+/// is built from a file, so they pass through a temporary one.
+fn unit_standardiser(tokens: usize, dim: usize) -> Result<Standardiser, ControlStepBenchError> {
+    let stats = |e: &dyn std::fmt::Display| ControlStepBenchError::Stats(e.to_string());
+    let dir = tempfile::tempdir().map_err(|e| stats(&e))?;
+    let path = dir.path().join("stats.safetensors");
+    let n = (tokens * dim) as i64;
+    let mean = Tensor::zeros([n], (Kind::Float, Device::Cpu));
+    let std = Tensor::ones([n], (Kind::Float, Device::Cpu));
+    Tensor::write_safetensors(&[("mean", &mean), ("std", &std)], &path).map_err(|e| stats(&e))?;
+    Standardiser::load(&path, tokens, dim).map_err(|e| stats(&e))
+}
+
+/// The untrained baseline world model on `cfg`'s encoder with `tokens`.
+fn baseline_model(
+    cfg: &ControlStepBenchConfig,
+    tokens: TokenSpec,
+) -> Result<WorldModel, ControlStepBenchError> {
+    let loaded = zoo::load(&cfg.encoder, cfg.encoder_weights.as_deref(), cfg.device)?;
+    let (grid, dim) = loaded.encoder.output_shape();
+    tokens.check(grid)?;
+    let predictor = PredictorConfig::baseline(dim, tokens.tokens());
+    let checkpoint =
+        random_predictor(predictor, 0, cfg.device).expect("the baseline configuration is valid");
+    let standardiser = unit_standardiser(tokens.tokens(), dim)?;
+    let encoder = LiveEncoder::new(
+        loaded.encoder,
+        tokens,
+        LatentDtype::F32,
+        standardiser,
+        cfg.device,
+        ENCODE_BATCH,
+    );
+    Ok(WorldModel {
+        encoder,
+        checkpoint,
+    })
+}
+
+/// Times `cfg.steps` MPC control steps (subgoal L = 5, observations every
+/// step) for each pooling of `cfg.tokens`, after two warm-up steps.
+pub fn bench_control_step(
+    python: &PythonEnv,
+    cfg: &ControlStepBenchConfig,
+) -> Result<Vec<ControlStepRow>, ControlStepBenchError> {
+    if let Some(threads) = cfg.threads {
+        tch::set_num_threads(threads as i32);
+    }
+    let mut env = MetaWorld::open(python, cfg.task, Some(&RenderSettings::default()))?;
+    let ep = PlanEpisode {
+        task: cfg.task,
+        episode: 0,
+        seed: 10_000,
+    };
+    let demos = Demonstrations {
+        own: record_demonstration(&mut env, cfg.task, ep.seed, 200, true)?,
+        other: None,
+    };
+    let target = TargetSpec::Subgoal { lookahead: 5 };
+    let model_loop = ModelLoopConfig {
+        feedback: Feedback::Mpc,
+        observe_every: 1,
+        distance: Distance::Cosine,
+    };
+    let mut rows = Vec::new();
+    for &tokens in &cfg.tokens {
+        let model = baseline_model(cfg, tokens)?;
+        let mut outcome = None;
+        for steps in [2, cfg.steps] {
+            let loop_cfg = LoopConfig {
+                max_steps: 2 * steps,
+                plan_seed: 0,
+            };
+            let mut planner = ModelPlanner::new(
+                &model,
+                cfg.cem.clone(),
+                target.clone(),
+                model_loop.clone(),
+                &demos,
+                &loop_cfg,
+                &ep,
+            )?;
+            outcome = Some(run_closed_loop(
+                &mut env,
+                &ep,
+                &demos.own,
+                &loop_cfg,
+                &mut planner,
+            )?);
+        }
+        let outcome = outcome.expect("the timed run ran");
+        let seconds = |part: &str| {
+            outcome
+                .timing
+                .iter()
+                .find(|(p, _)| p == part)
+                .map_or(0.0, |(_, s)| *s)
+        };
+        // The control steps' time: the episode but its reset (the first
+        // observation's encoding stays in: one encoding per control step).
+        let wall = (outcome.wall_s - seconds("reset")).max(1e-9);
+        let mut shares: Vec<(String, f64)> = outcome
+            .timing
+            .iter()
+            .filter(|(part, _)| part != "encode_demo" && part != "reset")
+            .map(|(part, s)| (part.clone(), s / wall))
+            .collect();
+        let counted: f64 = shares.iter().map(|(_, s)| s).sum();
+        shares.push(("other".into(), (1.0 - counted).max(0.0)));
+        let predictor = model.checkpoint.predictor.config();
+        rows.push(ControlStepRow {
+            encoder: model.encoder.name().to_string(),
+            tokens: tokens.to_string(),
+            tokens_per_state: predictor.tokens_per_state,
+            latent_dim: predictor.latent_dim,
+            budget: cfg.cem.budget(),
+            threads: tch::get_num_threads(),
+            steps: outcome.decisions,
+            ms_per_step: wall * 1e3 / outcome.decisions.max(1) as f64,
+            shares,
+        });
+    }
+    Ok(rows)
+}

@@ -1,0 +1,414 @@
+//! The learned-model planner (PROTOCOL.md section 5): the same CEM and
+//! episode loop as the exact-dynamics planner, with the world model as the
+//! critic. Each control step the current latent state (encoded from the
+//! rendered 16-frame history, or imagined) joins the 4-state latent
+//! history; CEM scores candidates by the predictor's KV-cached rollout from
+//! it; the first block of the final mean is executed.
+//!
+//! **Feedback**: with [`Feedback::Mpc`] the real observation is encoded
+//! every `observe_every` control steps and the predictor's imagined state
+//! is appended in between; with [`Feedback::None`] only the first
+//! observation is encoded. Frames are rendered only for the histories that
+//! will be encoded.
+//!
+//! **Targets** are latents of the expert rollout of the same reset (or, for
+//! a goal of another reset, of that one): a subgoal localises the current
+//! latent state as the demonstration state of highest cosine similarity and
+//! advances `L` control steps (capped); a goal is the final frame's state.
+
+use crate::cem::{Cem, CemConfig, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::closed_loop::{
+    record_demonstrations, run_closed_loop, Controller, Demonstration, Demonstrations,
+    EpisodeOutcome, LoopConfig, PlanEpisode,
+};
+use crate::frame_history::{FrameHistory, MissingFrame};
+use crate::latent_history::LatentHistory;
+use crate::live_encoder::LiveEncodeError;
+use crate::model_critic::{candidate_tensor, ModelCritic};
+use crate::sim_planner::cem_rng;
+use crate::targets::{target_index_by_similarity, TargetSpec};
+use crate::world_model::WorldModel;
+use plannable_encoders::{EncodeError, HISTORY_FRAMES};
+use plannable_model::{step_distances, Distance};
+use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, StepOutcome};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+use tch::{Device, Kind, Tensor};
+
+/// Where the latent state of each control step comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Feedback {
+    /// MPC: encode the real observation (every `observe_every` control steps).
+    Mpc,
+    /// Pure imagination: only the first observation is encoded.
+    None,
+}
+
+/// The learned critic's settings beyond the search and the target.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelLoopConfig {
+    /// The feedback mode.
+    pub feedback: Feedback,
+    /// With MPC, new observations every this many control steps (1: every step).
+    pub observe_every: usize,
+    /// The distance of the score `J`.
+    pub distance: Distance,
+}
+
+impl ModelLoopConfig {
+    /// Checks the settings; the error names the flag.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.observe_every == 0 {
+            return Err("--observe-every 0: observations come every N >= 1 control steps".into());
+        }
+        if self.feedback == Feedback::None && self.observe_every != 1 {
+            return Err(format!(
+                "--observe-every {} applies to --feedback mpc; --feedback none observes only the first state",
+                self.observe_every
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether the real observation is encoded at control step `t`.
+    pub fn observes(&self, t: usize) -> bool {
+        t == 0 || (self.feedback == Feedback::Mpc && t.is_multiple_of(self.observe_every))
+    }
+
+    /// Whether the block executed from control step `t` must render its
+    /// frames: some observation within the next 8 control steps needs them
+    /// in its 16-frame history.
+    pub fn renders_after(&self, t: usize) -> bool {
+        let reach = HISTORY_FRAMES / ENV_STEPS_PER_BLOCK;
+        (t + 1..=t + reach).any(|s| self.observes(s))
+    }
+}
+
+/// What can stop a learned-model episode.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelPlanError {
+    /// The simulator failed.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The encoder failed.
+    #[error(transparent)]
+    Encode(#[from] EncodeError),
+    /// libtorch failed.
+    #[error("libtorch failed while planning: {0}")]
+    Torch(#[from] tch::TchError),
+    /// A needed frame was not rendered (a bug in the render schedule).
+    #[error(transparent)]
+    Frame(#[from] MissingFrame),
+}
+
+impl From<LiveEncodeError> for ModelPlanError {
+    fn from(e: LiveEncodeError) -> Self {
+        match e {
+            LiveEncodeError::Encode(e) => e.into(),
+            LiveEncodeError::Frame(e) => e.into(),
+        }
+    }
+}
+
+/// The target latents of one episode, on the model's device.
+struct LatentTargets {
+    /// Every demonstration point's state `[P, tokens, dim]` (subgoals).
+    demo: Option<Tensor>,
+    /// The final state of the goal's demonstration, `[tokens, dim]`.
+    goal: Tensor,
+}
+
+impl LatentTargets {
+    /// Encodes what `target` needs: every point of the own demonstration for
+    /// subgoals, else the final state of the goal's demonstration.
+    fn encode(
+        model: &WorldModel,
+        demos: &Demonstrations,
+        target: &TargetSpec,
+    ) -> Result<LatentTargets, ModelPlanError> {
+        let encode = |demo: &Demonstration, steps: &[usize]| {
+            model.encoder.encode_steps(|s| demo.frames.get(s), steps)
+        };
+        Ok(match target {
+            TargetSpec::Subgoal { .. } => {
+                let demo = encode(&demos.own, &demos.own.point_steps())?;
+                let last = demo.size()[0] - 1;
+                LatentTargets {
+                    goal: demo.get(last),
+                    demo: Some(demo),
+                }
+            }
+            TargetSpec::Goal { .. } => {
+                let goal_demo = demos.other.as_ref().unwrap_or(&demos.own);
+                LatentTargets {
+                    goal: encode(goal_demo, &[goal_demo.steps])?.get(0),
+                    demo: None,
+                }
+            }
+        })
+    }
+}
+
+/// Time by part of one learned-model episode.
+#[derive(Clone, Copy, Debug, Default)]
+struct Timers {
+    encode: Duration,
+    encode_demo: Duration,
+    localise: Duration,
+    predict: Duration,
+}
+
+/// The learned-model controller of one episode.
+pub struct ModelPlanner<'m> {
+    model: &'m WorldModel,
+    cfg: ModelLoopConfig,
+    cem: Cem,
+    rng: ChaCha8Rng,
+    target: TargetSpec,
+    targets: LatentTargets,
+    frames: FrameHistory,
+    history: Option<LatentHistory>,
+    control_step: usize,
+    timers: Timers,
+}
+
+impl<'m> ModelPlanner<'m> {
+    /// A planner for one episode, encoding the target latents of `demos`
+    /// (which must have been recorded with frames).
+    pub fn new(
+        model: &'m WorldModel,
+        cem: CemConfig,
+        target: TargetSpec,
+        cfg: ModelLoopConfig,
+        demos: &Demonstrations,
+        loop_cfg: &LoopConfig,
+        ep: &PlanEpisode,
+    ) -> Result<ModelPlanner<'m>, ModelPlanError> {
+        let start = Instant::now();
+        let targets = LatentTargets::encode(model, demos, &target)?;
+        Ok(ModelPlanner {
+            model,
+            cfg,
+            cem: Cem::new(cem),
+            rng: cem_rng(loop_cfg, ep),
+            target,
+            targets,
+            frames: FrameHistory::new(),
+            history: None,
+            control_step: 0,
+            timers: Timers {
+                encode_demo: start.elapsed(),
+                ..Timers::default()
+            },
+        })
+    }
+
+    /// Encodes the real observation of the current control step.
+    fn encode_current(&mut self) -> Result<Tensor, ModelPlanError> {
+        let start = Instant::now();
+        let history = self
+            .frames
+            .history(self.control_step * ENV_STEPS_PER_BLOCK)?;
+        let z = self.model.encoder.encode(&history)?.get(0);
+        self.timers.encode += start.elapsed();
+        Ok(z)
+    }
+
+    /// The target latent for the current state.
+    fn target_latent(&mut self, current: &Tensor) -> Result<Tensor, ModelPlanError> {
+        let Some(demo) = &self.targets.demo else {
+            return Ok(self.targets.goal.shallow_clone());
+        };
+        let start = Instant::now();
+        let cosine: Tensor =
+            1.0 - step_distances(&demo.unsqueeze(0), current, Distance::Cosine).get(0);
+        let similarities: Vec<f64> =
+            Vec::<f32>::try_from(cosine.to_device(Device::Cpu).to_kind(Kind::Float))?
+                .into_iter()
+                .map(f64::from)
+                .collect();
+        let i = target_index_by_similarity(&self.target, &similarities);
+        self.timers.localise += start.elapsed();
+        Ok(demo.get(i as i64))
+    }
+
+    fn history(&self) -> &LatentHistory {
+        self.history
+            .as_ref()
+            .expect("the loop starts the controller before it decides")
+    }
+}
+
+impl<E: Env> Controller<E> for ModelPlanner<'_> {
+    type Error = ModelPlanError;
+
+    fn frames_wanted(&self) -> RenderWhen {
+        if self.history.is_none() || self.cfg.renders_after(self.control_step) {
+            RenderWhen::Every
+        } else {
+            RenderWhen::Never
+        }
+    }
+
+    fn start(&mut self, _obs: &Observation, frame: Option<Frame>) -> Result<(), ModelPlanError> {
+        self.frames
+            .push(0, frame.ok_or(MissingFrame { end: 0, missing: 0 })?);
+        let z = self.encode_current()?;
+        let len = self.model.checkpoint.predictor.config().history;
+        self.history = Some(LatentHistory::new(&z, len));
+        Ok(())
+    }
+
+    fn decide(
+        &mut self,
+        _env: &mut E,
+        _obs: &Observation,
+    ) -> Result<[f32; BLOCK_DIM], ModelPlanError> {
+        let current = self.history().latest();
+        let target = self.target_latent(&current)?;
+        let history = self.history.as_ref().expect("started");
+        let predictor = &self.model.checkpoint.predictor;
+        let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance);
+        let decision = self.cem.decide(&mut critic, &mut self.rng)?;
+        self.timers.predict += critic.elapsed;
+        Ok(decision.block)
+    }
+
+    fn observe(
+        &mut self,
+        block: &[f32; BLOCK_DIM],
+        step: StepOutcome,
+    ) -> Result<(), ModelPlanError> {
+        let first_frame = self.control_step * ENV_STEPS_PER_BLOCK + 1;
+        for (i, frame) in step.frames.into_iter().enumerate() {
+            self.frames.push(first_frame + i, frame);
+        }
+        self.control_step += 1;
+        let next = if self.cfg.observes(self.control_step) {
+            self.encode_current()?
+        } else {
+            let start = Instant::now();
+            let (latents, actions) = self.history().tensors();
+            let block_tensor = candidate_tensor(block, 1, self.model.encoder.device());
+            let imagined = tch::no_grad(|| {
+                self.model
+                    .checkpoint
+                    .predictor
+                    .rollout(latents, actions, &block_tensor)
+            });
+            self.timers.predict += start.elapsed();
+            imagined.get(0).get(0)
+        };
+        self.history.as_mut().expect("started").push(block, &next);
+        Ok(())
+    }
+
+    fn timing(&self) -> Vec<(String, Duration)> {
+        let t = self.timers;
+        vec![
+            ("encode".into(), t.encode),
+            ("encode_demo".into(), t.encode_demo),
+            ("localise".into(), t.localise),
+            ("predict".into(), t.predict),
+            ("cem".into(), self.cem.bookkeeping()),
+        ]
+    }
+}
+
+/// Runs one learned-model episode end to end: the rendered demonstrations,
+/// their target latents and the closed loop.
+pub fn run_model_episode<E: Env>(
+    env: &mut E,
+    ep: &PlanEpisode,
+    model: &WorldModel,
+    cem: &CemConfig,
+    target: &TargetSpec,
+    cfg: &ModelLoopConfig,
+    loop_cfg: &LoopConfig,
+) -> Result<EpisodeOutcome, ModelPlanError> {
+    let demos = match record_demonstrations(env, ep, target, loop_cfg.max_steps, true)? {
+        Ok(demos) => demos,
+        Err(omitted) => return Ok(omitted),
+    };
+    let mut planner = ModelPlanner::new(
+        model,
+        cem.clone(),
+        target.clone(),
+        cfg.clone(),
+        &demos,
+        loop_cfg,
+        ep,
+    )?;
+    run_closed_loop(env, ep, &demos.own, loop_cfg, &mut planner)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(feedback: Feedback, observe_every: usize) -> ModelLoopConfig {
+        ModelLoopConfig {
+            feedback,
+            observe_every,
+            distance: Distance::Cosine,
+        }
+    }
+
+    #[test]
+    fn observation_times_follow_the_feedback_mode() {
+        let every = |c: &ModelLoopConfig| (0..12).filter(|&t| c.observes(t)).collect::<Vec<_>>();
+        assert_eq!(every(&cfg(Feedback::Mpc, 1)), (0..12).collect::<Vec<_>>());
+        assert_eq!(every(&cfg(Feedback::Mpc, 5)), vec![0, 5, 10]);
+        assert_eq!(every(&cfg(Feedback::None, 1)), vec![0]);
+    }
+
+    #[test]
+    fn frames_are_rendered_exactly_for_the_histories_encoded() {
+        // Simulate the schedule: which env steps get frames, and check every
+        // observed history finds all 16 of its frames.
+        for c in [
+            cfg(Feedback::Mpc, 1),
+            cfg(Feedback::Mpc, 2),
+            cfg(Feedback::Mpc, 10),
+            cfg(Feedback::Mpc, 25),
+            cfg(Feedback::None, 1),
+        ] {
+            let mut rendered = vec![0usize];
+            for t in 0..60 {
+                if c.renders_after(t) {
+                    rendered.extend([2 * t + 1, 2 * t + 2]);
+                }
+                if c.observes(t + 1) {
+                    for s in plannable_encoders::stage::history_indices(2 * (t + 1)) {
+                        assert!(rendered.contains(&(s as usize)), "{c:?} t={t} frame {s}");
+                    }
+                }
+            }
+            let needed: usize = (1..=60).filter(|&t| c.observes(t)).count();
+            if needed == 0 {
+                assert_eq!(rendered, vec![0], "{c:?}: pure imagination renders nothing");
+            }
+            if c.observe_every == 25 {
+                assert!(
+                    rendered.len() < 2 * 60,
+                    "{c:?} renders only near observations"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn settings_that_make_no_sense_are_refused_naming_the_flag() {
+        assert!(cfg(Feedback::Mpc, 0)
+            .validate()
+            .unwrap_err()
+            .contains("--observe-every 0"));
+        assert!(cfg(Feedback::None, 5)
+            .validate()
+            .unwrap_err()
+            .contains("--feedback mpc"));
+        assert!(cfg(Feedback::Mpc, 5).validate().is_ok());
+    }
+}

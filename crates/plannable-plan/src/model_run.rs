@@ -1,0 +1,147 @@
+//! `plannable plan --critic model`: the learned-model condition, run by the
+//! same runner as the exact-dynamics one ([`run_condition`]).
+//!
+//! Each worker thread of the pool keeps its own world model (loaded on its
+//! first episode and reused), because the encoder zoo hands out encoders
+//! that cannot move between threads; its libtorch uses `threads` intra-op
+//! threads, so that `--jobs` workers share the cores instead of each
+//! claiming all of them.
+
+use crate::closed_loop::{EpisodeOutcome, PlanEpisode};
+use crate::model_planner::{run_model_episode, ModelLoopConfig, ModelPlanError};
+use crate::results::{Condition, ResultsError};
+use crate::run::{run_condition, PlanReport, PlanSettings, RunScope};
+use crate::world_model::{WorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
+use plannable_sim::{JobError, PythonEnv, RenderSettings, SimError};
+use serde::Serialize;
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+
+/// The settings that define a condition of the learned-model planner.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ModelCondition {
+    /// Always `model`: the learned world model.
+    pub critic: &'static str,
+    /// The encoder, its latents and the predictor.
+    pub world_model: WorldModelIdentity,
+    /// Feedback, observation interval and score distance.
+    pub model_loop: ModelLoopConfig,
+    /// Search, target and episodes.
+    #[serde(flatten)]
+    pub plan: PlanSettings,
+}
+
+/// What can stop a learned-model run.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelRunError {
+    /// An episode failed.
+    #[error(transparent)]
+    Plan(#[from] ModelPlanError),
+    /// A worker could not load the world model.
+    #[error(transparent)]
+    WorldModel(#[from] WorldModelError),
+    /// The results file could not be used.
+    #[error(transparent)]
+    Results(#[from] ResultsError),
+}
+
+impl From<SimError> for ModelRunError {
+    fn from(e: SimError) -> Self {
+        ModelRunError::Plan(e.into())
+    }
+}
+
+impl JobError for ModelRunError {
+    fn worker_died(&self) -> bool {
+        matches!(self, ModelRunError::Plan(ModelPlanError::Sim(e)) if e.worker_died())
+    }
+}
+
+thread_local! {
+    /// This worker thread's world model, with the spec it was loaded from.
+    static WORKER_MODEL: RefCell<Option<(WorldModelSpec, Rc<WorldModel>)>> =
+        const { RefCell::new(None) };
+}
+
+/// This thread's world model for `spec` (loaded once per thread).
+fn worker_model(spec: &WorldModelSpec, threads: usize) -> Result<Rc<WorldModel>, WorldModelError> {
+    WORKER_MODEL.with(|slot| {
+        let mut slot = slot.borrow_mut();
+        if let Some((loaded, model)) = slot.as_ref() {
+            if loaded == spec {
+                return Ok(Rc::clone(model));
+            }
+        }
+        tch::set_num_threads(threads as i32);
+        let model = Rc::new(WorldModel::load(spec)?.0);
+        *slot = Some((spec.clone(), Rc::clone(&model)));
+        Ok(model)
+    })
+}
+
+/// Loads the world model of `spec` on this thread with `threads` libtorch
+/// threads, to check it before a run and name its condition; returns its
+/// identity (the model itself is dropped: each worker loads its own).
+pub fn identify_world_model(
+    spec: &WorldModelSpec,
+    threads: usize,
+) -> Result<WorldModelIdentity, WorldModelError> {
+    tch::set_num_threads(threads as i32);
+    Ok(WorldModel::load(spec)?.1)
+}
+
+/// The libtorch intra-op threads of each of `jobs` workers on `cores` cores:
+/// an equal share, at least one.
+pub fn threads_per_job(cores: usize, jobs: usize) -> usize {
+    (cores / jobs.max(1)).max(1)
+}
+
+/// Runs (or resumes) the learned-model `condition` on `scope`, each worker
+/// loading the world model of `spec` with `threads` libtorch threads,
+/// appending to `out`.
+pub fn run_model_condition(
+    python: &PythonEnv,
+    scope: &RunScope,
+    spec: &WorldModelSpec,
+    threads: usize,
+    condition: &ModelCondition,
+    out: &Path,
+    on_episode: impl FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
+) -> Result<PlanReport, ModelRunError> {
+    let plan = &condition.plan;
+    run_condition(
+        python,
+        Some(RenderSettings::default()),
+        scope.jobs,
+        scope.episodes(plan.seed_base),
+        Condition::of(condition),
+        out,
+        |env, ep| {
+            let model = worker_model(spec, threads)?;
+            Ok(run_model_episode(
+                env,
+                ep,
+                &model,
+                &plan.cem,
+                &plan.target,
+                &condition.model_loop,
+                &plan.episode_loop,
+            )?)
+        },
+        on_episode,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn workers_share_the_cores() {
+        assert_eq!(threads_per_job(2, 2), 1);
+        assert_eq!(threads_per_job(16, 4), 4);
+        assert_eq!(threads_per_job(2, 8), 1);
+        assert_eq!(threads_per_job(8, 0), 8);
+    }
+}

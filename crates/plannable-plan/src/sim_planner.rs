@@ -1,0 +1,118 @@
+//! The exact-dynamics planner (PROTOCOL.md section 5): CEM over
+//! real-simulator branch rollouts ([`SimCritic`]), targets in 7-d state
+//! space (nearest demonstrated state under the Euclidean distance, advanced
+//! `L` control steps).
+
+use crate::cem::{Cem, CemConfig, BLOCK_DIM};
+use crate::closed_loop::{
+    record_demonstrations, run_closed_loop, Controller, Demonstrations, EpisodeOutcome, LoopConfig,
+    PlanEpisode,
+};
+use crate::sim_critic::SimCritic;
+use crate::targets::{neg_euclidean, target_index, TargetSpec};
+use plannable_data::seeding::rng_for;
+use plannable_sim::{Env, Observation, SimError, State7};
+use rand_chacha::ChaCha8Rng;
+use std::time::Duration;
+
+/// The exact-dynamics planner: CEM over real-simulator branch rollouts,
+/// targets in 7-d state space.
+pub struct SimPlanner {
+    cem: Cem,
+    target: TargetSpec,
+    demo_states: Vec<State7>,
+    goal: State7,
+    rng: ChaCha8Rng,
+    simulate: Duration,
+    branch: Duration,
+}
+
+/// The CEM stream of one episode: one per (plan seed, task, episode), shared
+/// by every planner so that conditions differ only in their critic.
+pub fn cem_rng(cfg: &LoopConfig, ep: &PlanEpisode) -> ChaCha8Rng {
+    rng_for(
+        cfg.plan_seed,
+        &["cem", ep.task.name(), &ep.episode.to_string()],
+    )
+}
+
+impl SimPlanner {
+    /// A planner for one episode with its demonstrations (the goal of
+    /// another reset is that demonstration's final state).
+    pub fn new(
+        cem: CemConfig,
+        target: TargetSpec,
+        demos: &Demonstrations,
+        cfg: &LoopConfig,
+        ep: &PlanEpisode,
+    ) -> SimPlanner {
+        let demo_states = demos.own.states();
+        let goal_demo = demos.other.as_ref().unwrap_or(&demos.own);
+        let goal = *goal_demo.states().last().expect("a demonstration point");
+        SimPlanner {
+            cem: Cem::new(cem),
+            target,
+            demo_states,
+            goal,
+            rng: cem_rng(cfg, ep),
+            simulate: Duration::ZERO,
+            branch: Duration::ZERO,
+        }
+    }
+
+    /// Time the critic spent so far: simulating in the worker, and in transport.
+    pub fn critic_time(&self) -> (Duration, Duration) {
+        (self.simulate, self.branch.saturating_sub(self.simulate))
+    }
+
+    fn target_state(&self, current: &State7) -> State7 {
+        match self.target {
+            TargetSpec::Goal { .. } => self.goal,
+            TargetSpec::Subgoal { .. } => {
+                let i = target_index(&self.target, &self.demo_states, current, |a, b| {
+                    neg_euclidean(a, b)
+                });
+                self.demo_states[i]
+            }
+        }
+    }
+}
+
+impl<E: Env> Controller<E> for SimPlanner {
+    type Error = SimError;
+
+    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<[f32; BLOCK_DIM], SimError> {
+        let target = self.target_state(&obs.state7());
+        let mut critic = SimCritic::new(env, target);
+        let decision = self.cem.decide(&mut critic, &mut self.rng)?;
+        self.branch += critic.elapsed;
+        self.simulate += critic.simulated;
+        Ok(decision.block)
+    }
+
+    fn timing(&self) -> Vec<(String, Duration)> {
+        let (simulate, ipc) = self.critic_time();
+        vec![
+            ("simulate".into(), simulate),
+            ("ipc".into(), ipc),
+            ("cem".into(), self.cem.bookkeeping()),
+        ]
+    }
+}
+
+/// Runs one exact-dynamics episode end to end: the demonstrations (no
+/// rendering) and the closed loop.
+pub fn run_sim_episode<E: Env>(
+    env: &mut E,
+    ep: &PlanEpisode,
+    cem: &CemConfig,
+    target: &TargetSpec,
+    cfg: &LoopConfig,
+) -> Result<EpisodeOutcome, SimError> {
+    let demos = match record_demonstrations(env, ep, target, cfg.max_steps, false)? {
+        Ok(demos) => demos,
+        Err(omitted) => return Ok(omitted),
+    };
+    let mut planner = SimPlanner::new(cem.clone(), target.clone(), &demos, cfg, ep);
+    run_closed_loop(env, ep, &demos.own, cfg, &mut planner)
+}
