@@ -9,14 +9,14 @@
 //! converter writes is then checked by the Rust loader like any weights
 //! folder.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use crate::python_tools::PythonTools;
+use std::path::PathBuf;
 
 /// The encoders whose official checkpoints need converting.
 pub const CONVERTIBLE: [&str; 3] = ["videomaev2", "vjepa2.1", "videoprism"];
 
-/// The Python module that converts.
-const MODULE: &str = "plannable_tools.convert_weights";
+/// The Python module that converts (in `plannable_tools`).
+const MODULE: &str = "convert_weights";
 
 /// One conversion, as `plannable convert-weights` asks for it.
 #[derive(Clone, Debug)]
@@ -55,7 +55,7 @@ pub enum ConvertError {
     #[error("{0}")]
     Refused(String),
     /// The converter failed otherwise.
-    #[error("the weight converter ({MODULE}) failed with {status}:\n{stderr}")]
+    #[error("the weight converter (plannable_tools.{MODULE}) failed with {status}:\n{stderr}")]
     Failed {
         /// Its exit status.
         status: String,
@@ -74,18 +74,15 @@ impl ConvertError {
     }
 }
 
-/// Runs the converter with `python`, `tools` (the folder holding
-/// `plannable_tools`) first on `PYTHONPATH`; returns its one-line summary.
+/// Runs the converter; returns its one-line summary.
 pub fn convert_weights(
-    python: &Path,
-    tools: &Path,
+    tools: &PythonTools,
     conversion: &Conversion,
 ) -> Result<String, ConvertError> {
     if !CONVERTIBLE.contains(&conversion.encoder.as_str()) {
         return Err(ConvertError::NotConvertible(conversion.encoder.clone()));
     }
-    let mut cmd = Command::new(python);
-    cmd.arg("-m").arg(MODULE);
+    let mut cmd = tools.module(MODULE);
     cmd.arg("--encoder").arg(&conversion.encoder);
     cmd.arg("--input").arg(&conversion.input);
     cmd.arg("--out").arg(&conversion.out);
@@ -101,16 +98,8 @@ pub fn convert_weights(
     if conversion.allow_pickle {
         cmd.arg("--allow-pickle");
     }
-    let mut paths = vec![tools.to_path_buf()];
-    if let Some(existing) = std::env::var_os("PYTHONPATH") {
-        paths.extend(std::env::split_paths(&existing));
-    }
-    cmd.env(
-        "PYTHONPATH",
-        std::env::join_paths(paths).expect("paths without separators"),
-    );
     let output = cmd.output().map_err(|source| ConvertError::Spawn {
-        python: python.to_path_buf(),
+        python: tools.python.clone(),
         source,
     })?;
     let stderr = String::from_utf8_lossy(&output.stderr).trim().to_string();

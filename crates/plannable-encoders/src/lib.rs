@@ -8,12 +8,14 @@
 //! reference evaluation transform does. Weights are loaded from the files
 //! users download (safetensors) and checked name by name and shape by shape.
 
+pub mod bench;
 pub mod convert;
 pub mod dinov2;
 mod opencv;
 pub mod pixels;
 pub mod pooling;
 pub mod preprocess;
+pub mod python_tools;
 mod rope;
 pub mod stage;
 pub mod videomaev2;

@@ -8,6 +8,7 @@ mod common;
 
 use common::{synthetic_histories, HISTORY_SEED};
 use plannable_encoders::convert::{convert_weights, Conversion, ConvertError};
+use plannable_encoders::python_tools::PythonTools;
 use plannable_encoders::zoo;
 use std::path::{Path, PathBuf};
 use tch::Device;
@@ -16,12 +17,11 @@ fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn python() -> PathBuf {
-    root().join(".venv/bin/python")
-}
-
-fn tools() -> PathBuf {
-    root().join("python")
+fn tools() -> PythonTools {
+    PythonTools {
+        python: root().join(".venv/bin/python"),
+        path: root().join("python"),
+    }
 }
 
 /// Writes a tiny random official checkpoint of `encoder` into `dir`.
@@ -32,7 +32,8 @@ fn checkpoint(encoder: &str, dir: &Path) -> PathBuf {
         _ => "npz",
     };
     let path = dir.join(format!("official.{ext}"));
-    let status = std::process::Command::new(python())
+    let tools = tools();
+    let status = std::process::Command::new(&tools.python)
         .args([
             "-m",
             "plannable_tools.checkpoints",
@@ -41,7 +42,7 @@ fn checkpoint(encoder: &str, dir: &Path) -> PathBuf {
             "--out",
         ])
         .arg(&path)
-        .env("PYTHONPATH", tools())
+        .env("PYTHONPATH", &tools.path)
         .stdout(std::process::Stdio::null())
         .status()
         .unwrap();
@@ -66,12 +67,8 @@ fn round_trip(encoder: &str, name: &str, grid: [usize; 3], dim: usize) {
     let tmp = tempfile::tempdir().unwrap();
     let input = checkpoint(encoder, tmp.path());
     let out = tmp.path().join("converted");
-    let summary = convert_weights(
-        &python(),
-        &tools(),
-        &conversion(encoder, input, out.clone()),
-    )
-    .unwrap_or_else(|e| panic!("{encoder}: {e}"));
+    let summary = convert_weights(&tools(), &conversion(encoder, input, out.clone()))
+        .unwrap_or_else(|e| panic!("{encoder}: {e}"));
     assert!(summary.starts_with("converted official."), "{summary}");
     let loaded = zoo::load(encoder, Some(&out), Device::Cpu).unwrap();
     assert_eq!(loaded.encoder.name(), name);
@@ -120,7 +117,6 @@ fn refusals_are_input_errors_with_the_converters_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let refusal = |encoder: &str, input: PathBuf| {
         let err = convert_weights(
-            &python(),
             &tools(),
             &conversion(encoder, input, tmp.path().join("out")),
         )
@@ -143,7 +139,6 @@ fn refusals_are_input_errors_with_the_converters_reason() {
     let msg = refusal("videoprism", pth);
     assert!(msg.contains("the Flax .npz"), "{msg}");
     let err = convert_weights(
-        &python(),
         &tools(),
         &conversion("dinov2", tmp.path().join("x"), tmp.path().join("out")),
     )

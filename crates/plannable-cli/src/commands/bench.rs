@@ -15,6 +15,8 @@ pub enum BenchCommand {
     Sim(SimArgs),
     /// Decisions/s of the exact-dynamics planner on one and on several workers.
     Plan(PlanBenchArgs),
+    /// Histories/s of an encoder in Rust beside its PyTorch reference (transformers).
+    Encoder(crate::commands::bench_encoder::EncoderBenchArgs),
     /// The predictor's CEM-decision and training-step times beside the same model in PyTorch eager.
     Predictor(PredictorBenchArgs),
     /// One learned-model control step (encode + plan + step) and the share of each part.
@@ -90,6 +92,7 @@ pub struct SimArgs {
 /// Runs a benchmark and prints its table.
 pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
+        BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
         BenchCommand::ControlStep(args) => {
             crate::commands::plan::bench_control_step_command(venv, args)
         }

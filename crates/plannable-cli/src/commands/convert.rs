@@ -4,6 +4,7 @@
 use crate::exit::UsageError;
 use clap::Args;
 use plannable_encoders::convert::{convert_weights, Conversion, ConvertError};
+use plannable_encoders::python_tools::PythonTools;
 use plannable_sim::PythonEnv;
 use std::path::{Path, PathBuf};
 
@@ -37,8 +38,10 @@ pub struct ConvertArgs {
 
 /// Converts with the virtualenv's Python and checks the result loads.
 pub fn run(venv: Option<&Path>, args: ConvertArgs) -> anyhow::Result<()> {
-    let python = PythonEnv::discover(venv)?;
-    let tools = PythonEnv::source_root().join("python");
+    let tools = PythonTools {
+        python: PythonEnv::discover(venv)?.python,
+        path: PythonEnv::source_root().join("python"),
+    };
     let conversion = Conversion {
         encoder: args.encoder.clone(),
         input: args.input,
@@ -48,7 +51,7 @@ pub fn run(venv: Option<&Path>, args: ConvertArgs) -> anyhow::Result<()> {
         key: args.key,
         allow_pickle: args.allow_pickle,
     };
-    let summary = convert_weights(&python.python, &tools, &conversion).map_err(|e| match e {
+    let summary = convert_weights(&tools, &conversion).map_err(|e| match e {
         e @ (ConvertError::NotConvertible(_) | ConvertError::Refused(_)) => {
             anyhow::Error::new(UsageError(e.to_string()))
         }
