@@ -27,19 +27,21 @@
 //! One rollout per window serves every lookahead and both protocols: it is
 //! as long as the longest sequence the window needs, and the predictor is
 //! causal, so its first `k` imagined states are the rollout of the first `k`
-//! blocks (the alternatives of a shorter horizon are prefixes too).
+//! blocks (the alternatives of a shorter horizon are prefixes too). The
+//! windows of an episode that need the same horizon share one batch.
 
 use std::time::Instant;
 
-use plannable_data::latents::{LatentCache, BLOCK_DIM};
+use plannable_data::latents::LatentCache;
 use plannable_model::{score, Distance};
 use serde::Serialize;
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::range::aggregate::task_weighted_mean;
 use crate::range::candidates::{uniform_alternatives, WindowKey};
 use crate::range::windows::{target_exists, window_starts, DEFAULT_FRACTIONS};
 use crate::range::Imaginer;
+use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
 use crate::world_model::{expert_episodes, DiagError, ExpertEpisode, ModelInfo};
 
 /// How a candidate's imagined future is compared with the real one.
@@ -312,30 +314,29 @@ fn measure_episode(
     let n = ep.blocks();
     let history = model.history();
     let m = cfg.alternatives;
-    let mut records = Vec::new();
-    for t in window_starts(n, &cfg.fractions, history, 0, None) {
-        let measured = lookaheads_at(t, n, history, cfg, lookaheads);
-        let Some(k) = measured.iter().map(|&(p, l)| cfg.horizon(p, l)).max() else {
-            continue;
-        };
-        let recorded: Vec<f32> = Vec::try_from(
-            ep.actions
-                .narrow(0, t as i64, k as i64)
-                .reshape([-1])
-                .to_kind(Kind::Float),
-        )
-        .expect("f32 blocks");
+    let mut windows = Vec::new();
+    let mut measured = Vec::new();
+    for start in window_starts(n, &cfg.fractions, history, 0, None) {
+        let at = lookaheads_at(start, n, history, cfg, lookaheads);
+        if let Some(horizon) = at.iter().map(|&(p, l)| cfg.horizon(p, l)).max() {
+            windows.push(Window { start, horizon });
+            measured.push(at);
+        }
+    }
+    let imagined = imagine_windows_by_horizon(model, ep, &windows, m + 1, windows.len(), |w| {
         let key = WindowKey {
             task: &ep.task,
             episode_index: ep.episode_index,
-            start: t,
+            start: w.start,
         };
-        let mut blocks = recorded;
-        blocks.extend(uniform_alternatives(m, k, cfg.seed, key));
-        let candidates =
-            Tensor::from_slice(&blocks).reshape([(m + 1) as i64, k as i64, BLOCK_DIM as i64]);
-        let imagined = model.imagine(ep, t, &candidates);
-        for (protocol, l) in measured {
+        let mut blocks = recorded_blocks(ep, w);
+        blocks.extend(uniform_alternatives(m, w.horizon, cfg.seed, key));
+        blocks
+    });
+    let mut records = Vec::new();
+    for ((w, at), imagined) in windows.iter().zip(measured).zip(imagined) {
+        let t = w.start;
+        for (protocol, l) in at {
             let steps = match protocol {
                 Protocol::Unrolled => imagined.narrow(1, l as i64 - 1, 1),
                 Protocol::Fixed => imagined.narrow(1, 0, cfg.fixed_horizon as i64),

@@ -11,5 +11,6 @@
 pub mod identify;
 pub mod probe;
 pub mod range;
+pub mod rollouts;
 pub mod stats;
 pub mod world_model;

@@ -2,9 +2,9 @@
 //! data; its baselines and decoder on a synthetic cache whose latents are a
 //! linear view of an object moving at constant velocity (so the
 //! constant-velocity baseline and the decoder are exact, and an oracle's
-//! imagined states decode exactly as well as the real ones); the batched
-//! replay of a real predictor against its one-window rollout; determinism of
-//! the decoder's row sample; refusals of bad input.
+//! imagined states decode exactly as well as the real ones); a real
+//! predictor's windows grouped by horizon against its one-window rollouts;
+//! determinism of the decoder's row sample; refusals of bad input.
 
 mod common;
 
@@ -18,9 +18,11 @@ use plannable_data::latents::{
 };
 use plannable_eval::probe::linalg::RidgeDecoder;
 use plannable_eval::probe::rows::training_rows;
-use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult, Replay};
+use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult};
 use plannable_eval::range::Imaginer;
-use plannable_eval::world_model::{expert_episodes, load_models};
+use plannable_eval::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
+use plannable_eval::world_model::{expert_episodes, load_models, ExpertEpisode, ModelInfo};
+use plannable_model::Standardiser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
@@ -209,41 +211,31 @@ fn baselines_and_an_oracle_on_constant_velocity_motion() {
     assert!(result.curves.iter().all(|c| c.tasks.len() == 2));
 }
 
+/// Imagines every candidate standing still at the window's start.
+struct Still(Oracle);
+
+impl Imaginer for Still {
+    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        let (b, k) = (candidates.size()[0], candidates.size()[1]);
+        let z = episode.latents.get(start as i64);
+        z.unsqueeze(0)
+            .unsqueeze(0)
+            .expand([b, k, TOKENS as i64, DIM as i64], false)
+            .contiguous()
+    }
+    fn history(&self) -> usize {
+        self.0.history()
+    }
+    fn info(&self) -> &ModelInfo {
+        self.0.info()
+    }
+    fn standardiser(&self) -> &Standardiser {
+        self.0.standardiser()
+    }
+}
+
 #[test]
 fn a_predictor_that_imagines_no_motion_is_as_wrong_as_the_no_motion_baseline() {
-    /// Replays every start as standing still.
-    struct Still(Oracle);
-    impl Imaginer for Still {
-        fn imagine(
-            &self,
-            e: &plannable_eval::world_model::ExpertEpisode,
-            t: usize,
-            c: &Tensor,
-        ) -> Tensor {
-            self.0.imagine(e, t, c)
-        }
-        fn history(&self) -> usize {
-            self.0.history()
-        }
-        fn info(&self) -> &plannable_eval::world_model::ModelInfo {
-            self.0.info()
-        }
-        fn standardiser(&self) -> &plannable_model::Standardiser {
-            self.0.standardiser()
-        }
-    }
-    impl Replay for Still {
-        fn replay(&self, latents: &Tensor, _: &Tensor, starts: &[usize], horizon: usize) -> Tensor {
-            let rows: Vec<Tensor> = starts
-                .iter()
-                .map(|&t| {
-                    let z = latents.get(t as i64).unsqueeze(0);
-                    z.expand([horizon as i64, TOKENS as i64, DIM as i64], false)
-                })
-                .collect();
-            Tensor::stack(&rows, 0)
-        }
-    }
     let dir = tempfile::tempdir().unwrap();
     let cache = moving_cache(dir.path());
     let result = run_probe(
@@ -270,33 +262,28 @@ fn a_predictor_that_imagines_no_motion_is_as_wrong_as_the_no_motion_baseline() {
 }
 
 #[test]
-fn the_batched_replay_of_a_predictor_matches_its_one_window_rollout() {
+fn windows_grouped_by_horizon_are_imagined_as_one_at_a_time() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let cache = moving_cache(dir.path());
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
     let model = &models[0];
     let ep = &expert_episodes(&cache, model.standardiser()).unwrap()[0];
-    let replayed = model.replay(&ep.latents, &ep.actions, &[5, 9, 38], 4);
-    assert_eq!(replayed.size(), [3, 4, TOKENS as i64, DIM as i64]);
-    for (row, t) in [(0i64, 5i64), (1, 9)] {
-        let blocks = ep.actions.narrow(0, t, 4).unsqueeze(0);
-        let one = model.imagine(ep, t as usize, &blocks).get(0);
-        assert!(
-            replayed.get(row).allclose(&one, 1e-5, 1e-5, false),
-            "start {t}"
-        );
+    let windows: Vec<Window> = [(5, 4), (9, 2), (12, 4), (20, 1), (30, 4)]
+        .map(|(start, horizon)| Window { start, horizon })
+        .to_vec();
+    // At most two windows per batch: horizon 4 takes two batches.
+    let grouped = imagine_windows_by_horizon(model, ep, &windows, 1, 2, |w| recorded_blocks(ep, w));
+    for (w, imagined) in windows.iter().zip(&grouped) {
+        let blocks = ep
+            .actions
+            .narrow(0, w.start as i64, w.horizon as i64)
+            .unsqueeze(0);
+        let alone = model.imagine(ep, w.start, &blocks);
+        assert_eq!(imagined.size(), alone.size());
+        assert!(imagined.allclose(&alone, 1e-5, 1e-5, false), "{w:?}");
     }
-    // Start 38 of 40 blocks: two recorded blocks, then padding; the first
-    // two imagined states are those of the recorded blocks alone.
-    let one = model
-        .imagine(ep, 38, &ep.actions.narrow(0, 38, 2).unsqueeze(0))
-        .get(0);
-    assert!(replayed
-        .get(2)
-        .narrow(0, 0, 2)
-        .allclose(&one, 1e-5, 1e-5, false));
-    // The whole probe runs on it and repeats exactly.
+    // The whole probe runs on the predictor and repeats exactly.
     let cfg = ProbeConfig {
         lookaheads: vec![2, 5],
         ..ProbeConfig::default()

@@ -7,7 +7,8 @@
 //! states of the training split ([`rows`]). On every validation transition
 //! (expert and random episodes) whose object moves more than 5 mm between
 //! `t` and `t + L` ([`transitions`]), the predictor rolls the recorded
-//! blocks `t .. t + L - 1` out from the real history ([`Replay`]); the
+//! blocks `t .. t + L - 1` out from the real history (all starts of an
+//! episode in a few batches, [`crate::rollouts`]); the
 //! decoded imagined state is compared with the real object position at
 //! `t + L` by Euclidean distance. Beside each model: the decoder applied to
 //! the real latent at `t + L` (the decoder's own floor: no model can be
@@ -21,71 +22,20 @@ pub mod transitions;
 
 use std::time::Instant;
 
-use plannable_data::latents::{LatentCache, LatentEpisode, Split, BLOCK_DIM};
+use plannable_data::latents::{LatentCache, LatentEpisode, Split};
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
 use crate::range::aggregate::task_weighted_mean;
 use crate::range::Imaginer;
-use crate::world_model::{DiagError, ModelInfo, WorldModel};
+use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
+use crate::world_model::{DiagError, ExpertEpisode, ModelInfo};
 use linalg::RidgeDecoder;
 use rows::{object_position, training_rows};
 use transitions::{baseline_errors, distance_mm, transitions, Transition};
 
 /// Start states imagined in one batch.
 const REPLAY_BATCH: usize = 64;
-
-/// Imagines the recorded futures of many starts of one episode at once.
-pub trait Replay: Imaginer {
-    /// From each `t` of `starts`, the recorded blocks `t .. t + horizon - 1`
-    /// of an episode with standardised `latents` `[S, N, D]` and `actions`
-    /// `[S - 1, 8]`, imagined from the real history ending at `t`: returns
-    /// `[starts, horizon, N, D]`. Blocks past the episode's end are zeros
-    /// (their imagined states are not meaningful; the rollout is causal, so
-    /// the earlier ones are unaffected).
-    fn replay(
-        &self,
-        latents: &Tensor,
-        actions: &Tensor,
-        starts: &[usize],
-        horizon: usize,
-    ) -> Tensor;
-}
-
-impl Replay for WorldModel {
-    fn replay(
-        &self,
-        latents: &Tensor,
-        actions: &Tensor,
-        starts: &[usize],
-        horizon: usize,
-    ) -> Tensor {
-        let predictor = self.predictor();
-        let h = predictor.config().history as i64;
-        let device = predictor.device();
-        let padded = Tensor::cat(
-            &[
-                actions.to_kind(Kind::Float),
-                Tensor::zeros(
-                    [horizon as i64, BLOCK_DIM as i64],
-                    (Kind::Float, Device::Cpu),
-                ),
-            ],
-            0,
-        );
-        let gather = |source: &Tensor, offset: i64, len: i64| {
-            let rows: Vec<Tensor> = starts
-                .iter()
-                .map(|&t| source.narrow(0, t as i64 + offset, len))
-                .collect();
-            Tensor::stack(&rows, 0).to_device(device)
-        };
-        let history_latents = gather(latents, 1 - h, h);
-        let history_actions = gather(&padded, 1 - h, h - 1);
-        let blocks = gather(&padded, 0, horizon as i64);
-        tch::no_grad(|| predictor.rollout(&history_latents, &history_actions, &blocks))
-    }
-}
 
 /// Every setting of a probe measurement; the default is the protocol's.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -320,7 +270,7 @@ pub struct ProbeResult {
 
 /// Measures the probe for every model on `cache`, the linear algebra on
 /// `device`, calling `on_progress(done, total)` after each validation episode.
-pub fn run_probe<M: Replay>(
+pub fn run_probe<M: Imaginer>(
     cache: &LatentCache,
     models: &[M],
     cfg: &ProbeConfig,
@@ -480,7 +430,7 @@ fn positions_of(t: &Tensor) -> Vec<[f64; 3]> {
 
 /// One model's errors on an episode's transitions, in their order.
 fn model_errors(
-    model: &impl Replay,
+    model: &impl Imaginer,
     decoder: &RidgeDecoder,
     ep: &LatentEpisode,
     found: &[Transition],
@@ -489,34 +439,52 @@ fn model_errors(
         return Vec::new();
     }
     let (latents, actions) = model.standardiser().episode_tensors(ep);
-    let horizon = found.iter().map(|t| t.lookahead).max().expect("non-empty");
-    let mut starts: Vec<usize> = found.iter().map(|t| t.start).collect();
-    starts.dedup();
-    let width = latents.size()[1] * latents.size()[2];
-    let mut imagined_rows = Vec::with_capacity(found.len());
-    for chunk in starts.chunks(REPLAY_BATCH) {
-        let imagined = model
-            .replay(&latents, &actions, chunk, horizon)
-            .to_device(Device::Cpu)
-            .reshape([chunk.len() as i64 * horizon as i64, width]);
-        let index: Vec<i64> = found
-            .iter()
-            .filter_map(|t| {
-                let row = chunk.iter().position(|&s| s == t.start)?;
-                Some((row * horizon + t.lookahead - 1) as i64)
-            })
-            .collect();
-        imagined_rows.push(imagined.index_select(0, &Tensor::from_slice(&index)));
+    // The episode as imaginers read it (a validation episode of any mode).
+    let episode = ExpertEpisode {
+        task: ep.entry.task.clone(),
+        episode_index: ep.entry.episode_index,
+        latents,
+        actions,
+        state: ep.state.clone(),
+    };
+    // One window per start, as long as its farthest lookahead (transitions
+    // are ordered by start, then lookahead).
+    let mut windows: Vec<Window> = Vec::new();
+    for t in found {
+        match windows.last_mut() {
+            Some(w) if w.start == t.start => w.horizon = t.lookahead,
+            _ => windows.push(Window {
+                start: t.start,
+                horizon: t.lookahead,
+            }),
+        }
     }
-    let imagined = positions_of(&decoder.predict(&Tensor::cat(&imagined_rows, 0)));
+    let imagined = imagine_windows_by_horizon(model, &episode, &windows, 1, REPLAY_BATCH, |w| {
+        recorded_blocks(&episode, w)
+    });
+    let endpoints: Vec<Tensor> = found
+        .iter()
+        .map(|t| {
+            let w = windows
+                .iter()
+                .position(|w| w.start == t.start)
+                .expect("a window per start");
+            imagined[w]
+                .get(0)
+                .get(t.lookahead as i64 - 1)
+                .to_device(Device::Cpu)
+        })
+        .collect();
+    let flat = |t: Tensor| t.reshape([found.len() as i64, -1]);
+    let imagined = positions_of(&decoder.predict(&flat(Tensor::stack(&endpoints, 0))));
     let targets: Vec<i64> = found
         .iter()
         .map(|t| (t.start + t.lookahead) as i64)
         .collect();
-    let real = latents
-        .index_select(0, &Tensor::from_slice(&targets))
-        .reshape([found.len() as i64, width]);
-    let floor = positions_of(&decoder.predict(&real));
+    let real = episode
+        .latents
+        .index_select(0, &Tensor::from_slice(&targets));
+    let floor = positions_of(&decoder.predict(&flat(real)));
     found
         .iter()
         .zip(imagined.iter().zip(&floor))

@@ -2,7 +2,6 @@
 //! knows the recorded futures.
 
 use plannable_data::latents::LatentCache;
-use plannable_eval::probe::Replay;
 use plannable_eval::range::Imaginer;
 use plannable_eval::world_model::{ExpertEpisode, ModelInfo};
 use plannable_model::{PredictorConfig, Standardiser};
@@ -13,7 +12,7 @@ use tch::{Device, Kind, Tensor};
 pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// Imagines the true future for the recorded blocks and noise for any other
-/// candidate; replays recorded blocks into the true future.
+/// candidate.
 pub struct Oracle {
     info: ModelInfo,
     standardiser: Standardiser,
@@ -63,21 +62,5 @@ impl Imaginer for Oracle {
 
     fn standardiser(&self) -> &Standardiser {
         &self.standardiser
-    }
-}
-
-impl Replay for Oracle {
-    fn replay(&self, latents: &Tensor, _: &Tensor, starts: &[usize], horizon: usize) -> Tensor {
-        let last = latents.size()[0] - 1;
-        let rows: Vec<Tensor> = starts
-            .iter()
-            .map(|&t| {
-                let index: Vec<i64> = (1..=horizon as i64)
-                    .map(|k| (t as i64 + k).min(last))
-                    .collect();
-                latents.index_select(0, &Tensor::from_slice(&index))
-            })
-            .collect();
-        Tensor::stack(&rows, 0)
     }
 }
