@@ -39,6 +39,10 @@ enum Command {
     Train(commands::train::TrainArgs),
     /// The plannable range: expert percentile by target lookahead, P*, dispersion.
     Range(commands::range::RangeArgs),
+    /// Action identification: is the recorded action sequence imagined closest to the real future?
+    Identify(commands::identify::IdentifyArgs),
+    /// Prediction error in mm: the object position decoded from imagined states, against baselines.
+    Probe(commands::probe::ProbeArgs),
     /// Plan in closed loop with CEM + MPC and append one result line per episode.
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
@@ -67,6 +71,8 @@ fn main() {
         Command::ConvertWeights(args) => commands::convert::run(venv, args),
         Command::Train(args) => commands::train::run(args),
         Command::Range(args) => commands::range::run(args),
+        Command::Identify(args) => commands::identify::run(args),
+        Command::Probe(args) => commands::probe::run(args),
         Command::Plan(args) => commands::plan::run(venv, args),
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),

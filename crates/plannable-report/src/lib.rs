@@ -7,7 +7,10 @@
 pub mod chart;
 pub mod compare;
 pub mod html;
+pub mod identify;
 pub mod line_chart;
+pub mod probe;
 pub mod range;
+pub mod result_folder;
 pub mod summary;
 pub mod table;

@@ -1,0 +1,290 @@
+//! `plannable identify` and `plannable probe` through the binary, on one
+//! tiny real pipeline shared by the tests of this file (collect five
+//! rendered expert push episodes, encode them with `pixels`, train a tiny
+//! predictor for one epoch): the result folders, determinism, and the
+//! refusals of bad input (exit status 2 and one error line).
+
+use plannable_data::synthetic::write_random_walk_cache;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn plannable(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_plannable"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = plannable(args);
+    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The one `error:` line of a command that must fail with exit status 2.
+fn input_error(args: &[&str]) -> String {
+    let out = plannable(args);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+    let text = stderr(&out);
+    let errors: Vec<&str> = text.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "expected one error line in:\n{text}");
+    errors[0].to_string()
+}
+
+/// The shared pipeline's folder: `latents/` (5 expert push episodes, the
+/// fifth validating) and `model/` (a predictor trained on them).
+struct Pipeline {
+    dir: tempfile::TempDir,
+}
+
+impl Pipeline {
+    fn path(&self, name: &str) -> String {
+        self.dir.path().join(name).display().to_string()
+    }
+}
+
+fn pipeline() -> &'static Pipeline {
+    static PIPELINE: OnceLock<Pipeline> = OnceLock::new();
+    PIPELINE.get_or_init(|| {
+        let p = Pipeline {
+            dir: tempfile::tempdir().unwrap(),
+        };
+        let (ds, latents, model) = (p.path("ds"), p.path("latents"), p.path("model"));
+        ok(&[
+            "collect",
+            "--tasks",
+            "push",
+            "--mode",
+            "expert",
+            "--episodes",
+            "5",
+            "--seed-base",
+            "0",
+            "--out",
+            &ds,
+        ]);
+        ok(&[
+            "encode",
+            "--encoder",
+            "pixels",
+            "--dataset",
+            &ds,
+            "--out",
+            &latents,
+            "--tokens",
+            "2x4x4",
+        ]);
+        ok(&[
+            "train",
+            "--latents",
+            &latents,
+            "--out",
+            &model,
+            "--epochs",
+            "1",
+            "--width",
+            "32",
+            "--depth",
+            "1",
+            "--heads",
+            "2",
+            "--threads",
+            "1",
+        ]);
+        p
+    })
+}
+
+fn read(dir: &Path, file: &str) -> String {
+    std::fs::read_to_string(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"))
+}
+
+#[test]
+fn identify_writes_its_result_folder_deterministically() {
+    let p = pipeline();
+    let models = format!("trained={},random-init", p.path("model"));
+    let run = |out: &str| {
+        ok(&[
+            "identify",
+            "--checkpoint",
+            &models,
+            "--cache",
+            &p.path("latents"),
+            "--out",
+            out,
+            "--lookahead",
+            "1,5,10",
+        ])
+    };
+    let (a, b) = (
+        p.dir.path().join("identify-a"),
+        p.dir.path().join("identify-b"),
+    );
+    let printed = run(a.to_str().unwrap());
+    run(b.to_str().unwrap());
+    assert!(printed.contains("chance 6.25%"), "{printed}");
+    for row in [
+        "| trained | unrolled | L |",
+        "| trained | fixed | 5 |",
+        "| random-init | unrolled | L |",
+    ] {
+        assert!(printed.contains(row), "{row} in {printed}");
+    }
+    for file in [
+        "manifest.json",
+        "identify.json",
+        "identify.md",
+        "identify.csv",
+        "windows.csv",
+        "identification_by_lookahead.svg",
+        "identification_by_lookahead.png",
+    ] {
+        assert!(a.join(file).is_file(), "{file} missing");
+    }
+    assert_eq!(read(&a, "windows.csv"), read(&b, "windows.csv"));
+    assert_eq!(read(&a, "identify.csv"), read(&b, "identify.csv"));
+    assert!(read(&a, "identification_by_lookahead.svg").contains("chance (1/16)"));
+    let manifest: serde_json::Value = serde_json::from_str(&read(&a, "manifest.json")).unwrap();
+    assert_eq!(manifest["command"], "identify");
+    assert_eq!(manifest["config"]["alternatives"], 15);
+    assert_eq!(manifest["config"]["fixed_horizon"], 5);
+    assert!(manifest["cache"]["index_sha256"].is_string());
+    assert!(manifest["models"][0]["weights_sha256"].is_string());
+    // 2 models x 2 protocols x 3 lookaheads x (all + push).
+    assert_eq!(read(&a, "identify.csv").lines().count(), 1 + 2 * 2 * 3 * 2);
+}
+
+#[test]
+fn probe_writes_its_result_folder_with_the_baselines() {
+    let p = pipeline();
+    let out = p.dir.path().join("probe");
+    let printed = ok(&[
+        "probe",
+        "--checkpoint",
+        &format!("trained={}", p.path("model")),
+        "--cache",
+        &p.path("latents"),
+        "--out",
+        out.to_str().unwrap(),
+        "--lookahead",
+        "1,5,10",
+    ]);
+    for row in [
+        "| trained: imagined state, decoded | model (imagined) |",
+        "| trained: real state, decoded (decoder floor) | decoder floor (real latent) |",
+        "| no-motion baseline | baseline |",
+        "| constant-velocity baseline | baseline |",
+        "| predict-the-mean baseline | baseline |",
+        "| transitions (tasks) |",
+    ] {
+        assert!(printed.contains(row), "{row} in {printed}");
+    }
+    for file in [
+        "manifest.json",
+        "probe.json",
+        "probe.md",
+        "probe.csv",
+        "transitions.csv",
+        "error_by_lookahead.svg",
+        "error_by_lookahead.png",
+    ] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    let json: serde_json::Value = serde_json::from_str(&read(&out, "probe.json")).unwrap();
+    // 4 training episodes: all their states fit the decoder (fewer than 8000).
+    let decoder = &json["decoders"][0];
+    assert_eq!(decoder["rows"], decoder["available_rows"]);
+    assert_eq!(decoder["features"], 32 * 48);
+    // Every transition moves the object more than 5 mm.
+    let transitions = json["transitions"].as_array().unwrap();
+    assert!(!transitions.is_empty());
+    assert!(transitions
+        .iter()
+        .all(|t| t["displacement_mm"].as_f64().unwrap() > 5.0));
+    assert!(read(&out, "probe.md").contains("## Decoders"));
+}
+
+#[test]
+fn bad_input_is_refused_in_one_sentence() {
+    let p = pipeline();
+    let out = p.dir.path().join("refused");
+    let out = out.to_str().unwrap();
+    let cache = p.path("latents");
+    let model = p.path("model");
+    let line = input_error(&[
+        "probe",
+        "--checkpoint",
+        &model,
+        "--cache",
+        &cache,
+        "--out",
+        out,
+        "--lookahead",
+        "500",
+    ]);
+    assert!(
+        line.contains("--lookahead") && line.contains("longer than every validation episode"),
+        "{line}"
+    );
+    let line = input_error(&[
+        "identify",
+        "--checkpoint",
+        &model,
+        "--cache",
+        &cache,
+        "--out",
+        out,
+        "--lookahead",
+        "1,x",
+    ]);
+    assert!(line.contains("--lookahead"), "{line}");
+    let line = input_error(&[
+        "identify",
+        "--checkpoint",
+        &model,
+        "--cache",
+        &cache,
+        "--out",
+        out,
+        "--alternatives",
+        "0",
+    ]);
+    assert!(line.contains("--alternatives"), "{line}");
+
+    // A cache of random episodes only, whose objects never move.
+    let random: PathBuf = p.dir.path().join("random-walk");
+    write_random_walk_cache(&random, &[30, 30, 30, 30, 30], "random", 1, 4).unwrap();
+    let random = random.to_str().unwrap();
+    let line = input_error(&[
+        "identify",
+        "--checkpoint",
+        "random-init",
+        "--cache",
+        random,
+        "--out",
+        out,
+    ]);
+    assert!(line.contains("no successful expert episode"), "{line}");
+    let line = input_error(&[
+        "probe",
+        "--checkpoint",
+        "random-init",
+        "--cache",
+        random,
+        "--out",
+        out,
+    ]);
+    assert!(
+        line.contains("no validation transition moves the object more than 5 mm"),
+        "{line}"
+    );
+    assert!(
+        !Path::new(out).exists(),
+        "nothing is written for refused input"
+    );
+}
