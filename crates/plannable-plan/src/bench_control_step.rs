@@ -16,7 +16,7 @@ use crate::world_model::{random_predictor, WorldModel, ENCODE_BATCH};
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
-use plannable_model::{Distance, PredictorConfig, Standardiser};
+use plannable_model::{rollout_flops, Distance, PredictorConfig, Standardiser};
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -62,6 +62,9 @@ pub struct ControlStepRow {
     pub steps: usize,
     /// Mean wall time of one control step (the episode's reset left out), milliseconds.
     pub ms_per_step: f64,
+    /// The predictor's achieved rate in its rollouts: analytic FLOPs of the
+    /// decisions ([`rollout_flops`] x iterations) over the `predict` time, GFLOP/s.
+    pub predict_gflop_per_s: f64,
     /// Share of the control steps' wall time by part: `encode`, `localise`,
     /// `predict`, `cem`, `execute` (simulator, rendering and IPC) and
     /// `other` (the rest: latent history, frame bookkeeping, the loop).
@@ -198,6 +201,9 @@ pub fn bench_control_step(
         let counted: f64 = shares.iter().map(|(_, s)| s).sum();
         shares.push(("other".into(), (1.0 - counted).max(0.0)));
         let predictor = model.checkpoint.predictor.config();
+        let c = &cfg.cem;
+        let flops = (outcome.decisions * c.iterations) as f64
+            * rollout_flops(predictor, predictor.history, c.horizon, c.candidates);
         rows.push(ControlStepRow {
             encoder: model.encoder.name().to_string(),
             tokens: tokens.to_string(),
@@ -207,6 +213,7 @@ pub fn bench_control_step(
             threads: tch::get_num_threads(),
             steps: outcome.decisions,
             ms_per_step: wall * 1e3 / outcome.decisions.max(1) as f64,
+            predict_gflop_per_s: flops / seconds("predict").max(1e-9) / 1e9,
             shares,
         });
     }

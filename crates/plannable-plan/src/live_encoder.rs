@@ -54,7 +54,9 @@ impl LiveEncoder {
     }
 
     /// Standardised latent states `[B, tokens, dim]` (f32, on the device) of
-    /// `uint8 [B, 16, 256, 256, 3]` observation histories, in one encoder call.
+    /// `uint8 [B, 16, 256, 256, 3]` observation histories, in one encoder
+    /// call; returns when the device has finished (so timings are the
+    /// encoder's).
     pub fn encode(&self, histories: &Tensor) -> Result<Tensor, EncodeError> {
         let histories = histories.to_device(self.device);
         let tokens = tch::no_grad(|| self.encoder.encode(&histories))?;
@@ -62,7 +64,9 @@ impl LiveEncoder {
             .tokens
             .reduce(&tokens)
             .expect("the token reduction was checked against the encoder's grid");
-        Ok(self.standardiser.apply(&stored(&reduced, self.dtype)))
+        let latents = self.standardiser.apply(&stored(&reduced, self.dtype));
+        synchronize(self.device);
+        Ok(latents)
     }
 
     /// The standardised latent states `[ends.len(), tokens, dim]` of the
@@ -78,6 +82,14 @@ impl LiveEncoder {
             parts.push(self.encode(&histories(frame, chunk)?)?);
         }
         Ok(Tensor::cat(&parts, 0))
+    }
+}
+
+/// Waits for the work queued on `device` (a no-op on the CPU), so that the
+/// wall time of a step is spent in it rather than at the next copy.
+pub fn synchronize(device: Device) {
+    if let Device::Cuda(index) = device {
+        tch::Cuda::synchronize(index as i64);
     }
 }
 

@@ -23,7 +23,7 @@ use crate::closed_loop::{
 };
 use crate::frame_history::{FrameHistory, MissingFrame};
 use crate::latent_history::LatentHistory;
-use crate::live_encoder::LiveEncodeError;
+use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::sim_planner::cem_rng;
 use crate::targets::{target_index_by_similarity, TargetSpec};
@@ -151,6 +151,9 @@ impl LatentTargets {
     }
 }
 
+/// The loop starts a controller before anything else.
+const NOT_STARTED: &str = "the loop starts the controller before it decides or observes";
+
 /// Time by part of one learned-model episode.
 #[derive(Clone, Copy, Debug, Default)]
 struct Timers {
@@ -235,9 +238,7 @@ impl<'m> ModelPlanner<'m> {
     }
 
     fn history(&self) -> &LatentHistory {
-        self.history
-            .as_ref()
-            .expect("the loop starts the controller before it decides")
+        self.history.as_ref().expect(NOT_STARTED)
     }
 }
 
@@ -268,7 +269,7 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
     ) -> Result<[f32; BLOCK_DIM], ModelPlanError> {
         let current = self.history().latest();
         let target = self.target_latent(&current)?;
-        let history = self.history.as_ref().expect("started");
+        let history = self.history.as_ref().expect(NOT_STARTED);
         let predictor = &self.model.checkpoint.predictor;
         let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance);
         let decision = self.cem.decide(&mut critic, &mut self.rng)?;
@@ -291,17 +292,14 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         } else {
             let start = Instant::now();
             let (latents, actions) = self.history().tensors();
-            let block_tensor = candidate_tensor(block, 1, self.model.encoder.device());
-            let imagined = tch::no_grad(|| {
-                self.model
-                    .checkpoint
-                    .predictor
-                    .rollout(latents, actions, &block_tensor)
-            });
+            let predictor = &self.model.checkpoint.predictor;
+            let block_tensor = candidate_tensor(block, 1, predictor.device());
+            let imagined = tch::no_grad(|| predictor.rollout(latents, actions, &block_tensor));
+            synchronize(predictor.device());
             self.timers.predict += start.elapsed();
             imagined.get(0).get(0)
         };
-        self.history.as_mut().expect("started").push(block, &next);
+        self.history.as_mut().expect(NOT_STARTED).push(block, &next);
         Ok(())
     }
 

@@ -508,10 +508,13 @@ pub fn bench_control_step_command(
         .map(|r| r.shares.iter().map(|(p, _)| p.as_str()).collect())
         .unwrap_or_default();
     println!(
-        "| encoder | tokens | N x D | threads | ms/step | {} |",
+        "| encoder | tokens | N x D | threads | ms/step | predictor GFLOP/s | {} |",
         parts.join(" | ")
     );
-    println!("|---|---|---|---:|---:|{}", "---:|".repeat(parts.len()));
+    println!(
+        "|---|---|---|---:|---:|---:|{}",
+        "---:|".repeat(parts.len())
+    );
     for r in &rows {
         let shares: Vec<String> = r
             .shares
@@ -519,13 +522,14 @@ pub fn bench_control_step_command(
             .map(|(_, s)| format!("{:.1}%", 100.0 * s))
             .collect();
         println!(
-            "| {} | {} | {} x {} | {} | {:.0} | {} |",
+            "| {} | {} | {} x {} | {} | {:.0} | {:.1} | {} |",
             r.encoder,
             r.tokens,
             r.tokens_per_state,
             r.latent_dim,
             r.threads,
             r.ms_per_step,
+            r.predict_gflop_per_s,
             shares.join(" | ")
         );
     }
