@@ -5,25 +5,32 @@ The reference side of `plannable bench predictor`: the same architecture
 encoding of queries and keys; block-causal attention within a sliding window of
 `history` steps; residual readout z + head(norm(h)); KV-cached rollout), loaded
 from the checkpoints the Rust side wrote (`<models>/tokens-<n>/model.safetensors`
-and `config.json`, VarStore names = module names here), and timed as the Rust
-side times itself:
+and `config.json`; VarStore names = module names here).
 
-- a CEM decision: `iterations` cached rollouts of `candidates` x K blocks from a
-  batch-1 history, without gradients; one warm-up rollout, then the median of
-  `repeats` decisions;
-- a training step: rollout of a random micro-batch of windows, loss (MSE +
-  cosine distance averaged over the steps), backward, torch.optim.AdamW
-  (lr 1e-3, betas 0.9/0.999, eps 1e-8, weight decay 0.05); one warm-up step,
-  then the median of `repeats`.
+It answers requests, one JSON object a line on stdin, with one JSON line on
+stdout (after a first line naming the torch version), so that the Rust side
+can take turns with it:
 
-It also rolls out the saved inputs of `<models>/tokens-<n>/check.safetensors`
-and reports the largest difference to the Rust rollout saved there. Prints one
-JSON object per line (kinds: torch, check, decision, train).
+- {"op": "check", "tokens": n}: roll out the saved inputs of
+  `<models>/tokens-<n>/check.safetensors`; the largest difference to the Rust
+  rollout saved there;
+- {"op": "decision", "tokens": n, "horizon": k}: the milliseconds of one CEM
+  decision, `iterations` cached rollouts of `candidates` x k blocks from a
+  batch-1 history without gradients (the first request of a case warms up
+  with one rollout first);
+- {"op": "train", "tokens": n}: the milliseconds of one training step on a
+  random micro-batch: rollout, loss (MSE + cosine distance averaged over the
+  steps), backward, torch.optim.AdamW (lr 1e-3, betas 0.9/0.999, eps 1e-8,
+  weight decay 0.05) (the first request warms up with one step first).
+
+Run by hand: `python bench/predictor_reference.py --models DIR --threads 1`,
+then type requests.
 """
 
 import argparse
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -156,13 +163,10 @@ def window_losses(predictions, targets):
     return (mse - cos + 1.0).mean(1)
 
 
-def median_ms(repeats, fn):
-    times = []
-    for _ in range(max(repeats, 1)):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return sorted(times)[len(times) // 2] * 1e3  # the Rust side's median
+def elapsed_ms(fn):
+    start = time.perf_counter()
+    fn()
+    return (time.perf_counter() - start) * 1e3
 
 
 def emit(**record):
@@ -182,21 +186,23 @@ def check(model, folder, tokens):
     )
 
 
-def time_decision(model, cfg, args, horizon):
+def decision_case(model, cfg, args, horizon):
+    """One decision's inputs; returns a function running the decision, warmed up."""
     n, d, a, h = cfg["tokens_per_state"], cfg["latent_dim"], cfg["action_dim"], cfg["history"]
     history_latents = torch.randn(1, h, n, d)
     history_actions = torch.randn(1, h - 1, a)
     plans = torch.randn(args.candidates, horizon, a).clamp(-1, 1)
 
     def imagine():
-        return model.rollout(history_latents, history_actions, plans).mean().item()
+        with torch.no_grad():
+            return model.rollout(history_latents, history_actions, plans).mean().item()
 
-    with torch.no_grad():
-        imagine()
-        return median_ms(args.repeats, lambda: [imagine() for _ in range(args.iterations)])
+    imagine()
+    return lambda: [imagine() for _ in range(args.iterations)]
 
 
-def time_train_step(model, cfg, args):
+def train_case(model, cfg, args):
+    """A training step on a random micro-batch; returns it, warmed up."""
     n, d, a, h = cfg["tokens_per_state"], cfg["latent_dim"], cfg["action_dim"], cfg["history"]
     b, k = args.micro_batch, args.h_train
     history_latents = torch.randn(b, h, n, d)
@@ -212,17 +218,13 @@ def time_train_step(model, cfg, args):
         opt.step()
 
     step()
-    return median_ms(args.repeats, step)
+    return step
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ints = lambda s: [int(x) for x in s.split(",")]  # noqa: E731
     p.add_argument("--models", type=Path, required=True, help="folder with tokens-<n>/ checkpoints")
     p.add_argument("--threads", type=int, required=True)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--tokens", type=ints, default=[1, 32])
-    p.add_argument("--horizons", type=ints, default=[5, 30])
     p.add_argument("--candidates", type=int, default=100)
     p.add_argument("--iterations", type=int, default=3)
     p.add_argument("--micro-batch", type=int, default=16)
@@ -231,13 +233,24 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     emit(kind="torch", version=torch.__version__)
-    for tokens in args.tokens:
+    models, cases = {}, {}
+    for line in sys.stdin:
+        request = json.loads(line)
+        tokens = request["tokens"]
         folder = args.models / f"tokens-{tokens}"
-        model, cfg = load(folder)
-        check(model, folder, tokens)
-        for horizon in args.horizons:
-            emit(kind="decision", tokens=tokens, horizon=horizon, ms=time_decision(model, cfg, args, horizon))
-        emit(kind="train", tokens=tokens, ms=time_train_step(model, cfg, args))
+        if tokens not in models:
+            models[tokens] = load(folder)
+        model, cfg = models[tokens]
+        if request["op"] == "check":
+            check(model, folder, tokens)
+            continue
+        key = (request["op"], tokens, request.get("horizon"))
+        if key not in cases:
+            if request["op"] == "decision":
+                cases[key] = decision_case(model, cfg, args, request["horizon"])
+            else:
+                cases[key] = train_case(model, cfg, args)
+        emit(kind="time", ms=elapsed_ms(cases[key]))
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ use crate::checkpoint::Checkpoint;
 use crate::config::PredictorConfig;
 use crate::predictor::Predictor;
 use crate::train::{window_losses, TrainConfig};
+use crate::windows::WindowBatch;
 
 /// The timing of one CEM decision's predictor work.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -81,17 +82,17 @@ pub fn rollout_flops(
     prefill + imagined
 }
 
-/// The median wall time in seconds of `repeats` (at least one) calls of `timed`.
-fn median_seconds(repeats: usize, mut timed: impl FnMut()) -> f64 {
-    let mut times: Vec<f64> = (0..repeats.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            timed();
-            start.elapsed().as_secs_f64()
-        })
-        .collect();
+/// The median of `times` (the upper one of an even count); NaN when empty.
+pub fn median(mut times: Vec<f64>) -> f64 {
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    times.get(times.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// Wall seconds of one call of `f`.
+fn seconds_of(f: impl FnOnce()) -> f64 {
+    let start = Instant::now();
+    f();
+    start.elapsed().as_secs_f64()
 }
 
 /// Waits for the device's queued work (a no-op on the CPU).
@@ -101,11 +102,64 @@ fn synchronise(device: Device) {
     }
 }
 
-/// Times one CEM decision's predictor work on the predictor's device:
+/// One CEM decision's predictor work, ready to be timed again and again:
 /// `iterations` rollouts of `candidates` random `horizon`-block sequences
-/// from one random history of `history` states, without gradients. Runs one
-/// warm-up rollout, then `repeats` timed decisions, and reports the median.
-/// Threads are libtorch's as set (`tch::set_num_threads`).
+/// from one random history of `history` states, without gradients.
+#[derive(Debug)]
+pub struct DecisionCase<'a> {
+    predictor: &'a Predictor,
+    history_latents: Tensor,
+    history_actions: Tensor,
+    plans: Tensor,
+    iterations: usize,
+}
+
+impl<'a> DecisionCase<'a> {
+    /// Draws the case's random inputs on the predictor's device.
+    pub fn new(
+        predictor: &'a Predictor,
+        history: usize,
+        horizon: usize,
+        candidates: usize,
+        iterations: usize,
+    ) -> DecisionCase<'a> {
+        let cfg = predictor.config();
+        let options = (Kind::Float, predictor.device());
+        let (n, d, a) = (
+            cfg.tokens_per_state as i64,
+            cfg.latent_dim as i64,
+            cfg.action_dim as i64,
+        );
+        let h = history as i64;
+        DecisionCase {
+            predictor,
+            history_latents: Tensor::randn([1, h, n, d], options),
+            history_actions: Tensor::randn([1, h - 1, a], options),
+            plans: Tensor::randn([candidates as i64, horizon as i64, a], options).clamp(-1.0, 1.0),
+            iterations,
+        }
+    }
+
+    /// One rollout of the candidates (a warm-up).
+    pub fn imagine(&self) {
+        tch::no_grad(|| {
+            let imagined =
+                self.predictor
+                    .rollout(&self.history_latents, &self.history_actions, &self.plans);
+            // Reading a value back waits for the device to finish.
+            imagined.mean(Kind::Float).double_value(&[]);
+        });
+    }
+
+    /// Wall seconds of one decision.
+    pub fn time(&self) -> f64 {
+        seconds_of(|| (0..self.iterations).for_each(|_| self.imagine()))
+    }
+}
+
+/// Times one CEM decision's predictor work ([`DecisionCase`]) on the
+/// predictor's device: one warm-up rollout, then the median of `repeats`
+/// decisions. Threads are libtorch's as set (`tch::set_num_threads`).
 pub fn time_decision(
     predictor: &Predictor,
     history: usize,
@@ -115,29 +169,9 @@ pub fn time_decision(
     repeats: usize,
 ) -> DecisionTiming {
     let cfg = predictor.config();
-    let options = (Kind::Float, predictor.device());
-    let (n, d, a) = (
-        cfg.tokens_per_state as i64,
-        cfg.latent_dim as i64,
-        cfg.action_dim as i64,
-    );
-    let h = history as i64;
-    let history_latents = Tensor::randn([1, h, n, d], options);
-    let history_actions = Tensor::randn([1, h - 1, a], options);
-    let plans = Tensor::randn([candidates as i64, horizon as i64, a], options).clamp(-1.0, 1.0);
-    // Reading a value back waits for the device to finish.
-    let imagine = || {
-        let imagined = predictor.rollout(&history_latents, &history_actions, &plans);
-        imagined.mean(Kind::Float).double_value(&[])
-    };
-    let seconds = tch::no_grad(|| {
-        imagine();
-        median_seconds(repeats, || {
-            for _ in 0..iterations {
-                imagine();
-            }
-        })
-    });
+    let case = DecisionCase::new(predictor, history, horizon, candidates, iterations);
+    case.imagine();
+    let seconds = median((0..repeats.max(1)).map(|_| case.time()).collect());
     let flops = iterations as f64 * rollout_flops(cfg, history, horizon, candidates);
     DecisionTiming {
         latent_dim: cfg.latent_dim,
@@ -172,11 +206,71 @@ pub struct TrainStepTiming {
     pub samples_per_s: f64,
 }
 
-/// Times training steps of `checkpoint` as [`crate::train::train`] takes
-/// them: the recursive rollout of a random micro-batch of `micro_batch`
-/// windows (history `history` states, `h_train` steps), the loss, the
-/// backward pass and an AdamW update with the protocol's hyper-parameters.
-/// One warm-up step, then the median of `repeats`. The weights change.
+/// A training step as [`crate::train::train`] takes it, ready to be timed
+/// again and again: the recursive rollout of a random micro-batch of
+/// windows, the loss, the backward pass and an AdamW update with the
+/// protocol's hyper-parameters. Every step changes the weights.
+#[derive(Debug)]
+pub struct TrainStepCase<'a> {
+    checkpoint: &'a Checkpoint,
+    opt: AdamW,
+    lr: f64,
+    batch: WindowBatch,
+}
+
+impl<'a> TrainStepCase<'a> {
+    /// Draws a random micro-batch of `micro_batch` windows (history
+    /// `history` states, `h_train` steps) on the checkpoint's device.
+    pub fn new(
+        checkpoint: &'a Checkpoint,
+        history: usize,
+        h_train: usize,
+        micro_batch: usize,
+    ) -> TrainStepCase<'a> {
+        let cfg = checkpoint.predictor.config();
+        let options = (Kind::Float, checkpoint.predictor.device());
+        let (b, h, k) = (micro_batch as i64, history as i64, h_train as i64);
+        let (n, d, a) = (
+            cfg.tokens_per_state as i64,
+            cfg.latent_dim as i64,
+            cfg.action_dim as i64,
+        );
+        let train_cfg = TrainConfig::default();
+        TrainStepCase {
+            checkpoint,
+            opt: AdamW::new(&checkpoint.vs, train_cfg.adamw()),
+            lr: train_cfg.lr,
+            batch: WindowBatch {
+                history_latents: Tensor::randn([b, h, n, d], options),
+                history_actions: Tensor::randn([b, h - 1, a], options),
+                future_actions: Tensor::randn([b, k, a], options).clamp(-1.0, 1.0),
+                targets: Tensor::randn([b, k, n, d], options),
+            },
+        }
+    }
+
+    /// One training step.
+    pub fn step(&mut self) {
+        let b = &self.batch;
+        self.opt.zero_grad();
+        let predicted = self.checkpoint.predictor.rollout(
+            &b.history_latents,
+            &b.history_actions,
+            &b.future_actions,
+        );
+        window_losses(&predicted, &b.targets).mean(None).backward();
+        self.opt.step(self.lr);
+        synchronise(self.checkpoint.predictor.device());
+    }
+
+    /// Wall seconds of one step.
+    pub fn time(&mut self) -> f64 {
+        seconds_of(|| self.step())
+    }
+}
+
+/// Times training steps of `checkpoint` ([`TrainStepCase`]): one warm-up
+/// step, then the median of `repeats`. The weights change.
 pub fn time_train_step(
     checkpoint: &Checkpoint,
     history: usize,
@@ -184,31 +278,10 @@ pub fn time_train_step(
     micro_batch: usize,
     repeats: usize,
 ) -> TrainStepTiming {
-    let predictor = &checkpoint.predictor;
-    let cfg = predictor.config();
-    let device = predictor.device();
-    let options = (Kind::Float, device);
-    let (b, h, k) = (micro_batch as i64, history as i64, h_train as i64);
-    let (n, d, a) = (
-        cfg.tokens_per_state as i64,
-        cfg.latent_dim as i64,
-        cfg.action_dim as i64,
-    );
-    let history_latents = Tensor::randn([b, h, n, d], options);
-    let history_actions = Tensor::randn([b, h - 1, a], options);
-    let future_actions = Tensor::randn([b, k, a], options).clamp(-1.0, 1.0);
-    let targets = Tensor::randn([b, k, n, d], options);
-    let train_cfg = TrainConfig::default();
-    let mut opt = AdamW::new(&checkpoint.vs, train_cfg.adamw());
-    let mut step = || {
-        opt.zero_grad();
-        let predicted = predictor.rollout(&history_latents, &history_actions, &future_actions);
-        window_losses(&predicted, &targets).mean(None).backward();
-        opt.step(train_cfg.lr);
-        synchronise(device);
-    };
-    step();
-    let seconds = median_seconds(repeats, step);
+    let cfg = checkpoint.predictor.config();
+    let mut case = TrainStepCase::new(checkpoint, history, h_train, micro_batch);
+    case.step();
+    let seconds = median((0..repeats.max(1)).map(|_| case.time()).collect());
     TrainStepTiming {
         latent_dim: cfg.latent_dim,
         tokens_per_state: cfg.tokens_per_state,

@@ -3,22 +3,27 @@
 //! [`bench_predictor`] times, on the CPU with a fixed thread count, one CEM
 //! decision's predictor work for every rollout horizon and token count of a
 //! [`PredictorBench`] and one training step per token count (Rust:
-//! [`time_decision`], [`time_train_step`]), then runs the reference script
-//! `bench/predictor_reference.py` in the project's Python: the same
-//! architecture written in plain PyTorch (rotary time encoding, sliding
-//! window, KV-cached rollout), loading the very weights the Rust side used,
-//! timed the same way with the same thread count. The script also runs one
-//! rollout of saved inputs, whose gap to the Rust rollout shows it is the
-//! same model. [`PredictorBenchReport::table`] sets the times side by side.
+//! [`DecisionCase`], [`TrainStepCase`]) against the reference script
+//! `bench/predictor_reference.py` running in the project's Python beside it:
+//! the same architecture written in plain PyTorch (rotary time encoding,
+//! sliding window, KV-cached rollout), loading the very weights the Rust
+//! side used, with the same shapes and thread count. Each case is warmed up
+//! on both sides, then the two take turns, one timed repetition each, so a
+//! machine shared with other work slows both alike; the medians are
+//! reported. The script also runs one rollout of saved inputs, whose gap to
+//! the Rust rollout shows it is the same model.
+//! [`PredictorBenchReport::table`] sets the times side by side.
 
 use std::fmt::Write as _;
+use std::io::{BufRead, BufReader, Write as _};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use serde::{Deserialize, Serialize};
+use serde_json::json;
 use tch::{Device, Kind, Tensor};
 
-use crate::bench::{time_decision, time_train_step};
+use crate::bench::{median, rollout_flops, DecisionCase, TrainStepCase};
 use crate::checkpoint::Checkpoint;
 use crate::config::PredictorConfig;
 use crate::resume::write_safetensors_atomic;
@@ -146,18 +151,11 @@ pub struct PredictorBenchReport {
 #[derive(Debug, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase")]
 enum ReferenceLine {
-    Torch {
-        version: String,
-    },
-    Decision {
-        tokens: usize,
-        horizon: usize,
-        ms: f64,
-    },
-    Train {
-        tokens: usize,
-        ms: f64,
-    },
+    /// First, the PyTorch version.
+    Torch { version: String },
+    /// The wall milliseconds of one decision or training step.
+    Time { ms: f64 },
+    /// The sameness check of one model.
     Check(CheckRow),
 }
 
@@ -244,6 +242,136 @@ fn prepare_model(
     Ok(checkpoint)
 }
 
+/// The reference script running beside the benchmark, answering one
+/// request (a JSON line on its stdin) with one JSON line.
+struct Reference {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+    python: PathBuf,
+    script: PathBuf,
+    stderr: PathBuf,
+}
+
+impl Reference {
+    /// Starts the script on the models in `dir`; returns it and its PyTorch version.
+    fn start(
+        bench: &PredictorBench,
+        python: &Path,
+        script: &Path,
+        dir: &Path,
+    ) -> Result<(Reference, String), BenchError> {
+        let stderr = dir.join("reference.stderr");
+        let log = std::fs::File::create(&stderr).map_err(|source| BenchError::Io {
+            path: stderr.clone(),
+            source,
+        })?;
+        let spawned = Command::new(python)
+            .arg(script)
+            .arg("--models")
+            .arg(dir)
+            .args(["--threads", &bench.threads.to_string()])
+            .args(["--candidates", &bench.candidates.to_string()])
+            .args(["--iterations", &bench.iterations.to_string()])
+            .args(["--micro-batch", &bench.micro_batch.to_string()])
+            .args(["--h-train", &bench.h_train.to_string()])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .spawn();
+        let fail = |problem: String| BenchError::Reference {
+            python: python.to_path_buf(),
+            script: script.to_path_buf(),
+            problem,
+        };
+        let mut child = spawned.map_err(|e| fail(format!("could not start: {e}")))?;
+        let stdin = child.stdin.take().expect("piped");
+        let stdout = BufReader::new(child.stdout.take().expect("piped"));
+        let mut reference = Reference {
+            child,
+            stdin,
+            stdout,
+            python: python.to_path_buf(),
+            script: script.to_path_buf(),
+            stderr,
+        };
+        match reference.read()? {
+            ReferenceLine::Torch { version } => Ok((reference, version)),
+            other => Err(reference.error(format!("began with {other:?}"))),
+        }
+    }
+
+    /// A failure, with the end of the script's stderr.
+    fn error(&mut self, problem: String) -> BenchError {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        let stderr = std::fs::read_to_string(&self.stderr).unwrap_or_default();
+        let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
+        let tail: Vec<&str> = tail.into_iter().rev().collect();
+        BenchError::Reference {
+            python: self.python.clone(),
+            script: self.script.clone(),
+            problem: format!("{problem}; its stderr ends: {}", tail.join(" | ")),
+        }
+    }
+
+    /// The script's next line.
+    fn read(&mut self) -> Result<ReferenceLine, BenchError> {
+        let mut line = String::new();
+        match self.stdout.read_line(&mut line) {
+            Ok(0) | Err(_) => Err(self.error("stopped answering".to_string())),
+            Ok(_) => serde_json::from_str(&line)
+                .map_err(|e| self.error(format!("printed `{}`: {e}", line.trim()))),
+        }
+    }
+
+    /// Sends `request` and reads the answer.
+    fn ask(&mut self, request: serde_json::Value) -> Result<ReferenceLine, BenchError> {
+        if let Err(e) = writeln!(self.stdin, "{request}").and_then(|()| self.stdin.flush()) {
+            return Err(self.error(format!("did not take a request: {e}")));
+        }
+        self.read()
+    }
+
+    /// The milliseconds of one timed repetition of `request`.
+    fn time(&mut self, request: serde_json::Value) -> Result<f64, BenchError> {
+        match self.ask(request.clone())? {
+            ReferenceLine::Time { ms } if ms > 0.0 && ms.is_finite() => Ok(ms),
+            other => Err(self.error(format!("answered {request} with {other:?}"))),
+        }
+    }
+
+    /// The sameness check of the model of `tokens` tokens.
+    fn check(&mut self, tokens: usize) -> Result<CheckRow, BenchError> {
+        let request = json!({"op": "check", "tokens": tokens});
+        match self.ask(request.clone())? {
+            ReferenceLine::Check(row) => Ok(row),
+            other => Err(self.error(format!("answered {request} with {other:?}"))),
+        }
+    }
+
+    /// Closes its stdin, which ends the script.
+    fn finish(mut self) {
+        drop(self.stdin);
+        let _ = self.child.wait();
+    }
+}
+
+/// Medians in milliseconds of `repeats` turns of `rust` (seconds) and
+/// `reference` (milliseconds), taken alternately.
+fn take_turns(
+    repeats: usize,
+    mut rust: impl FnMut() -> f64,
+    mut reference: impl FnMut() -> Result<f64, BenchError>,
+) -> Result<(f64, f64), BenchError> {
+    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+    for _ in 0..repeats.max(1) {
+        ours.push(rust() * 1e3);
+        theirs.push(reference()?);
+    }
+    Ok((median(ours), median(theirs)))
+}
+
 /// Runs the benchmark (see the module documentation) with the reference
 /// `script` in the interpreter `python`. Sets libtorch's thread count.
 pub fn bench_predictor(
@@ -255,145 +383,74 @@ pub fn bench_predictor(
     let work = WorkDir(
         std::env::temp_dir().join(format!("plannable-bench-predictor-{}", std::process::id())),
     );
-    let mut decisions = Vec::new();
-    let mut training = Vec::new();
+    std::fs::create_dir_all(&work.0).map_err(|source| BenchError::Io {
+        path: work.0.clone(),
+        source,
+    })?;
+    let mut models = Vec::new();
     for &tokens in &bench.token_counts {
-        let checkpoint = prepare_model(bench, tokens, &work.0)?;
+        models.push((tokens, prepare_model(bench, tokens, &work.0)?));
+    }
+    let (mut reference, pytorch) = Reference::start(bench, python, script, &work.0)?;
+    let mut report = PredictorBenchReport {
+        bench: bench.clone(),
+        pytorch,
+        decisions: Vec::new(),
+        training: Vec::new(),
+        checks: Vec::new(),
+    };
+    for (tokens, checkpoint) in &models {
+        let tokens = *tokens;
+        report.checks.push(reference.check(tokens)?);
         for &horizon in &bench.horizons {
-            let t = time_decision(
+            let case = DecisionCase::new(
                 &checkpoint.predictor,
                 bench.history,
                 horizon,
                 bench.candidates,
                 bench.iterations,
-                bench.repeats,
             );
-            decisions.push(DecisionRow {
+            case.imagine();
+            let request = json!({"op": "decision", "tokens": tokens, "horizon": horizon});
+            let (rust_ms, pytorch_ms) = take_turns(
+                bench.repeats,
+                || case.time(),
+                || reference.time(request.clone()),
+            )?;
+            report.decisions.push(DecisionRow {
                 tokens,
                 horizon,
-                flops: t.flops,
-                rust_ms: t.ms,
-                pytorch_ms: f64::NAN,
+                flops: bench.iterations as f64
+                    * rollout_flops(
+                        checkpoint.predictor.config(),
+                        bench.history,
+                        horizon,
+                        bench.candidates,
+                    ),
+                rust_ms,
+                pytorch_ms,
             });
         }
-        let t = time_train_step(
-            &checkpoint,
-            bench.history,
-            bench.h_train,
-            bench.micro_batch,
+        let mut case =
+            TrainStepCase::new(checkpoint, bench.history, bench.h_train, bench.micro_batch);
+        case.step();
+        let request = json!({"op": "train", "tokens": tokens});
+        let (rust_ms, pytorch_ms) = take_turns(
             bench.repeats,
-        );
-        training.push(TrainRow {
+            || case.time(),
+            || reference.time(request.clone()),
+        )?;
+        report.training.push(TrainRow {
             tokens,
-            rust_ms: t.ms,
-            pytorch_ms: f64::NAN,
+            rust_ms,
+            pytorch_ms,
         });
     }
-    let lines = run_reference(bench, python, script, &work.0)?;
-    let mut report = PredictorBenchReport {
-        bench: bench.clone(),
-        pytorch: String::new(),
-        decisions,
-        training,
-        checks: Vec::new(),
-    };
-    for line in lines {
-        report.take(line);
-    }
-    report
-        .check_complete()
-        .map_err(|problem| BenchError::Reference {
-            python: python.to_path_buf(),
-            script: script.to_path_buf(),
-            problem,
-        })?;
+    reference.finish();
     Ok(report)
 }
 
-/// Runs the reference script on the models in `dir`; returns its lines.
-fn run_reference(
-    bench: &PredictorBench,
-    python: &Path,
-    script: &Path,
-    dir: &Path,
-) -> Result<Vec<ReferenceLine>, BenchError> {
-    let fail = |problem: String| BenchError::Reference {
-        python: python.to_path_buf(),
-        script: script.to_path_buf(),
-        problem,
-    };
-    let list = |v: &[usize]| v.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
-    let output = Command::new(python)
-        .arg(script)
-        .arg("--models")
-        .arg(dir)
-        .args(["--threads", &bench.threads.to_string()])
-        .args(["--repeats", &bench.repeats.to_string()])
-        .args(["--tokens", &list(&bench.token_counts)])
-        .args(["--horizons", &list(&bench.horizons)])
-        .args(["--candidates", &bench.candidates.to_string()])
-        .args(["--iterations", &bench.iterations.to_string()])
-        .args(["--micro-batch", &bench.micro_batch.to_string()])
-        .args(["--h-train", &bench.h_train.to_string()])
-        .output()
-        .map_err(|e| fail(format!("could not start: {e}")))?;
-    if !output.status.success() {
-        let stderr = String::from_utf8_lossy(&output.stderr);
-        let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
-        let tail: Vec<&str> = tail.into_iter().rev().collect();
-        return Err(fail(format!(
-            "failed ({}): {}",
-            output.status,
-            tail.join(" | ")
-        )));
-    }
-    String::from_utf8_lossy(&output.stdout)
-        .lines()
-        .filter(|l| l.starts_with('{'))
-        .map(|l| serde_json::from_str(l).map_err(|e| fail(format!("printed `{l}`: {e}"))))
-        .collect()
-}
-
 impl PredictorBenchReport {
-    /// Files one line of the reference's output.
-    fn take(&mut self, line: ReferenceLine) {
-        match line {
-            ReferenceLine::Torch { version } => self.pytorch = version,
-            ReferenceLine::Decision {
-                tokens,
-                horizon,
-                ms,
-            } => {
-                let mut rows = self.decisions.iter_mut();
-                if let Some(r) = rows.find(|r| r.tokens == tokens && r.horizon == horizon) {
-                    r.pytorch_ms = ms;
-                }
-            }
-            ReferenceLine::Train { tokens, ms } => {
-                if let Some(r) = self.training.iter_mut().find(|r| r.tokens == tokens) {
-                    r.pytorch_ms = ms;
-                }
-            }
-            ReferenceLine::Check(row) => self.checks.push(row),
-        }
-    }
-
-    /// Every case has a positive PyTorch time and every model a check.
-    fn check_complete(&self) -> Result<(), String> {
-        let times = self
-            .decisions
-            .iter()
-            .map(|r| r.pytorch_ms)
-            .chain(self.training.iter().map(|r| r.pytorch_ms));
-        if times.into_iter().any(|ms| !(ms > 0.0 && ms.is_finite())) {
-            return Err("left a case without a positive time".to_string());
-        }
-        if self.checks.len() != self.bench.token_counts.len() {
-            return Err("did not check every model against the Rust rollout".to_string());
-        }
-        Ok(())
-    }
-
     /// The results as Markdown tables, with what was measured.
     pub fn table(&self) -> String {
         let b = &self.bench;
@@ -404,9 +461,10 @@ impl PredictorBenchReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Baseline predictor (width 256, depth 4, heads 4, history {}) on the CPU, {} threads, \
-             median of {} (PyTorch {} eager as the reference; ratio < 1: Rust faster).\n",
-            b.history, b.threads, b.repeats, self.pytorch
+            "Baseline predictor (width 256, depth 4, heads 4, history {}) on the CPU, {} threads; \
+             Rust and PyTorch {} eager (the reference) taking turns, median of {} repetitions; \
+             ratio < 1: Rust faster.\n",
+            b.history, b.threads, self.pytorch, b.repeats
         );
         let _ = writeln!(
             s,
