@@ -166,7 +166,7 @@ fn probe_writes_its_result_folder_with_the_baselines() {
     let printed = ok(&[
         "probe",
         "--checkpoint",
-        &format!("trained={}", p.path("model")),
+        &format!("trained={},random-init", p.path("model")),
         "--cache",
         &p.path("latents"),
         "--out",
@@ -176,7 +176,9 @@ fn probe_writes_its_result_folder_with_the_baselines() {
     ]);
     for row in [
         "| trained: imagined state, decoded | model (imagined) |",
-        "| trained: real state, decoded (decoder floor) | decoder floor (real latent) |",
+        "| random-init: imagined state, decoded | model (imagined) |",
+        // The checkpoint keeps its cache's statistics: one shared decoder.
+        "| trained, random-init: real state, decoded (decoder floor) | decoder floor (real latent) |",
         "| no-motion baseline | baseline |",
         "| constant-velocity baseline | baseline |",
         "| predict-the-mean baseline | baseline |",

@@ -182,7 +182,7 @@ fn baselines_and_an_oracle_on_constant_velocity_motion() {
     let floor = errors(
         &result,
         &Estimate::DecoderFloor {
-            model: oracle.clone(),
+            models: vec![oracle.clone()],
         },
     );
     assert!(
@@ -206,7 +206,7 @@ fn baselines_and_an_oracle_on_constant_velocity_motion() {
         (8 * 41, 8 * 41, TOKENS * DIM, TOKENS * DIM)
     );
     assert!(d.fit_error_mm < 1.0, "{d:?}");
-    // 1 model x (imagined, floor) + 3 baselines.
+    // 1 model (imagined) + 1 decoder floor + 3 baselines.
     assert_eq!(result.curves.len(), 5);
     assert!(result.curves.iter().all(|c| c.tasks.len() == 2));
 }
@@ -283,19 +283,34 @@ fn windows_grouped_by_horizon_are_imagined_as_one_at_a_time() {
         assert_eq!(imagined.size(), alone.size());
         assert!(imagined.allclose(&alone, 1e-5, 1e-5, false), "{w:?}");
     }
-    // The whole probe runs on the predictor and repeats exactly.
+    // The whole probe runs on predictors and repeats exactly; two models
+    // standardising alike share one decoder and one floor.
+    let models = load_models(
+        &["random-init".into(), "twin=random-init".into()],
+        &cache,
+        0,
+        Device::Cpu,
+    )
+    .unwrap();
     let cfg = ProbeConfig {
         lookaheads: vec![2, 5],
         ..ProbeConfig::default()
     };
-    let run = || {
-        run_probe(&cache, &models, &cfg, Device::Cpu, |_, _| {})
-            .unwrap()
-            .transitions
-    };
+    let run = || run_probe(&cache, &models, &cfg, Device::Cpu, |_, _| {}).unwrap();
     let first = run();
-    assert_eq!(first, run());
-    assert!(first.iter().all(|r| r.models[0].imagined_mm.is_finite()));
+    assert_eq!(first.transitions, run().transitions);
+    assert!(first
+        .transitions
+        .iter()
+        .all(|r| r.models.iter().all(|m| m.imagined_mm.is_finite())));
+    assert_eq!(first.decoders.len(), 1);
+    assert_eq!(first.decoders[0].models, vec!["random-init", "twin"]);
+    let floors = first
+        .curves
+        .iter()
+        .filter(|c| matches!(c.estimate, Estimate::DecoderFloor { .. }))
+        .count();
+    assert_eq!((first.curves.len(), floors), (2 + 1 + 3, 1));
 }
 
 #[test]

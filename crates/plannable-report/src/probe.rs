@@ -88,7 +88,7 @@ pub fn task_table(result: &ProbeResult) -> Table {
 /// One row per model's decoder.
 pub fn decoder_table(result: &ProbeResult) -> Table {
     let mut table = Table::new(&[
-        "model",
+        "models",
         "fitting rows (of training states)",
         "features",
         "components",
@@ -96,7 +96,7 @@ pub fn decoder_table(result: &ProbeResult) -> Table {
     ]);
     for d in &result.decoders {
         table.push(vec![
-            d.model.clone(),
+            d.models.join(", "),
             format!("{} ({})", d.rows, d.available_rows),
             d.features.to_string(),
             d.components.to_string(),
@@ -184,29 +184,36 @@ pub fn transitions_table(result: &ProbeResult) -> Table {
 }
 
 /// The error by lookahead: one solid line per model's imagined states, the
-/// decoder floors and the baselines dashed.
+/// decoder floors and the baselines dashed; on a log scale when every error
+/// is positive (imagined errors can grow by orders of magnitude).
 pub fn error_chart(result: &ProbeResult) -> LineChart {
+    let series: Vec<Series> = result
+        .curves
+        .iter()
+        .map(|c| Series {
+            label: c.label.clone(),
+            points: c
+                .points
+                .iter()
+                .filter_map(|p| p.error_mm.map(|e| (p.lookahead as f64, e)))
+                .collect(),
+            dashed: c.estimate.is_reference(),
+        })
+        .collect();
+    let log_y = series.iter().flat_map(|s| &s.points).all(|p| p.1 > 0.0);
     LineChart {
         title: format!(
             "Object-position error of imagined states ({})",
             encoder_label(&result.encoder, result.pretrained, &result.tokens)
         ),
         x_label: "target lookahead L (control steps)".into(),
-        y_label: "mean Euclidean object-position error (mm)".into(),
-        series: result
-            .curves
-            .iter()
-            .map(|c| Series {
-                label: c.label.clone(),
-                points: c
-                    .points
-                    .iter()
-                    .filter_map(|p| p.error_mm.map(|e| (p.lookahead as f64, e)))
-                    .collect(),
-                dashed: c.estimate.is_reference(),
-            })
-            .collect(),
-        log_y: false,
+        y_label: if log_y {
+            "mean Euclidean object-position error (mm, log scale)".into()
+        } else {
+            "mean Euclidean object-position error (mm)".into()
+        },
+        series,
+        log_y,
     }
 }
 
@@ -307,7 +314,12 @@ mod tests {
             training_mean_position: [0.0; 3],
             curves: vec![
                 curve(Estimate::Imagined { model: model() }, [None, Some(12.34)]),
-                curve(Estimate::DecoderFloor { model: model() }, [None, Some(3.0)]),
+                curve(
+                    Estimate::DecoderFloor {
+                        models: vec![model(), "n".into()],
+                    },
+                    [None, Some(3.0)],
+                ),
                 curve(Estimate::ConstantVelocity, [None, Some(20.0)]),
             ],
             transitions: vec![],
@@ -322,7 +334,12 @@ mod tests {
             md.contains("| m: imagined state, decoded | model (imagined) | - | 12.3 |"),
             "{md}"
         );
-        assert!(md.contains("| decoder floor (real latent) |"), "{md}");
+        assert!(
+            md.contains(
+                "| m, n: real state, decoded (decoder floor) | decoder floor (real latent) |"
+            ),
+            "{md}"
+        );
         assert!(
             md.contains("| constant-velocity baseline | baseline |"),
             "{md}"
@@ -339,5 +356,6 @@ mod tests {
         let dashed: Vec<bool> = chart.series.iter().map(|s| s.dashed).collect();
         assert_eq!(dashed, vec![false, true, true]);
         assert_eq!(chart.series[0].points, vec![(10.0, 12.34)]);
+        assert!(chart.log_y);
     }
 }

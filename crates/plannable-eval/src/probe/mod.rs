@@ -2,9 +2,10 @@
 //! how far, in millimetres, is the object where the world model imagines it?
 //!
 //! A ridge decoder ([`linalg`]: standardise, PCA to at most 512 dimensions,
-//! ridge alpha 1.0) is fitted per model from the model's standardised
-//! latents, flattened over tokens, to the object position, on at most 8000
-//! states of the training split ([`rows`]). On every validation transition
+//! ridge alpha 1.0) is fitted from a model's standardised latents, flattened
+//! over tokens, to the object position, on at most 8000 states of the
+//! training split ([`rows`]); models that standardise latents alike (the
+//! usual case: the statistics of one training cache) share one decoder. On every validation transition
 //! (expert and random episodes) whose object moves more than 5 mm between
 //! `t` and `t + L` ([`transitions`]), the predictor rolls the recorded
 //! blocks `t .. t + L - 1` out from the real history (all starts of an
@@ -107,8 +108,9 @@ pub enum Estimate {
     },
     /// The decoder applied to the real state `t + L` (its own floor).
     DecoderFloor {
-        /// The model whose decoder it is.
-        model: String,
+        /// The models whose decoder it is (models standardising latents
+        /// alike share one).
+        models: Vec<String>,
     },
     /// `p_t`.
     NoMotion,
@@ -123,8 +125,8 @@ impl Estimate {
     pub fn label(&self) -> String {
         match self {
             Estimate::Imagined { model } => format!("{model}: imagined state, decoded"),
-            Estimate::DecoderFloor { model } => {
-                format!("{model}: real state, decoded (decoder floor)")
+            Estimate::DecoderFloor { models } => {
+                format!("{}: real state, decoded (decoder floor)", models.join(", "))
             }
             Estimate::NoMotion => "no-motion baseline".into(),
             Estimate::ConstantVelocity => "constant-velocity baseline".into(),
@@ -147,7 +149,7 @@ impl Estimate {
         };
         match self {
             Estimate::Imagined { model } => of(model).imagined_mm,
-            Estimate::DecoderFloor { model } => of(model).decoder_floor_mm,
+            Estimate::DecoderFloor { models } => of(&models[0]).decoder_floor_mm,
             Estimate::NoMotion => r.no_motion_mm,
             Estimate::ConstantVelocity => r.constant_velocity_mm,
             Estimate::TrainingMean => r.training_mean_mm,
@@ -226,11 +228,12 @@ pub struct ErrorCurve {
     pub tasks: Vec<TaskErrors>,
 }
 
-/// A model's fitted decoder.
+/// A fitted decoder.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct DecoderInfo {
-    /// The model whose standardised latents it reads.
-    pub model: String,
+    /// The models whose standardised latents it reads (models with the same
+    /// standardisation share one decoder).
+    pub models: Vec<String>,
     /// The training states it was fitted on.
     pub rows: usize,
     /// The training states there were to draw from.
@@ -256,11 +259,11 @@ pub struct ProbeResult {
     pub pretrained: bool,
     /// The cache's token reduction.
     pub tokens: String,
-    /// One decoder per model.
+    /// The decoders, one per distinct standardisation of the models.
     pub decoders: Vec<DecoderInfo>,
     /// The predict-the-mean baseline's position (metres).
     pub training_mean_position: [f64; 3],
-    /// Per model its imagined and floor curves, then the baselines.
+    /// Per model its imagined curve, per decoder its floor, then the baselines.
     pub curves: Vec<ErrorCurve>,
     /// Every measured transition.
     pub transitions: Vec<TransitionRecord>,
@@ -288,10 +291,7 @@ pub fn run_probe<M: Imaginer>(
     check_validation(cache, &validation, &lookaheads)?;
     let rows = training_rows(cache, cfg.max_rows, cfg.seed)?;
     let training_mean = rows.mean_position();
-    let (decoders, decoder_info): (Vec<RidgeDecoder>, Vec<DecoderInfo>) = models
-        .iter()
-        .map(|m| fit_decoder(m, &rows, cfg, device))
-        .unzip();
+    let (decoders, decoder_info, decoder_of) = fit_decoders(models, &rows, cfg, device);
     let history = models.iter().map(|m| m.history()).max().unwrap_or(1);
     let first_start = history.max(2) - 1;
     let mut records = Vec::new();
@@ -307,8 +307,8 @@ pub fn run_probe<M: Imaginer>(
         );
         let per_model: Vec<Vec<ModelErrors>> = models
             .iter()
-            .zip(&decoders)
-            .map(|(m, d)| model_errors(m, d, &ep, &found))
+            .zip(&decoder_of)
+            .map(|(m, &d)| model_errors(m, &decoders[d], &ep, &found))
             .collect();
         for (j, tr) in found.iter().enumerate() {
             let b = baseline_errors(&ep.state, *tr, training_mean);
@@ -336,14 +336,15 @@ pub fn run_probe<M: Imaginer>(
             cfg.min_displacement_mm
         )));
     }
-    let mut estimates: Vec<Estimate> = Vec::new();
-    for m in models {
-        let model = m.info().label.clone();
-        estimates.push(Estimate::Imagined {
-            model: model.clone(),
-        });
-        estimates.push(Estimate::DecoderFloor { model });
-    }
+    let mut estimates: Vec<Estimate> = models
+        .iter()
+        .map(|m| Estimate::Imagined {
+            model: m.info().label.clone(),
+        })
+        .collect();
+    estimates.extend(decoder_info.iter().map(|d| Estimate::DecoderFloor {
+        models: d.models.clone(),
+    }));
     estimates.extend([
         Estimate::NoMotion,
         Estimate::ConstantVelocity,
@@ -390,36 +391,62 @@ fn check_validation(
     Ok(())
 }
 
-/// Fits `model`'s decoder on its standardised training rows.
-fn fit_decoder(
-    model: &impl Imaginer,
+/// Fits one decoder per distinct standardisation of the models' latents
+/// (a model standardising exactly like an earlier one shares its decoder);
+/// returns the decoders, what the results say about them, and each model's
+/// decoder.
+fn fit_decoders<M: Imaginer>(
+    models: &[M],
     rows: &rows::TrainingRows,
     cfg: &ProbeConfig,
     device: Device,
-) -> (RidgeDecoder, DecoderInfo) {
-    let x = model
-        .standardiser()
-        .apply(&rows.latents)
-        .reshape([rows.count() as i64, -1])
-        .to_device(device);
-    let decoder = RidgeDecoder::fit(&x, &rows.positions, cfg.max_components, cfg.alpha);
-    let fitted = positions_of(&decoder.predict(&x));
-    let truth = positions_of(&rows.positions);
-    let fit_error_mm = fitted
-        .iter()
-        .zip(&truth)
-        .map(|(a, b)| distance_mm(*a, *b))
-        .sum::<f64>()
-        / truth.len() as f64;
-    let info = DecoderInfo {
-        model: model.info().label.clone(),
-        rows: rows.count(),
-        available_rows: rows.available,
-        features: x.size()[1] as usize,
-        components: decoder.components(),
-        fit_error_mm,
-    };
-    (decoder, info)
+) -> (Vec<RidgeDecoder>, Vec<DecoderInfo>, Vec<usize>) {
+    let (mut decoders, mut info, mut decoder_of) =
+        (Vec::new(), Vec::<DecoderInfo>::new(), Vec::new());
+    // A per-dimension affine map is fixed by its images of 0 and 1.
+    let probe = Tensor::stack(
+        &[
+            rows.latents.get(0).zeros_like(),
+            rows.latents.get(0).ones_like(),
+        ],
+        0,
+    );
+    let mut keys: Vec<Tensor> = Vec::new();
+    for model in models {
+        let label = model.info().label.clone();
+        let key = model.standardiser().apply(&probe);
+        if let Some(d) = keys.iter().position(|k| k.equal(&key)) {
+            info[d].models.push(label);
+            decoder_of.push(d);
+            continue;
+        }
+        let x = model
+            .standardiser()
+            .apply(&rows.latents)
+            .reshape([rows.count() as i64, -1])
+            .to_device(device);
+        let decoder = RidgeDecoder::fit(&x, &rows.positions, cfg.max_components, cfg.alpha);
+        let fitted = positions_of(&decoder.predict(&x));
+        let truth = positions_of(&rows.positions);
+        let fit_error_mm = fitted
+            .iter()
+            .zip(&truth)
+            .map(|(a, b)| distance_mm(*a, *b))
+            .sum::<f64>()
+            / truth.len() as f64;
+        info.push(DecoderInfo {
+            models: vec![label],
+            rows: rows.count(),
+            available_rows: rows.available,
+            features: x.size()[1] as usize,
+            components: decoder.components(),
+            fit_error_mm,
+        });
+        decoder_of.push(decoders.len());
+        decoders.push(decoder);
+        keys.push(key);
+    }
+    (decoders, info, decoder_of)
 }
 
 /// `[R, 3]` positions as rows.
