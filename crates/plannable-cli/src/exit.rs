@@ -42,6 +42,9 @@ pub fn code(err: &anyhow::Error) -> i32 {
         if let Some(e) = cause.downcast_ref::<plannable_eval::world_model::DiagError>() {
             return input_or_runtime(e.is_input_error());
         }
+        if let Some(e) = cause.downcast_ref::<plannable_data::latents::LatentError>() {
+            return input_or_runtime(e.is_input_error());
+        }
         if let Some(e) = cause.downcast_ref::<EncodeStageError>() {
             return input_or_runtime(e.is_input_error());
         }

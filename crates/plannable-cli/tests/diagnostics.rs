@@ -258,6 +258,17 @@ fn bad_input_is_refused_in_one_sentence() {
     ]);
     assert!(line.contains("--alternatives"), "{line}");
 
+    let line = input_error(&[
+        "probe",
+        "--checkpoint",
+        &model,
+        "--cache",
+        "/nonexistent/cache",
+        "--out",
+        out,
+    ]);
+    assert!(line.contains("/nonexistent/cache/manifest.json"), "{line}");
+
     // A cache of random episodes only, whose objects never move.
     let random: PathBuf = p.dir.path().join("random-walk");
     write_random_walk_cache(&random, &[30, 30, 30, 30, 30], "random", 1, 4).unwrap();
