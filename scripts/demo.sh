@@ -1,41 +1,64 @@
 #!/usr/bin/env bash
 # The main job on the built-in default, on a fresh machine with no weights and
-# no GPU (README command one, via `make demo`). At this stage of the project:
-# the expert gate, a small rendered expert + random collection on two tasks
-# (a LeRobot v3 dataset), its latent cache with the built-in `pixels`
-# encoder, a small predictor trained on it, and a short exact-dynamics
-# planning comparison (subgoals L = 5
-# against the goal) with its summary, figure and paired test.
+# no GPU (README command one, via `make demo`): the whole pipeline on two
+# tasks with the weight-free `pixels` encoder (not a pretrained encoder):
+# expert gate, a rendered expert + random collection (LeRobot v3), its latent
+# cache, a small predictor, its plannable range against the untrained
+# control, a short closed-loop comparison (subgoals L = 5 against the goal
+# image) with the learned world model and with the exact-dynamics reference,
+# summaries, paired tests and one index.html linking every table and figure.
+# Every stage resumes: rerunning after an interruption continues.
 set -euo pipefail
 out=${1:-out/demo}
 bin=target/release/plannable
 tasks=${DEMO_TASKS:-reach,door-open}
 mkdir -p "$out"
 start=$(date +%s)
+stage() { echo "== $1 ($(( $(date +%s) - start )) s)"; }
 
-echo "== 1/7 doctor"
+stage "1/9 doctor"
 $bin doctor
 
-echo "== 2/7 expert gate on $tasks"
+stage "2/9 expert gate on $tasks"
 $bin gate --tasks "$tasks" --episodes 10 --out "$out/gate.json"
 
-echo "== 3/7 collect 4 expert + 2 random episodes per task (rendered 256x256)"
-$bin collect --tasks "$tasks" --mode expert,random --episodes "${DEMO_EPISODES:-4}" \
-  --random-episodes "${DEMO_RANDOM_EPISODES:-2}" --seed-base 0 --out "$out/dataset"
+stage "3/9 collect expert + random episodes per task (rendered 256x256)"
+$bin collect --tasks "$tasks" --mode expert,random --episodes "${DEMO_EPISODES:-10}" \
+  --random-episodes "${DEMO_RANDOM_EPISODES:-6}" --seed-base 0 --out "$out/dataset"
 
-echo "== 4/7 encode with the built-in pixels encoder (2x4x4 tokens)"
-$bin encode --encoder pixels --dataset "$out/dataset" --out "$out/latents-pixels" --tokens 2x4x4
+stage "4/9 encode with the built-in pixels encoder (pooled)"
+$bin encode --encoder pixels --dataset "$out/dataset" --out "$out/latents-pixels" --tokens pooled
 
-echo "== 5/7 train a small predictor on the pixels latents (width 64, 2 blocks, H_train 5)"
-$bin train --latents "$out/latents-pixels" --out "$out/predictor-pixels" --width 64 --depth 2 --heads 2 --epochs "${DEMO_EPOCHS:-10}"
+stage "5/9 train a small predictor (width 128, 2 blocks, H_train 5)"
+$bin train --latents "$out/latents-pixels" --out "$out/predictor-pixels" --width 128 --depth 2 \
+  --heads 4 --epochs "${DEMO_EPOCHS:-6}" --resume
 
-echo "== 6/7 exact-dynamics planning: subgoal L=5 vs goal, CEM 50x5x2, 2 episodes per task"
-budget=(--candidates 50 --elites 5 --iterations 2 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-2}")
-$bin plan --critic sim --tasks "$tasks" --target subgoal --lookahead 5 "${budget[@]}" --out "$out/plan/sim-subgoal-L5.jsonl"
-$bin plan --critic sim --tasks "$tasks" --target goal-image "${budget[@]}" --out "$out/plan/sim-goal.jsonl"
+stage "6/9 plannable range: the trained predictor against the untrained control"
+$bin range --checkpoint "trained=$out/predictor-pixels" --checkpoint random-init \
+  --cache "$out/latents-pixels" --out "$out/range"
 
-echo "== 7/7 summary, figure and paired comparison"
-$bin summary "$out/plan/sim-subgoal-L5.jsonl" "$out/plan/sim-goal.jsonl" --plot --out "$out/plan/summary"
-$bin compare "$out/plan/sim-goal.jsonl" "$out/plan/sim-subgoal-L5.jsonl" --out "$out/plan/compare-goal-vs-L5.json"
+plan_budget=(--candidates 50 --elites 5 --iterations 2 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-2}")
+for critic in model sim; do
+  stage "7/9 closed loop, ${critic} critic: subgoal L=5 vs goal image, CEM 50x5x2"
+  critic_args=(--critic "$critic")
+  if [ "$critic" = model ]; then critic_args+=(--checkpoint "$out/predictor-pixels"); fi
+  $bin plan "${critic_args[@]}" --tasks "$tasks" --target subgoal --lookahead 5 "${plan_budget[@]}" \
+    --out "$out/plan-$critic/subgoal-L5.jsonl"
+  $bin plan "${critic_args[@]}" --tasks "$tasks" --target goal-image "${plan_budget[@]}" \
+    --out "$out/plan-$critic/goal-image.jsonl"
+done
 
-echo "demo finished in $(( $(date +%s) - start )) s; outputs in $out/"
+stage "8/9 summaries, figures and paired comparisons"
+for critic in model sim; do
+  $bin summary "$out/plan-$critic/subgoal-L5.jsonl" "$out/plan-$critic/goal-image.jsonl" --plot \
+    --out "$out/plan-$critic/summary"
+  $bin compare "$out/plan-$critic/goal-image.jsonl" "$out/plan-$critic/subgoal-L5.jsonl" \
+    --out "$out/plan-$critic/compare-goal-vs-L5.json"
+done
+$bin summary "$out/plan-model/subgoal-L5.jsonl" "$out/plan-sim/subgoal-L5.jsonl" --plot \
+  --out "$out/model-vs-sim"
+
+stage "9/9 index.html"
+$bin report "$out" --title "plannable demo: pixels encoder (not pretrained), $tasks"
+
+echo "demo finished in $(( $(date +%s) - start )) s; open $out/index.html"

@@ -3,6 +3,7 @@
 //! and links every other result file (CSV, JSON, JSONL). The page refers to
 //! the files by relative paths, so the folder can be moved or served as is.
 
+use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
@@ -46,13 +47,10 @@ fn extension(path: &Path) -> &str {
 /// latent caches) hold no Markdown or figures and are skipped by extension.
 fn sections(dir: &Path) -> std::io::Result<Vec<(PathBuf, Section)>> {
     let files = files_under(dir)?;
-    let mut sections: Vec<(PathBuf, Section)> = Vec::new();
+    let mut sections: BTreeMap<PathBuf, Section> = BTreeMap::new();
     for rel in &files {
         let folder = rel.parent().map(Path::to_path_buf).unwrap_or_default();
-        if sections.last().is_none_or(|(f, _)| *f != folder) {
-            sections.push((folder.clone(), Section::default()));
-        }
-        let section = &mut sections.last_mut().expect("pushed").1;
+        let section = sections.entry(folder).or_default();
         match extension(rel) {
             "png" => section.figures.push(rel.clone()),
             "svg" if !files.contains(&rel.with_extension("png")) => {
@@ -65,6 +63,7 @@ fn sections(dir: &Path) -> std::io::Result<Vec<(PathBuf, Section)>> {
             _ => {}
         }
     }
+    let mut sections: Vec<(PathBuf, Section)> = sections.into_iter().collect();
     sections.retain(|(_, s)| *s != Section::default());
     Ok(sections)
 }
@@ -155,6 +154,8 @@ mod tests {
         std::fs::write(d.join("range/range.md"), "| a <b> |\n").unwrap();
         std::fs::write(d.join("range/range.csv"), "a\n").unwrap();
         std::fs::write(d.join("dataset/meta/info.json"), "{}").unwrap();
+        std::fs::write(d.join("a.json"), "{}").unwrap();
+        std::fs::write(d.join("z.md"), "z").unwrap();
         let page = index_page(d, "Demo").unwrap();
         assert!(page.contains("<img src=\"range/curve.png\""));
         assert!(
@@ -169,5 +170,10 @@ mod tests {
             "dataset bookkeeping is not linked"
         );
         assert!(!page.contains("id=\"dataset/meta\""));
+        assert_eq!(
+            page.matches("id=\".\"").count(),
+            1,
+            "one section per folder"
+        );
     }
 }
