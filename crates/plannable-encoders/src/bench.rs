@@ -63,7 +63,7 @@ pub enum ReferenceTiming {
 }
 
 /// Seeded random `uint8 [batch, 16, 256, 256, 3]` histories on `device`.
-pub fn random_histories(batch: i64, device: Device) -> Tensor {
+fn random_histories(batch: i64, device: Device) -> Tensor {
     tch::manual_seed(0);
     let (h, s) = (HISTORY_FRAMES as i64, FRAME_SIZE as i64);
     Tensor::randint(256, [batch, h, s, s, 3], (Kind::Uint8, device))

@@ -5,8 +5,13 @@
 //! tokens as `float32 [B, T, H, W, D]` (time, grid rows, grid columns,
 //! width); image encoders have `T = 1`. Each encoder resamples the history to
 //! its own input format (frame count, resolution, normalisation) as its
-//! reference evaluation transform does. Weights are loaded from the files
-//! users download (safetensors) and checked name by name and shape by shape.
+//! reference evaluation transform does. Weights are loaded from safetensors
+//! folders (the Hugging Face downloads, or what [`convert`] makes of an
+//! official checkpoint) and checked name by name and shape by shape.
+//!
+//! The encoders: [`Pixels`] (weight-free), [`Dinov2`], [`Vjepa2`],
+//! [`Vjepa21`], [`VideoMaeV2`] and [`VideoPrism`], found by name in [`zoo`];
+//! [`bench`] times them beside their PyTorch references.
 
 pub mod bench;
 pub mod convert;
