@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 
 use plannable_data::latents::{CacheManifest, LatentCache, LatentError};
 use plannable_model::{
-    Checkpoint, CheckpointError, Predictor, PredictorConfig, Standardiser, CONFIG_FILE,
-    TRAINING_KEY, WEIGHTS_FILE,
+    Checkpoint, CheckpointError, Predictor, PredictorConfig, Standardiser, WEIGHTS_FILE,
 };
 use serde::Serialize;
 use tch::{Device, Tensor};
@@ -179,7 +178,7 @@ fn load_checkpoint(
 ) -> Result<WorldModel, DiagError> {
     let m = &cache.manifest;
     let checkpoint = Checkpoint::load_for_latents(dir, device, m.dim, m.tokens_per_state)?;
-    if let Some(trained_on) = trained_latents(dir)? {
+    if let Some(trained_on) = plannable_model::trained_latents(dir)? {
         check_same_latents(dir, &trained_on, m, &cache.dir)?;
     }
     let stats = dir.join(plannable_model::train::STATS_FILE);
@@ -202,29 +201,6 @@ fn load_checkpoint(
         checkpoint,
         standardiser,
     })
-}
-
-/// The cache manifest a checkpoint was trained on, if its config records one.
-fn trained_latents(dir: &Path) -> Result<Option<CacheManifest>, DiagError> {
-    let path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|e| DiagError::Io {
-        action: "read",
-        path: path.clone(),
-        reason: e.to_string(),
-    })?;
-    let value: serde_json::Value = serde_json::from_str(&text)
-        .map_err(|e| DiagError::Input(format!("{}: not JSON: {e}", path.display())))?;
-    match value.get(TRAINING_KEY).and_then(|t| t.get("latents")) {
-        None => Ok(None),
-        Some(latents) => serde_json::from_value(latents.clone())
-            .map(Some)
-            .map_err(|e| {
-                DiagError::Input(format!(
-                    "{}: `{TRAINING_KEY}.latents` is not a cache manifest: {e}",
-                    path.display()
-                ))
-            }),
-    }
 }
 
 fn check_same_latents(

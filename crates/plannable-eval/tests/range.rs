@@ -5,74 +5,20 @@
 
 use std::path::Path;
 
+mod common;
+
+use common::{Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
-use plannable_eval::world_model::{expert_episodes, load_models, ExpertEpisode, ModelInfo};
-use plannable_model::{PredictorConfig, Standardiser};
+use plannable_eval::world_model::{expert_episodes, load_models};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;
 
-/// libtorch's global RNG (the oracle's noise, random-init weights) must not
-/// be shared by tests running at the same time.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 /// Expert (or random) episodes of `lengths` blocks, pooled latents of width `DIM`.
 fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
     write_random_walk_cache(dir, lengths, mode, 1, DIM).unwrap()
-}
-
-/// True futures for the candidate equal to the expert's blocks, noise otherwise.
-struct Oracle {
-    info: ModelInfo,
-    standardiser: Standardiser,
-}
-
-impl Oracle {
-    fn new(cache: &LatentCache) -> Oracle {
-        let config = PredictorConfig::baseline(DIM, 1);
-        Oracle {
-            info: ModelInfo {
-                label: "oracle".into(),
-                checkpoint: None,
-                weights_sha256: None,
-                parameters: 0,
-                config,
-            },
-            standardiser: Standardiser::of_cache(cache),
-        }
-    }
-}
-
-impl Imaginer for Oracle {
-    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
-        let (b, k) = (candidates.size()[0], candidates.size()[1]);
-        let expert = episode.actions.narrow(0, start as i64, k);
-        let truth = episode.latents.narrow(0, start as i64 + 1, k);
-        let rows: Vec<Tensor> = (0..b)
-            .map(|i| {
-                if candidates.get(i).allclose(&expert, 0.0, 0.0, false) {
-                    truth.shallow_clone()
-                } else {
-                    Tensor::randn(truth.size(), (tch::Kind::Float, Device::Cpu))
-                }
-            })
-            .collect();
-        Tensor::stack(&rows, 0)
-    }
-
-    fn history(&self) -> usize {
-        4
-    }
-
-    fn info(&self) -> &ModelInfo {
-        &self.info
-    }
-
-    fn standardiser(&self) -> &Standardiser {
-        &self.standardiser
-    }
 }
 
 #[test]

@@ -261,3 +261,28 @@ impl Checkpoint {
         Ok(checkpoint)
     }
 }
+
+/// The cache manifest a checkpoint was trained on: `config.json`'s
+/// `training.latents` (written by `plannable train`); `None` for a
+/// checkpoint that records none. What the diagnostics and the planner check
+/// a cache or a live encoder against.
+pub fn trained_latents(
+    dir: &Path,
+) -> Result<Option<plannable_data::latents::CacheManifest>, CheckpointError> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let json_error = |source| CheckpointError::Json {
+        path: path.clone(),
+        source,
+    };
+    let value: serde_json::Value = serde_json::from_str(&text).map_err(json_error)?;
+    match value.get(TRAINING_KEY).and_then(|t| t.get("latents")) {
+        None => Ok(None),
+        Some(latents) => serde_json::from_value(latents.clone())
+            .map(Some)
+            .map_err(json_error),
+    }
+}

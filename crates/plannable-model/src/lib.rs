@@ -18,7 +18,9 @@ pub mod train;
 pub mod windows;
 
 pub use bench::{rollout_flops, time_decision, DecisionTiming};
-pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE};
+pub use checkpoint::{
+    trained_latents, Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE,
+};
 pub use config::{ConfigError, PredictorConfig};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;

@@ -233,18 +233,9 @@ fn trained_latents(dir: &Path) -> Result<CacheManifest, WorldModelError> {
         path: path.clone(),
         reason,
     };
-    let text = std::fs::read_to_string(&path).map_err(|e| record(format!("cannot read: {e}")))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| record(format!("not JSON: {e}")))?;
-    let latents = value
-        .get(TRAINING_KEY)
-        .and_then(|t| t.get("latents"))
+    let manifest = plannable_model::trained_latents(dir)
+        .map_err(|e| record(e.to_string()))?
         .ok_or_else(|| WorldModelError::NoTrainingRecord { path: path.clone() })?;
-    let manifest: CacheManifest = serde_json::from_value(latents.clone()).map_err(|e| {
-        record(format!(
-            "`{TRAINING_KEY}.latents` is not a cache manifest: {e}"
-        ))
-    })?;
     if manifest.env_steps_per_state != ENV_STEPS_PER_STATE
         || manifest.history_frames != HISTORY_FRAMES
     {

@@ -12,17 +12,11 @@
 
 use std::path::{Path, PathBuf};
 
-use plannable_data::fsutil::write_atomic;
 use plannable_eval::range::{Curve, CurvePoint, RangeResult};
 
-use crate::chart::svg_to_png;
 use crate::line_chart::{LineChart, Series};
+use crate::result_folder::{cell, encoder_label, pretty, write_figure, write_text};
 use crate::table::Table;
-
-/// A percentile, or `-` where no window was valid.
-fn cell(value: Option<f64>, digits: usize) -> String {
-    value.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
-}
 
 fn several_horizons(result: &RangeResult) -> bool {
     let mut ks: Vec<Option<usize>> = result.curves.iter().map(|c| c.horizon).collect();
@@ -253,7 +247,7 @@ pub fn percentile_chart(result: &RangeResult) -> LineChart {
     LineChart {
         title: format!(
             "Expert percentile by target lookahead ({}, K = {})",
-            encoder_label(result),
+            encoder(result),
             first.map_or_else(|| "L".into(), |k| k.to_string())
         ),
         x_label: "target lookahead L (control steps)".into(),
@@ -274,7 +268,7 @@ pub fn horizon_sweep_chart(result: &RangeResult) -> LineChart {
     LineChart {
         title: format!(
             "Expert percentile by rollout horizon K ({})",
-            encoder_label(result)
+            encoder(result)
         ),
         x_label: "target lookahead L (control steps)".into(),
         y_label: "expert percentile (lower is better)".into(),
@@ -287,10 +281,7 @@ pub fn horizon_sweep_chart(result: &RangeResult) -> LineChart {
 pub fn dispersion_chart(result: &RangeResult) -> LineChart {
     let several = several_horizons(result);
     LineChart {
-        title: format!(
-            "Score dispersion by target lookahead ({})",
-            encoder_label(result)
-        ),
+        title: format!("Score dispersion by target lookahead ({})", encoder(result)),
         x_label: "target lookahead L (control steps)".into(),
         y_label: "(mean - min) / mean of the candidates' J".into(),
         series: result
@@ -333,13 +324,9 @@ pub fn task_length_chart(result: &RangeResult) -> LineChart {
     }
 }
 
-/// The encoder's name, flagged when it is not a pretrained encoder.
-fn encoder_label(result: &RangeResult) -> String {
-    if result.pretrained {
-        format!("{}, {}", result.encoder, result.tokens)
-    } else {
-        format!("{} (not pretrained), {}", result.encoder, result.tokens)
-    }
+/// The evaluated cache's encoder, as titles name it.
+fn encoder(result: &RangeResult) -> String {
+    encoder_label(&result.encoder, result.pretrained, &result.tokens)
 }
 
 /// The Markdown report: settings, then the range, per-task and dispersion tables.
@@ -361,7 +348,7 @@ pub fn markdown(result: &RangeResult) -> String {
          lookahead whose task-averaged percentile is at most the threshold (`>= L`: the \
          farthest lookahead passed, right-censored).\n\n\
          ## Range\n\n{}\n## Per task\n\n{}\n## Dispersion and contrast\n\n{}",
-        encoder_label(result),
+        encoder(result),
         c.candidates,
         c.alternatives.label(),
         c.distance.name(),
@@ -377,24 +364,6 @@ pub fn markdown(result: &RangeResult) -> String {
     )
 }
 
-fn write(path: PathBuf, text: &str, written: &mut Vec<PathBuf>) -> std::io::Result<()> {
-    write_atomic(&path, text.as_bytes())?;
-    written.push(path);
-    Ok(())
-}
-
-fn write_figure(
-    dir: &Path,
-    name: &str,
-    svg: String,
-    written: &mut Vec<PathBuf>,
-) -> std::io::Result<()> {
-    let path = dir.join(format!("{name}.svg"));
-    write(path.clone(), &svg, written)?;
-    written.push(svg_to_png(&path)?);
-    Ok(())
-}
-
 /// Writes the result folder (see the module documentation) into `dir`,
 /// `manifest` as its `manifest.json`; returns the files written.
 pub fn write_range_report(
@@ -404,15 +373,15 @@ pub fn write_range_report(
 ) -> std::io::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir)?;
     let mut written = Vec::new();
-    write(dir.join("manifest.json"), &pretty(manifest), &mut written)?;
-    write(dir.join("range.json"), &pretty(result), &mut written)?;
-    write(dir.join("range.md"), &markdown(result), &mut written)?;
-    write(
+    write_text(dir.join("manifest.json"), &pretty(manifest), &mut written)?;
+    write_text(dir.join("range.json"), &pretty(result), &mut written)?;
+    write_text(dir.join("range.md"), &markdown(result), &mut written)?;
+    write_text(
         dir.join("range.csv"),
         &long_table(result).to_csv(),
         &mut written,
     )?;
-    write(
+    write_text(
         dir.join("windows.csv"),
         &windows_table(result).to_csv(),
         &mut written,
@@ -420,33 +389,28 @@ pub fn write_range_report(
     write_figure(
         dir,
         "percentile_by_lookahead",
-        percentile_chart(result).to_svg(),
+        &percentile_chart(result).to_svg_with_y(0.0, 100.0),
         &mut written,
     )?;
     write_figure(
         dir,
         "range_vs_task_length",
-        task_length_chart(result).to_scatter_svg(),
+        &task_length_chart(result).to_scatter_svg(),
         &mut written,
     )?;
     write_figure(
         dir,
         "dispersion_by_lookahead",
-        dispersion_chart(result).to_svg(),
+        &dispersion_chart(result).to_svg(),
         &mut written,
     )?;
     if several_horizons(result) {
         write_figure(
             dir,
             "horizon_sweep",
-            horizon_sweep_chart(result).to_svg(),
+            &horizon_sweep_chart(result).to_svg_with_y(0.0, 100.0),
             &mut written,
         )?;
     }
     Ok(written)
-}
-
-/// Pretty JSON with a final newline.
-fn pretty<T: serde::Serialize>(value: &T) -> String {
-    serde_json::to_string_pretty(value).expect("results serialise") + "\n"
 }

@@ -2,13 +2,13 @@
 //! expert episodes of a latent cache.
 
 use clap::Args;
-use plannable_data::fsutil::sha256_file;
 use plannable_data::latents::LatentCache;
 use plannable_eval::range::candidates::Alternatives;
 use plannable_eval::range::{parse_positive_list, run_range, Horizons, RangeConfig};
 use plannable_eval::world_model::load_models;
 use plannable_model::{parse_device, Distance};
 use plannable_report::range::{range_table, write_range_report};
+use plannable_report::result_folder::diagnostic_manifest;
 use std::path::PathBuf;
 
 use crate::exit::UsageError;
@@ -101,18 +101,7 @@ pub fn run(args: RangeArgs) -> anyhow::Result<()> {
         bar.set_position(done as u64);
     })?;
     bar.finish_and_clear();
-    let manifest = serde_json::json!({
-        "command": "range",
-        "plannable_version": env!("CARGO_PKG_VERSION"),
-        "config": cfg,
-        "cache": {
-            "dir": cache.dir,
-            "manifest": cache.manifest,
-            "index_sha256": sha256_file(&cache.dir.join("index.json"))?,
-        },
-        "models": result.models,
-        "seconds": result.seconds,
-    });
+    let manifest = diagnostic_manifest("range", &cfg, &cache, &result.models, result.seconds)?;
     let written = write_range_report(&result, &manifest, &args.out)?;
     print!("{}", range_table(&result).to_markdown());
     println!(
