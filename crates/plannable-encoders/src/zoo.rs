@@ -112,7 +112,7 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
             })
         }
         "videomaev2" => {
-            let dir = need("written by `plannable convert-weights --encoder videomaev2` from an OpenGVLab/VideoMAEv2 ViT-L .pth")?;
+            let dir = need("written by `plannable convert-weights --encoder videomaev2` from an OpenGVLab/VideoMAEv2 ViT-L checkpoint")?;
             Ok(Loaded {
                 encoder: Box::new(VideoMaeV2::load(dir, device)?),
                 preprocessing: "16 frames; VideoMAEv2 validation transform: shortest edge 224 with OpenCV INTER_LINEAR, center crop 224, rescale 1/255, ImageNet mean/std; tubelet 2",
