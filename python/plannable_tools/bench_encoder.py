@@ -60,7 +60,9 @@ def prepare(encoder, out):
     t = hf()
     if encoder == "dinov2":  # facebook/dinov2-large
         model = t.Dinov2Model(
-            t.Dinov2Config(hidden_size=1024, num_hidden_layers=24, num_attention_heads=16, patch_size=14, image_size=518)
+            t.Dinov2Config(
+                hidden_size=1024, num_hidden_layers=24, num_attention_heads=16, patch_size=14, image_size=518
+            )
         )
     elif encoder == "vjepa2":  # facebook/vjepa2-vitl-fpc64-256: the default config
         model = t.VJEPA2Model(t.VJEPA2Config())
@@ -134,7 +136,9 @@ def reference(encoder, weights):
         )
         stride = HISTORY_FRAMES // model.config.num_frames
         frames = list(range(HISTORY_FRAMES - 1, -1, -stride))[::-1]
-        return model, lambda h: {"pixel_values_videos": processor(videos=list(h[:, frames]), return_tensors="pt")["pixel_values_videos"]}
+        return model, lambda h: {
+            "pixel_values_videos": processor(videos=list(h[:, frames]), return_tensors="pt")["pixel_values_videos"]
+        }
     if encoder == "videomaev2":
         from safetensors.torch import load_file
 
@@ -168,7 +172,9 @@ def time_reference(encoder, weights, batch, repeats, device):
     try:
         t = hf()
     except ImportError:
-        return {"unavailable": "transformers is not installed in this virtualenv (pip install transformers torchvision)"}
+        return {
+            "unavailable": "transformers is not installed in this virtualenv (pip install transformers torchvision)"
+        }
     model, preprocess = reference(encoder, weights)
     model = model.eval().to(device)
     import numpy as np
@@ -188,7 +194,8 @@ def time_reference(encoder, weights, batch, repeats, device):
                 whole.append(end - start)
                 alone.append(end - ready)
     return {
-        "reference": f"transformers {t.__version__} {type(model).__name__} (attention: {model.config._attn_implementation})",
+        "reference": f"transformers {t.__version__} {type(model).__name__}"
+        f" (attention: {model.config._attn_implementation})",
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
         "seconds": whole,

@@ -92,7 +92,7 @@ def videomaev2_checkpoint(width, depth, mlp, seed=0):
 
 
 def vjepa21_checkpoint(width, depth, mlp, seed=0):
-    """A V-JEPA 2.1 training checkpoint: the encoder under `ema_encoder` (and `target_encoder`), names with `module.backbone.`."""
+    """A V-JEPA 2.1 training checkpoint: the encoder under `ema_encoder` and `target_encoder` (`module.backbone.` names)."""
     rand = Random(seed)
     state = {
         "patch_embed.proj.weight": rand.weight(width, 3, 2, 16, 16),
@@ -165,7 +165,7 @@ VIDEOMAE_RENAMES = (
 
 
 def hf_videomae_to_official(state, layers):
-    """transformers' VideoMAEModel tensors (use_mean_pooling=False) under the names of VideoMAEv2's VisionTransformer."""
+    """transformers' VideoMAEModel tensors (use_mean_pooling=False) under VideoMAEv2's VisionTransformer names."""
     out = {
         "patch_embed.proj.weight": state["embeddings.patch_embeddings.projection.weight"],
         "patch_embed.proj.bias": state["embeddings.patch_embeddings.projection.bias"],

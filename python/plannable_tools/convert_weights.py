@@ -1,6 +1,7 @@
 """Converts official encoder checkpoints into the folders plannable's Rust encoders load.
 
-    python -m plannable_tools.convert_weights --encoder vjepa2.1 --input vjepa2_1_vitl_dist_vitG_384.pt --out models/vjepa2.1-vitl
+    python -m plannable_tools.convert_weights --encoder vjepa2.1 \
+        --input vjepa2_1_vitl_dist_vitG_384.pt --out models/vjepa2.1-vitl
     (`plannable convert-weights` runs exactly this with the project virtualenv's python)
 
 Writes OUT/model.safetensors and OUT/config.json (every size the Rust loader
@@ -245,7 +246,9 @@ def convert_videoprism(path, args):
             for flax_name, hf_name in (("query", "q_proj"), ("key", "k_proj"), ("value", "v_proj")):
                 w = get(root + f"self_attention/{flax_name}/w")[layer]
                 tensors[out + f"attention.{hf_name}.weight"] = w.reshape(width, -1).T.contiguous()
-                tensors[out + f"attention.{hf_name}.bias"] = get(root + f"self_attention/{flax_name}/b")[layer].reshape(-1)
+                tensors[out + f"attention.{hf_name}.bias"] = get(root + f"self_attention/{flax_name}/b")[layer].reshape(
+                    -1
+                )
             tensors[out + "attention.o_proj.weight"] = get(root + "self_attention/post/w")[layer].reshape(width, -1)
             tensors[out + "attention.o_proj.bias"] = get(root + "self_attention/post/b")[layer]
             for flax_ln, hf_ln in (("layer_norm", "layernorm_before"), ("ff_layer/layer_norm", "layernorm_after")):
@@ -311,17 +314,23 @@ def convert(encoder, input_path, out_dir, num_heads=None, image_size=None, key=N
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m plannable_tools.convert_weights", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m plannable_tools.convert_weights", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--encoder", required=True, choices=sorted(ENCODERS))
     parser.add_argument("--input", required=True, type=pathlib.Path, help="the official checkpoint")
     parser.add_argument("--out", required=True, type=pathlib.Path, help="the folder to write")
     parser.add_argument("--num-heads", type=int, help="attention heads, for a width that is not a released size")
     parser.add_argument("--image-size", type=int, help="input size in pixels (default: the released size)")
     parser.add_argument("--key", help="V-JEPA 2.1: the checkpoint entry holding the encoder")
-    parser.add_argument("--allow-pickle", action="store_true", help="unpickle a trusted .pt that holds more than tensors")
+    parser.add_argument(
+        "--allow-pickle", action="store_true", help="unpickle a trusted .pt that holds more than tensors"
+    )
     args = parser.parse_args(argv)
     try:
-        config = convert(args.encoder, args.input, args.out, args.num_heads, args.image_size, args.key, args.allow_pickle)
+        config = convert(
+            args.encoder, args.input, args.out, args.num_heads, args.image_size, args.key, args.allow_pickle
+        )
     except ConversionError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -89,7 +89,9 @@ def test_videoprism_maps_flax_to_the_transformers_layout(tmp_path):
     w, b = flat[root + "self_attention/key/w"][1], flat[root + "self_attention/key/b"][1]
     flax = np.einsum("td,dnh->tnh", x.numpy(), w) + b
     ours = torch.nn.functional.linear(
-        x, tensors["spatial_layers.1.attention.k_proj.weight"].double(), tensors["spatial_layers.1.attention.k_proj.bias"].double()
+        x,
+        tensors["spatial_layers.1.attention.k_proj.weight"].double(),
+        tensors["spatial_layers.1.attention.k_proj.bias"].double(),
     )
     np.testing.assert_allclose(ours.numpy(), flax.reshape(5, -1), rtol=1e-6, atol=1e-6)
     # Flax output projection: einsum('...NH,DNH->...D', y, w) + b.
@@ -97,7 +99,9 @@ def test_videoprism_maps_flax_to_the_transformers_layout(tmp_path):
     w, b = flat[root + "self_attention/post/w"][0], flat[root + "self_attention/post/b"][0]
     flax = np.einsum("tnh,dnh->td", y.numpy(), w) + b
     ours = torch.nn.functional.linear(
-        y.reshape(5, 16), tensors["spatial_layers.0.attention.o_proj.weight"].double(), tensors["spatial_layers.0.attention.o_proj.bias"].double()
+        y.reshape(5, 16),
+        tensors["spatial_layers.0.attention.o_proj.weight"].double(),
+        tensors["spatial_layers.0.attention.o_proj.bias"].double(),
     )
     np.testing.assert_allclose(ours.numpy(), flax, rtol=1e-6, atol=1e-6)
     # Flax patches: '(m p)(n q) c -> (m n)(p q c)' then a dense layer; ours a Conv3d of tubelet 1.
@@ -157,6 +161,8 @@ def test_unsupported_variants_are_named(tmp_path):
 
 def test_the_command_line_exits_2_with_one_line(tmp_path, capsys):
     torch.save({"model": {}}, tmp_path / "x.pt")
-    code = convert_weights.main(["--encoder", "videomaev2", "--input", str(tmp_path / "x.pt"), "--out", str(tmp_path / "o")])
+    code = convert_weights.main(
+        ["--encoder", "videomaev2", "--input", str(tmp_path / "x.pt"), "--out", str(tmp_path / "o")]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error: ") and err.count("\n") == 1
