@@ -3,8 +3,8 @@
 # no GPU (README command one, via `make demo`): the whole pipeline on two
 # tasks with the weight-free `pixels` encoder (not a pretrained encoder):
 # expert gate, a rendered expert + random collection (LeRobot v3), its latent
-# cache, a small predictor, its plannable range against the untrained
-# control, a short closed-loop comparison (subgoals L = 5 against the goal
+# cache, a small predictor, its plannable range, action identification and
+# prediction error against the untrained control, a short closed-loop comparison (subgoals L = 5 against the goal
 # image) with the learned world model and with the exact-dynamics reference,
 # summaries, paired tests and one index.html linking every table and figure.
 # Every stage resumes: rerunning after an interruption continues.
@@ -33,9 +33,11 @@ stage "5/9 train a small predictor (width 128, 2 blocks, H_train 5)"
 $bin train --latents "$out/latents-pixels" --out "$out/predictor-pixels" --width 128 --depth 2 \
   --heads 4 --epochs "${DEMO_EPOCHS:-6}" --resume
 
-stage "6/9 plannable range: the trained predictor against the untrained control"
-$bin range --checkpoint "trained=$out/predictor-pixels" --checkpoint random-init \
-  --cache "$out/latents-pixels" --out "$out/range"
+stage "6/9 offline diagnostics, the trained predictor against the untrained control: range, identify, probe"
+for diagnostic in range identify probe; do
+  $bin "$diagnostic" --checkpoint "trained=$out/predictor-pixels" --checkpoint random-init \
+    --cache "$out/latents-pixels" --out "$out/$diagnostic"
+done
 
 plan_budget=(--candidates 50 --elites 5 --iterations 2 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-2}")
 for critic in model sim; do
