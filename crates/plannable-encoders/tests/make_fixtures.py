@@ -32,12 +32,14 @@ Each reference.safetensors holds
   `encode`         the encoder's tokens for `synthetic_histories(2)` (the full
                    path: reference processor, then the model; DINOv2 [B,1,16,16,D]
                    from the last frame, V-JEPA 2 [B,8,16,16,D] from all 16 frames
-                   with B = 1 to keep the file small);
-                   VideoMAEv2 [1,8,14,14,D] from all 16 frames prepared by
+                   with B = 1 to keep the file small; the video encoders
+                   below also B = 1): VideoMAEv2 [1,8,14,14,D] from all 16 frames prepared by
                    its official transform (OpenCV resize), after the final
                    norm, and `encode_unnormed`, the same tokens before it
                    (what a mean-pooling checkpoint outputs); VideoPrism
-                   [1,8,16,16,D] from history frames 1, 3, ..., 15;
+                   [1,8,16,16,D] from history frames 1, 3, ..., 15 through
+                   transformers' VideoPrism processor (its tiny model caps
+                   attention logits at 2, not 50, so that the cap bends them);
   `pixels_in`/`pixels_out`  a model-level check on a differently sized input
                    (`last_hidden_state` for given pixel values; not for
                    VideoMAEv2, which takes one size only); V-JEPA 2 also
@@ -54,7 +56,8 @@ To regenerate (needs network access to PyPI only, never to a model hub):
 
 transformers and OpenCV are needed only here, never by the tests. The
 fixtures were made with transformers 5.27.1, torchvision 0.28.0,
-opencv-python-headless 5.1.0.95 and torch 2.13.0 on an AVX512 CPU.
+opencv-python-headless 5.1.0.95 and torch 2.13.0 on an AVX512 CPU
+(OpenCV's resize is bit-exact only with its SIMD kernels, which x86-64 builds use).
 """
 
 import json
