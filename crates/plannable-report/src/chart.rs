@@ -146,9 +146,26 @@ pub fn success_chart(summary: &Summary, title: &str) -> String {
     svg
 }
 
-/// A short description of a condition's settings for a legend.
+/// A short description of a condition's settings for a legend; a learned
+/// critic is named with its encoder, tokens, predictor kind and feedback.
 pub fn describe_condition(settings: &serde_json::Value) -> String {
-    let critic = settings["critic"].as_str().unwrap_or("?");
+    let critic = match settings["critic"].as_str().unwrap_or("?") {
+        "model" => {
+            let (wm, lp) = (&settings["world_model"], &settings["model_loop"]);
+            let feedback = match (lp["feedback"].as_str(), lp["observe_every"].as_u64()) {
+                (Some("mpc"), Some(n)) if n > 1 => format!("observe every {n}"),
+                (Some(f), _) => f.to_string(),
+                _ => "?".into(),
+            };
+            format!(
+                "model ({} {}, {} predictor, {feedback})",
+                wm["encoder"].as_str().unwrap_or("?"),
+                wm["tokens"].as_str().unwrap_or("?"),
+                wm["predictor"]["kind"].as_str().unwrap_or("?"),
+            )
+        }
+        other => other.to_string(),
+    };
     let target = match settings["target"]["kind"].as_str() {
         Some("subgoal") => format!("subgoal L={}", settings["target"]["lookahead"]),
         Some("goal") => format!(
@@ -194,6 +211,25 @@ mod tests {
     use super::*;
     use crate::summary::summarise;
     use crate::summary::tests::record;
+
+    #[test]
+    fn learned_critics_are_described_by_encoder_predictor_and_feedback() {
+        let settings = serde_json::json!({
+            "critic": "model", "budget": "100x5x3",
+            "target": {"kind": "subgoal", "lookahead": 5},
+            "world_model": {"encoder": "pixels", "tokens": "pooled", "predictor": {"kind": "random-init"}},
+            "model_loop": {"feedback": "mpc", "observe_every": 5},
+        });
+        assert_eq!(
+            describe_condition(&settings),
+            "critic model (pixels pooled, random-init predictor, observe every 5), subgoal L=5, CEM 100x5x3"
+        );
+        let sim = serde_json::json!({"critic": "sim", "budget": "100x5x3", "target": {"kind": "goal", "reset": "other"}});
+        assert_eq!(
+            describe_condition(&sim),
+            "critic sim, goal (other reset), CEM 100x5x3"
+        );
+    }
 
     #[test]
     fn one_bar_and_error_bar_per_task_and_condition_plus_pooled() {
