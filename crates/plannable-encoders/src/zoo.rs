@@ -18,9 +18,6 @@ pub const AVAILABLE: [&str; 6] = [
     "videomaev2",
     "videoprism",
 ];
-/// Encoders of PROTOCOL.md not in this build yet: none now, every one is in.
-pub const PLANNED: [&str; 0] = [];
-
 /// Why an encoder could not be had.
 #[derive(Debug, thiserror::Error)]
 pub enum ZooError {

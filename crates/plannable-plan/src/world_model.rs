@@ -8,7 +8,7 @@
 use crate::live_encoder::LiveEncoder;
 use plannable_data::fsutil::sha256_file;
 use plannable_data::latents::{CacheManifest, LatentDtype};
-use plannable_encoders::zoo::{self, ZooError, AVAILABLE, PLANNED};
+use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
 use plannable_encoders::{TokenSpec, HISTORY_FRAMES};
 use plannable_model::train::STATS_FILE;
 use plannable_model::{
@@ -102,7 +102,7 @@ pub enum WorldModelError {
         reason: String,
     },
     /// The checkpoint's encoder is not in this build.
-    #[error("checkpoint {dir} was trained on latents of the encoder `{encoder}`, which this build does not have (available: {}; not yet in this build: {})", AVAILABLE.join(", "), PLANNED.join(", "))]
+    #[error("checkpoint {dir} was trained on latents of the encoder `{encoder}`, which this build does not have (available: {})", AVAILABLE.join(", "))]
     EncoderUnavailable {
         /// The checkpoint folder.
         dir: PathBuf,

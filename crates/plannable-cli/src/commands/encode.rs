@@ -20,7 +20,9 @@ enum DtypeArg {
 #[derive(Args)]
 pub struct EncodeArgs {
     /// The encoder: `pixels` (built-in, weight-free, not pretrained), `dinov2`
-    /// (with or without registers, by its config.json) or `vjepa2`.
+    /// (with or without registers, by its config.json), `vjepa2`, `vjepa2.1`,
+    /// `videomaev2` or `videoprism` (the last three from `plannable
+    /// convert-weights` folders).
     #[arg(long, default_value = "pixels")]
     encoder: String,
     /// The encoder's weights (a Hugging Face folder or a safetensors file).
