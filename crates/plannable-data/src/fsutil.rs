@@ -51,6 +51,13 @@ pub fn write_atomic_with(
     Ok(())
 }
 
+/// SHA-256 of a file's bytes, lower-case hex: the identity of weights,
+/// checkpoints and datasets in manifests.
+pub fn sha256_file(path: &Path) -> io::Result<String> {
+    use sha2::{Digest, Sha256};
+    Ok(format!("{:x}", Sha256::digest(std::fs::read(path)?)))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -75,11 +82,4 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"old");
         assert!(!partial_path(&p).exists());
     }
-}
-
-/// SHA-256 of a file's bytes, lower-case hex: the identity of weights,
-/// checkpoints and datasets in manifests.
-pub fn sha256_file(path: &Path) -> io::Result<String> {
-    use sha2::{Digest, Sha256};
-    Ok(format!("{:x}", Sha256::digest(std::fs::read(path)?)))
 }
