@@ -5,6 +5,7 @@ pub mod bench_encoder;
 pub mod collect;
 pub mod compare;
 pub mod convert;
+pub mod diagnostic;
 pub mod doctor;
 pub mod encode;
 pub mod gate;

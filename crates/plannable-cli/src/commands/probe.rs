@@ -3,38 +3,18 @@
 //! the validation episodes of a latent cache.
 
 use clap::Args;
-use plannable_data::latents::LatentCache;
 use plannable_eval::probe::{run_probe, ProbeConfig};
-use plannable_eval::range::parse_positive_list;
-use plannable_eval::world_model::load_models;
-use plannable_model::parse_device;
 use plannable_report::probe::{probe_table, write_probe_report};
 use plannable_report::result_folder::diagnostic_manifest;
-use std::path::PathBuf;
 
+use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
 use crate::exit::UsageError;
-use crate::progress;
 
 /// Arguments of `plannable probe`.
 #[derive(Args)]
 pub struct ProbeArgs {
-    /// A predictor checkpoint folder (written by `plannable train`), as DIR
-    /// or LABEL=DIR, or `random-init` for the untrained control. Repeat (or
-    /// separate with commas) to put several on the same axes.
-    #[arg(
-        long = "checkpoint",
-        required = true,
-        value_delimiter = ',',
-        value_name = "[LABEL=]DIR"
-    )]
-    checkpoints: Vec<String>,
-    /// The latent cache: the decoder fits on its training split, the
-    /// transitions come from its validation split (expert and random).
-    #[arg(long, value_name = "DIR")]
-    cache: PathBuf,
-    /// The result folder.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
+    #[command(flatten)]
+    inputs: DiagnosticInputs,
     /// Target lookaheads L (control steps): the recorded blocks are rolled
     /// out L steps.
     #[arg(long, default_value = "1,2,3,5,10,20")]
@@ -52,25 +32,18 @@ pub struct ProbeArgs {
     /// between t and t + L.
     #[arg(long, default_value_t = 5.0, value_name = "MM")]
     min_displacement: f64,
-    /// Seed of the decoder's row sample (and of random-init weights).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// cpu, cuda or cuda:N (the predictor and the decoder's linear algebra).
-    #[arg(long, default_value = "cpu")]
-    device: String,
 }
 
 impl ProbeArgs {
     fn config(&self) -> Result<ProbeConfig, UsageError> {
-        let lookaheads = parse_positive_list(&self.lookahead)
-            .map_err(|e| UsageError(format!("--lookahead: {e}")))?;
+        let lookaheads = lookaheads(&self.lookahead)?;
         Ok(ProbeConfig {
             lookaheads,
             max_rows: self.max_rows,
             max_components: self.max_components,
             alpha: self.alpha,
             min_displacement_mm: self.min_displacement,
-            seed: self.seed,
+            seed: self.inputs.seed,
         })
     }
 }
@@ -78,17 +51,13 @@ impl ProbeArgs {
 /// Measures, prints the error table and writes the result folder.
 pub fn run(args: ProbeArgs) -> anyhow::Result<()> {
     let cfg = args.config()?;
-    let device = parse_device(&args.device)?;
-    let cache = LatentCache::open(&args.cache)?;
-    let models = load_models(&args.checkpoints, &cache, args.seed as i64, device)?;
-    let bar = progress::bar(0, "probe");
-    let result = run_probe(&cache, &models, &cfg, device, |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
+    let (cache, models) = args.inputs.load()?;
+    let (bar, on_progress) = progress_bar("probe");
+    let device = models[0].predictor().device();
+    let result = run_probe(&cache, &models, &cfg, device, on_progress)?;
     bar.finish_and_clear();
     let manifest = diagnostic_manifest("probe", &cfg, &cache, &result.models, result.seconds)?;
-    let written = write_probe_report(&result, &manifest, &args.out)?;
+    let written = write_probe_report(&result, &manifest, &args.inputs.out)?;
     println!(
         "mean object-position error (mm) of validation transitions moving more than {} mm",
         cfg.min_displacement_mm
@@ -99,7 +68,7 @@ pub fn run(args: ProbeArgs) -> anyhow::Result<()> {
         result.transitions.len(),
         result.seconds,
         written.len(),
-        args.out.display()
+        args.inputs.out.display()
     );
     Ok(())
 }

@@ -2,38 +2,20 @@
 //! expert episodes of a latent cache.
 
 use clap::Args;
-use plannable_data::latents::LatentCache;
 use plannable_eval::range::candidates::Alternatives;
-use plannable_eval::range::{parse_positive_list, run_range, Horizons, RangeConfig};
-use plannable_eval::world_model::load_models;
-use plannable_model::{parse_device, Distance};
+use plannable_eval::range::{run_range, Horizons, RangeConfig};
+use plannable_model::Distance;
 use plannable_report::range::{range_table, write_range_report};
 use plannable_report::result_folder::diagnostic_manifest;
-use std::path::PathBuf;
 
+use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
 use crate::exit::UsageError;
-use crate::progress;
 
 /// Arguments of `plannable range`.
 #[derive(Args)]
 pub struct RangeArgs {
-    /// A predictor checkpoint folder (written by `plannable train`), as DIR
-    /// or LABEL=DIR, or `random-init` for the untrained control (shaped like
-    /// the first checkpoint folder given, else the baseline). Repeat (or
-    /// separate with commas) to put several on the same axes.
-    #[arg(
-        long = "checkpoint",
-        required = true,
-        value_delimiter = ',',
-        value_name = "[LABEL=]DIR"
-    )]
-    checkpoints: Vec<String>,
-    /// The latent cache whose successful expert episodes are measured.
-    #[arg(long, value_name = "DIR")]
-    cache: PathBuf,
-    /// The result folder.
-    #[arg(long, value_name = "DIR")]
-    out: PathBuf,
+    #[command(flatten)]
+    inputs: DiagnosticInputs,
     /// Target lookaheads L (control steps).
     #[arg(long, default_value = "1,2,3,5,10,20")]
     lookahead: String,
@@ -57,18 +39,11 @@ pub struct RangeArgs {
     /// Percentile thresholds P* is read at, each in (0, 100].
     #[arg(long, default_value = "5,10,20", value_delimiter = ',')]
     thresholds: Vec<f64>,
-    /// Seed of the alternatives (and of random-init weights).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// cpu, cuda or cuda:N.
-    #[arg(long, default_value = "cpu")]
-    device: String,
 }
 
 impl RangeArgs {
     fn config(&self) -> Result<RangeConfig, UsageError> {
-        let lookaheads = parse_positive_list(&self.lookahead)
-            .map_err(|e| UsageError(format!("--lookahead: {e}")))?;
+        let lookaheads = lookaheads(&self.lookahead)?;
         let distance = Distance::parse(&self.score).ok_or_else(|| {
             UsageError(format!(
                 "--score: expected cosine or squared-euclidean, got `{}`",
@@ -83,7 +58,7 @@ impl RangeArgs {
             distance,
             fixed_windows: self.fixed_windows,
             thresholds: self.thresholds.clone(),
-            seed: self.seed,
+            seed: self.inputs.seed,
             ..RangeConfig::default()
         })
     }
@@ -92,24 +67,19 @@ impl RangeArgs {
 /// Measures, prints the range table and writes the result folder.
 pub fn run(args: RangeArgs) -> anyhow::Result<()> {
     let cfg = args.config()?;
-    let device = parse_device(&args.device)?;
-    let cache = LatentCache::open(&args.cache)?;
-    let models = load_models(&args.checkpoints, &cache, args.seed as i64, device)?;
-    let bar = progress::bar(0, "range");
-    let result = run_range(&cache, &models, &cfg, |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })?;
+    let (cache, models) = args.inputs.load()?;
+    let (bar, on_progress) = progress_bar("range");
+    let result = run_range(&cache, &models, &cfg, on_progress)?;
     bar.finish_and_clear();
     let manifest = diagnostic_manifest("range", &cfg, &cache, &result.models, result.seconds)?;
-    let written = write_range_report(&result, &manifest, &args.out)?;
+    let written = write_range_report(&result, &manifest, &args.inputs.out)?;
     print!("{}", range_table(&result).to_markdown());
     println!(
         "{} windows x lookaheads in {:.1} s; wrote {} files to {}",
         result.windows.len(),
         result.seconds,
         written.len(),
-        args.out.display()
+        args.inputs.out.display()
     );
     Ok(())
 }
