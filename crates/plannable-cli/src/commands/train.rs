@@ -134,25 +134,34 @@ fn report(summary: &TrainSummary) {
 #[derive(Default)]
 struct Monitor {
     bar: Option<ProgressBar>,
-    epoch_started: Option<Instant>,
+    /// When the epoch's first step ended, and its windows.
+    first_step: Option<(Instant, usize)>,
 }
 
 impl TrainMonitor for Monitor {
     fn step(&mut self, p: &StepProgress) {
-        let started = *self.epoch_started.get_or_insert_with(Instant::now);
         let bar = self.bar.get_or_insert_with(|| {
             progress::bar(p.windows as u64, &format!("epoch {}/{}", p.epoch, p.epochs))
         });
         bar.set_position(p.windows_done as u64);
-        let rate = p.windows_done as f64 / started.elapsed().as_secs_f64().max(1e-9);
-        bar.set_message(format!("{rate:.0} samples/s, loss {:.5}", p.loss));
+        let message = match self.first_step {
+            None => {
+                self.first_step = Some((Instant::now(), p.windows_done));
+                format!("loss {:.5}", p.loss)
+            }
+            Some((at, done)) => {
+                let rate = (p.windows_done - done) as f64 / at.elapsed().as_secs_f64().max(1e-9);
+                format!("{rate:.0} samples/s, loss {:.5}", p.loss)
+            }
+        };
+        bar.set_message(message);
     }
 
     fn epoch(&mut self, r: &EpochRecord) -> ControlFlow<()> {
         if let Some(bar) = self.bar.take() {
             bar.finish_and_clear();
         }
-        self.epoch_started = None;
+        self.first_step = None;
         eprintln!(
             "epoch {:>3}  train {:.5}  val {:.5}  no-motion {:.5}  lr {:.2e}  {:.1}s{}",
             r.epoch,
