@@ -76,10 +76,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         RunMode::New
     };
     let mut monitor = Monitor::default();
-    let summary = train(&args.latents, &args.out, &cfg, mode, &mut monitor)?;
+    let result = train(&args.latents, &args.out, &cfg, mode, &mut monitor);
     if let Some(bar) = monitor.bar.take() {
         bar.finish_and_clear();
     }
+    let summary = result?;
     if summary.resumed_after == summary.epochs_run && summary.finished {
         println!(
             "the run in {} had already finished after {} epochs; nothing to do",
