@@ -31,7 +31,7 @@ $bin encode --encoder pixels --dataset "$out/dataset" --out "$out/latents-pixels
 
 stage "5/9 train a small predictor (width 128, 2 blocks, H_train 5)"
 $bin train --latents "$out/latents-pixels" --out "$out/predictor-pixels" --width 128 --depth 2 \
-  --heads 4 --epochs "${DEMO_EPOCHS:-6}" --resume
+  --heads 4 --epochs "${DEMO_EPOCHS:-10}" --resume
 
 stage "6/9 offline diagnostics, the trained predictor against the untrained control: range, identify, probe"
 for diagnostic in range identify probe; do
@@ -39,9 +39,9 @@ for diagnostic in range identify probe; do
     --cache "$out/latents-pixels" --out "$out/$diagnostic"
 done
 
-plan_budget=(--candidates 50 --elites 5 --iterations 2 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-2}")
+plan_budget=(--candidates 100 --elites 10 --iterations 3 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-3}")
 for critic in model sim; do
-  stage "7/9 closed loop, ${critic} critic: subgoal L=5 vs goal image, CEM 50x5x2"
+  stage "7/9 closed loop, ${critic} critic: subgoal L=5 vs goal image, CEM 100x5x3"
   critic_args=(--critic "$critic")
   if [ "$critic" = model ]; then critic_args+=(--checkpoint "$out/predictor-pixels"); fi
   $bin plan "${critic_args[@]}" --tasks "$tasks" --target subgoal --lookahead 5 "${plan_budget[@]}" \
