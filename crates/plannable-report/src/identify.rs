@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use plannable_eval::identify::{IdentifyCurve, IdentifyPoint, IdentifyResult, Protocol};
 
 use crate::line_chart::{LineChart, Series};
-use crate::result_folder::{cell, encoder_label, pretty, write_figure, write_text};
+use crate::result_folder::{cell, encoder_label, write_figure, ResultFiles};
 use crate::table::Table;
 
 fn protocol_name(protocol: Protocol) -> &'static str {
@@ -227,21 +227,15 @@ pub fn write_identify_report(
     manifest: &serde_json::Value,
     dir: &Path,
 ) -> std::io::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir)?;
-    let mut written = Vec::new();
-    write_text(dir.join("manifest.json"), &pretty(manifest), &mut written)?;
-    write_text(dir.join("identify.json"), &pretty(result), &mut written)?;
-    write_text(dir.join("identify.md"), &markdown(result), &mut written)?;
-    write_text(
-        dir.join("identify.csv"),
-        &long_table(result).to_csv(),
-        &mut written,
-    )?;
-    write_text(
-        dir.join("windows.csv"),
-        &windows_table(result).to_csv(),
-        &mut written,
-    )?;
+    let mut written = ResultFiles {
+        manifest,
+        name: "identify",
+        result,
+        markdown: markdown(result),
+        long: long_table(result),
+        rows: ("windows", windows_table(result)),
+    }
+    .write(dir)?;
     write_figure(
         dir,
         "identification_by_lookahead",

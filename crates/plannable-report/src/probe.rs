@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use plannable_eval::probe::{ErrorCurve, ErrorPoint, Estimate, ProbeResult};
 
 use crate::line_chart::{LineChart, Series};
-use crate::result_folder::{cell, encoder_label, pretty, write_figure, write_text};
+use crate::result_folder::{cell, encoder_label, write_figure, ResultFiles};
 use crate::table::Table;
 
 /// What kind of estimate a curve is, for the tables' `kind` column.
@@ -251,21 +251,15 @@ pub fn write_probe_report(
     manifest: &serde_json::Value,
     dir: &Path,
 ) -> std::io::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir)?;
-    let mut written = Vec::new();
-    write_text(dir.join("manifest.json"), &pretty(manifest), &mut written)?;
-    write_text(dir.join("probe.json"), &pretty(result), &mut written)?;
-    write_text(dir.join("probe.md"), &markdown(result), &mut written)?;
-    write_text(
-        dir.join("probe.csv"),
-        &long_table(result).to_csv(),
-        &mut written,
-    )?;
-    write_text(
-        dir.join("transitions.csv"),
-        &transitions_table(result).to_csv(),
-        &mut written,
-    )?;
+    let mut written = ResultFiles {
+        manifest,
+        name: "probe",
+        result,
+        markdown: markdown(result),
+        long: long_table(result),
+        rows: ("transitions", transitions_table(result)),
+    }
+    .write(dir)?;
     write_figure(
         dir,
         "error_by_lookahead",

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use plannable_eval::range::{Curve, CurvePoint, RangeResult};
 
 use crate::line_chart::{LineChart, Series};
-use crate::result_folder::{cell, encoder_label, pretty, write_figure, write_text};
+use crate::result_folder::{cell, encoder_label, write_figure, ResultFiles};
 use crate::table::Table;
 
 fn several_horizons(result: &RangeResult) -> bool {
@@ -371,21 +371,15 @@ pub fn write_range_report(
     manifest: &serde_json::Value,
     dir: &Path,
 ) -> std::io::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir)?;
-    let mut written = Vec::new();
-    write_text(dir.join("manifest.json"), &pretty(manifest), &mut written)?;
-    write_text(dir.join("range.json"), &pretty(result), &mut written)?;
-    write_text(dir.join("range.md"), &markdown(result), &mut written)?;
-    write_text(
-        dir.join("range.csv"),
-        &long_table(result).to_csv(),
-        &mut written,
-    )?;
-    write_text(
-        dir.join("windows.csv"),
-        &windows_table(result).to_csv(),
-        &mut written,
-    )?;
+    let mut written = ResultFiles {
+        manifest,
+        name: "range",
+        result,
+        markdown: markdown(result),
+        long: long_table(result),
+        rows: ("windows", windows_table(result)),
+    }
+    .write(dir)?;
     write_figure(
         dir,
         "percentile_by_lookahead",

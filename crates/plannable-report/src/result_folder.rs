@@ -10,6 +10,7 @@ use plannable_data::latents::LatentCache;
 use serde::Serialize;
 
 use crate::chart::svg_to_png;
+use crate::table::Table;
 
 /// The `manifest.json` of a diagnostic: the command, the plannable version,
 /// the exact settings, the evaluated cache (folder, manifest and the SHA-256
@@ -34,6 +35,56 @@ pub fn diagnostic_manifest(
         "models": models,
         "seconds": seconds,
     }))
+}
+
+/// What every diagnostic's folder holds besides its figures.
+pub struct ResultFiles<'a, R: Serialize> {
+    /// The `manifest.json` content.
+    pub manifest: &'a serde_json::Value,
+    /// The files' stem: `NAME.json`, `NAME.md`, `NAME.csv`.
+    pub name: &'a str,
+    /// The whole result, as `NAME.json`.
+    pub result: &'a R,
+    /// The tables, as `NAME.md`.
+    pub markdown: String,
+    /// The curves in long form, as `NAME.csv`.
+    pub long: Table,
+    /// The stem and table of the per-row file (windows, transitions).
+    pub rows: (&'a str, Table),
+}
+
+impl<R: Serialize> ResultFiles<'_, R> {
+    /// Creates `dir` and writes `manifest.json`, `NAME.json`, `NAME.md`,
+    /// `NAME.csv` and the rows' CSV; returns the files written, for the
+    /// figures to be added to.
+    pub fn write(&self, dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(dir)?;
+        let mut written = Vec::new();
+        let name = self.name;
+        write_text(
+            dir.join("manifest.json"),
+            &pretty(self.manifest),
+            &mut written,
+        )?;
+        write_text(
+            dir.join(format!("{name}.json")),
+            &pretty(self.result),
+            &mut written,
+        )?;
+        write_text(dir.join(format!("{name}.md")), &self.markdown, &mut written)?;
+        write_text(
+            dir.join(format!("{name}.csv")),
+            &self.long.to_csv(),
+            &mut written,
+        )?;
+        let (rows_name, rows) = &self.rows;
+        write_text(
+            dir.join(format!("{rows_name}.csv")),
+            &rows.to_csv(),
+            &mut written,
+        )?;
+        Ok(written)
+    }
 }
 
 /// Writes `text` to `path` atomically and records it in `written`.
