@@ -2,11 +2,12 @@
 //! tiny search budget: resume after a kill, shards + merge against one run,
 //! determinism, and the refusals of bad input.
 
-use plannable_plan::results::{read_records, same_outcome};
-use plannable_plan::EpisodeRecord;
-use std::collections::BTreeMap;
+mod common;
+
+use common::{assert_same_outcomes, by_key, error_line};
+use plannable_plan::results::read_records;
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// A fast condition: 8 candidates x 2 blocks x 1 iteration.
@@ -38,30 +39,6 @@ fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
         .arg(out);
     cmd.stdout(Stdio::null()).stderr(Stdio::piped());
     cmd
-}
-
-fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
-    let records = read_records(path).unwrap();
-    let n = records.len();
-    let map: BTreeMap<_, _> = records.into_iter().map(|r| (r.key(), r)).collect();
-    assert_eq!(map.len(), n, "{} holds an episode twice", path.display());
-    map
-}
-
-fn assert_same_outcomes(a: &Path, b: &Path) {
-    let (a, b) = (by_key(a), by_key(b));
-    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-    for (k, ra) in &a {
-        assert!(same_outcome(ra, &b[k]), "{k:?} differs");
-    }
-}
-
-fn error_line(out: &Output) -> String {
-    let text = String::from_utf8_lossy(&out.stderr).into_owned();
-    text.lines()
-        .find(|l| l.starts_with("error:"))
-        .unwrap_or_else(|| panic!("no error line in:\n{text}"))
-        .to_string()
 }
 
 #[test]

@@ -5,9 +5,11 @@
 //! targets and feedback modes; the control-step benchmark; and the
 //! refusals of bad input.
 
+mod common;
+
+use common::{assert_same_outcomes, by_key, error_line};
 use plannable_plan::results::{read_records, same_outcome};
 use plannable_plan::EpisodeRecord;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
@@ -113,30 +115,6 @@ fn plan(tasks: &str, extra: &[&str], out: &Path) -> Command {
         .arg(out);
     cmd.stdout(Stdio::null()).stderr(Stdio::piped());
     cmd
-}
-
-fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
-    let records = read_records(path).unwrap();
-    let n = records.len();
-    let map: BTreeMap<_, _> = records.into_iter().map(|r| (r.key(), r)).collect();
-    assert_eq!(map.len(), n, "{} holds an episode twice", path.display());
-    map
-}
-
-fn assert_same_outcomes(a: &Path, b: &Path) {
-    let (a, b) = (by_key(a), by_key(b));
-    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
-    for (k, ra) in &a {
-        assert!(same_outcome(ra, &b[k]), "{k:?} differs");
-    }
-}
-
-fn error_line(out: &Output) -> String {
-    let text = stderr(out);
-    text.lines()
-        .find(|l| l.starts_with("error:"))
-        .unwrap_or_else(|| panic!("no error line in:\n{text}"))
-        .to_string()
 }
 
 /// The timing parts of a learned-model episode's record.
