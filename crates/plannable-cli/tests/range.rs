@@ -1,7 +1,7 @@
 //! `plannable range` through the binary on synthetic latent caches (no
 //! simulator needed: the measurement reads only a cache and checkpoints):
 //! the result folder, several models on one table, determinism, and the
-//! refusals of bad input.
+//! refusals of bad input; `plannable report` indexing a range folder.
 
 use plannable_data::synthetic::write_random_walk_cache;
 use std::path::Path;
@@ -198,4 +198,43 @@ fn bad_inputs_are_refused_with_one_sentence() {
         assert!(err.contains(expected), "expected `{expected}` in: {err}");
         assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
     }
+}
+
+#[test]
+fn report_indexes_a_results_folder_and_refuses_a_missing_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    write_random_walk_cache(&cache, &[30, 26], "expert", 1, 4).unwrap();
+    let results = dir.path().join("results");
+    let out = results.join("range");
+    let o = plannable(&[
+        "range",
+        "--checkpoint",
+        "random-init",
+        "--cache",
+        path(&cache),
+        "--out",
+        path(&out),
+        "--lookahead",
+        "1,3",
+        "--candidates",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = plannable(&["report", path(&results), "--title", "Range <test>"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let page = std::fs::read_to_string(results.join("index.html")).unwrap();
+    assert!(page.contains("<title>Range &lt;test&gt;</title>"));
+    assert!(
+        page.contains("<img src=\"range/percentile_by_lookahead.png\""),
+        "{page}"
+    );
+    assert!(page.contains("href=\"range/windows.csv\""));
+
+    let missing = dir.path().join("missing");
+    let o = plannable(&["report", path(&missing)]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a folder"), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
 }
