@@ -6,7 +6,7 @@ use plannable_encoders::zoo::ZooError;
 use plannable_encoders::TokenSpecError;
 use plannable_model::device::DeviceError;
 use plannable_plan::run::PlanError;
-use plannable_plan::ResultsError;
+use plannable_results::ResultsError;
 use plannable_sim::SimError;
 
 /// A mistake in what the user asked for; exits with status 2.
@@ -30,7 +30,10 @@ pub fn code(err: &anyhow::Error) -> i32 {
         if let Some(e) = cause.downcast_ref::<SimError>() {
             return sim_code(e);
         }
-        if let Some(e) = cause.downcast_ref::<plannable_data::DataError>() {
+        if let Some(e) = cause.downcast_ref::<plannable_collect::CollectError>() {
+            return input_or_runtime(e.is_input_error());
+        }
+        if let Some(e) = cause.downcast_ref::<plannable_data::lerobot::DatasetError>() {
             return input_or_runtime(e.is_input_error());
         }
         if let Some(e) = cause.downcast_ref::<ResultsError>() {

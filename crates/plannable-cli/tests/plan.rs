@@ -5,7 +5,7 @@
 mod common;
 
 use common::{assert_same_outcomes, by_key, error_line};
-use plannable_plan::results::read_records;
+use plannable_results::episodes::read_records;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -8,8 +8,8 @@
 mod common;
 
 use common::{assert_same_outcomes, by_key, error_line};
-use plannable_plan::results::{read_records, same_outcome};
-use plannable_plan::EpisodeRecord;
+use plannable_results::episodes::{read_records, same_outcome};
+use plannable_results::EpisodeRecord;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;

@@ -8,10 +8,9 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use plannable_data::latents::{
-    split_episodes, CacheManifest, EpisodeEntry, LatentCacheWriter, LatentDtype, LatentEpisode,
-    BLOCK_DIM, STATE_DIM,
-};
+use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
+use plannable_data::latents::{split_episodes, EpisodeEntry, LatentCacheWriter, LatentEpisode};
+use plannable_data::synthetic::synthetic_manifest;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -21,21 +20,7 @@ const DIM: usize = 8;
 
 /// A pooled 8-d cache whose latents drift with the actions.
 fn write_cache(dir: &Path) {
-    let manifest = CacheManifest {
-        encoder: "synthetic".into(),
-        pretrained: false,
-        weights_sha256: None,
-        tokens: "pooled".into(),
-        tokens_per_state: 1,
-        dim: DIM,
-        dtype: LatentDtype::F32,
-        dataset: "/synthetic".into(),
-        dataset_sha256: "0".into(),
-        preprocessing: "none".into(),
-        env_steps_per_state: 2,
-        history_frames: 16,
-        plannable_version: "test".into(),
-    };
+    let manifest = synthetic_manifest(1, DIM);
     let keys: Vec<(String, u64)> = (0..EPISODES).map(|e| ("reach".into(), e)).collect();
     let mut writer = LatentCacheWriter::open(dir, manifest).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);

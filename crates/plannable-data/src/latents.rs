@@ -15,16 +15,13 @@
 //! `2t` and `2t + 1`. An odd final env action (and the frame after it) has no
 //! whole block and is left out.
 
-use crate::fsutil::write_atomic;
+use plannable_core::fsutil::write_atomic;
+use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use safetensors::tensor::{Dtype as StDtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Values in one action block.
-pub const BLOCK_DIM: usize = 8;
-/// Length of the 7-d state.
-pub const STATE_DIM: usize = 7;
 /// A feature's std is floored at this fraction of the mean std over all
 /// dimensions before standardising.
 pub const STD_FLOOR_FRACTION: f64 = 0.1;

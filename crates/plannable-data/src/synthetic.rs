@@ -10,20 +10,14 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::latents::{
     CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype, LatentEpisode,
-    LatentError, Split, BLOCK_DIM, STATE_DIM,
+    LatentError, Split,
 };
+use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK, HISTORY_FRAMES, STATE_DIM};
 
-/// Writes a finished cache of episodes of `lengths` blocks (tasks alternate
-/// `task-a`, `task-b`), all of `mode` (`expert` or `random`) and successful,
-/// with latents of `tokens` x `dim`; the encoder is named `synthetic`.
-pub fn write_random_walk_cache(
-    dir: &Path,
-    lengths: &[usize],
-    mode: &str,
-    tokens: usize,
-    dim: usize,
-) -> Result<LatentCache, LatentError> {
-    let manifest = CacheManifest {
+/// The manifest of a synthetic cache of `tokens` x `dim` latents (the
+/// encoder is named `synthetic`, not pretrained, stored as f32).
+pub fn synthetic_manifest(tokens: usize, dim: usize) -> CacheManifest {
+    CacheManifest {
         encoder: "synthetic".into(),
         pretrained: false,
         weights_sha256: None,
@@ -38,10 +32,23 @@ pub fn write_random_walk_cache(
         dataset: "/synthetic".into(),
         dataset_sha256: "0".into(),
         preprocessing: "none".into(),
-        env_steps_per_state: 2,
-        history_frames: 16,
+        env_steps_per_state: ENV_STEPS_PER_BLOCK,
+        history_frames: HISTORY_FRAMES,
         plannable_version: env!("CARGO_PKG_VERSION").into(),
-    };
+    }
+}
+
+/// Writes a finished cache of episodes of `lengths` blocks (tasks alternate
+/// `task-a`, `task-b`), all of `mode` (`expert` or `random`) and successful,
+/// with latents of `tokens` x `dim`; the encoder is named `synthetic`.
+pub fn write_random_walk_cache(
+    dir: &Path,
+    lengths: &[usize],
+    mode: &str,
+    tokens: usize,
+    dim: usize,
+) -> Result<LatentCache, LatentError> {
+    let manifest = synthetic_manifest(tokens, dim);
     let mut writer = LatentCacheWriter::open(dir, manifest)?;
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for (e, &blocks) in lengths.iter().enumerate() {

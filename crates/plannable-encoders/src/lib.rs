@@ -11,9 +11,8 @@
 //!
 //! The encoders: [`Pixels`] (weight-free), [`Dinov2`], [`Vjepa2`],
 //! [`Vjepa21`], [`VideoMaeV2`] and [`VideoPrism`], found by name in [`zoo`];
-//! [`bench`] times them beside their PyTorch references.
+//! `plannable-bench` times them beside their PyTorch references.
 
-pub mod bench;
 pub mod convert;
 pub mod dinov2;
 mod opencv;
@@ -41,10 +40,8 @@ pub use vjepa2::Vjepa2;
 pub use vjepa2_1::Vjepa21;
 pub use weights::{WeightError, Weights};
 
-/// The number of env-step frames in an observation history.
-pub const HISTORY_FRAMES: usize = 16;
-/// The rendered frame size.
-pub const FRAME_SIZE: usize = 256;
+/// The history length and frame size of the encoder contract above.
+pub use plannable_core::protocol::{FRAME_SIZE, HISTORY_FRAMES};
 
 /// A frozen visual encoder.
 pub trait Encoder {

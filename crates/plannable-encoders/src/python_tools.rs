@@ -17,17 +17,11 @@ pub struct PythonTools {
 
 impl PythonTools {
     /// `python -m plannable_tools.{module}`.
-    pub(crate) fn module(&self, module: &str) -> Command {
-        let mut cmd = Command::new(&self.python);
-        cmd.arg("-m").arg(format!("plannable_tools.{module}"));
-        let mut paths = vec![self.path.clone()];
-        if let Some(existing) = std::env::var_os("PYTHONPATH") {
-            paths.extend(std::env::split_paths(&existing));
-        }
-        cmd.env(
-            "PYTHONPATH",
-            std::env::join_paths(paths).expect("paths without separators"),
-        );
-        cmd
+    pub fn module(&self, module: &str) -> Command {
+        plannable_core::python::module_command(
+            &self.python,
+            &format!("plannable_tools.{module}"),
+            Some(&self.path),
+        )
     }
 }

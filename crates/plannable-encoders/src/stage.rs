@@ -3,19 +3,17 @@
 
 use crate::pooling::{TokenSpec, TokenSpecError};
 use crate::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
-use plannable_data::collect::{ACTION_KEY, STATE_KEY};
+use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_data::columns::{ACTION_KEY, STATE_KEY};
 use plannable_data::latents::{
     split_episodes, CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype,
-    LatentEpisode, LatentError, BLOCK_DIM,
+    LatentEpisode, LatentError,
 };
 use plannable_data::lerobot::{decode_png_rgb, DatasetError, Dtype, ExtraValue, LeRobotDataset};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tch::{Device, Kind, Tensor};
-
-/// Env steps per state (one control step).
-const ENV_STEPS_PER_STATE: usize = 2;
 
 /// What can stop an encoding.
 #[derive(Debug, thiserror::Error)]
@@ -86,7 +84,7 @@ pub struct EncodeReport {
     pub seconds: f64,
 }
 
-pub use plannable_data::fsutil::sha256_file;
+pub use plannable_core::fsutil::sha256_file;
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
@@ -168,7 +166,7 @@ pub fn encode_dataset(
             .unwrap_or_else(|_| dataset_dir.to_path_buf()),
         dataset_sha256: dataset_hash(dataset_dir)?,
         preprocessing: cfg.preprocessing.clone(),
-        env_steps_per_state: ENV_STEPS_PER_STATE,
+        env_steps_per_state: ENV_STEPS_PER_BLOCK,
         history_frames: HISTORY_FRAMES,
         plannable_version: env!("CARGO_PKG_VERSION").to_string(),
     };
@@ -218,7 +216,7 @@ pub fn encode_dataset(
             )));
         }
         let frames = decode_frames(images, dataset_dir)?;
-        let states = (images.len() - 1) / ENV_STEPS_PER_STATE + 1;
+        let states = (images.len() - 1) / ENV_STEPS_PER_BLOCK + 1;
         let latents = encode_states(encoder, &frames, states, cfg)?;
         let actions = column_f32(&data, ACTION_KEY, 4);
         let state7 = column_f32(&data, STATE_KEY, 7);
@@ -318,7 +316,7 @@ fn encode_states(
     for first in (0..states).step_by(batch) {
         let last = (first + batch).min(states);
         let idx: Vec<i64> = (first..last)
-            .flat_map(|t| history_indices(t * ENV_STEPS_PER_STATE))
+            .flat_map(|t| history_indices(t * ENV_STEPS_PER_BLOCK))
             .collect();
         let n = (last - first) as i64;
         let histories = frames

@@ -12,5 +12,4 @@ pub mod identify;
 pub mod probe;
 pub mod range;
 pub mod rollouts;
-pub mod stats;
 pub mod world_model;

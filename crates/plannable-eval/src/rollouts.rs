@@ -4,7 +4,7 @@
 
 use std::collections::BTreeMap;
 
-use plannable_data::latents::BLOCK_DIM;
+use plannable_core::protocol::BLOCK_DIM;
 use tch::Tensor;
 
 use crate::range::Imaginer;

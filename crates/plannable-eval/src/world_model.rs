@@ -236,7 +236,7 @@ fn check_same_latents(
 }
 
 fn sha256_file(path: &Path) -> Result<String, DiagError> {
-    plannable_data::fsutil::sha256_file(path).map_err(|e| DiagError::Io {
+    plannable_core::fsutil::sha256_file(path).map_err(|e| DiagError::Io {
         action: "read",
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -280,7 +280,9 @@ pub fn expert_episodes(
         if entry.mode != "expert" {
             continue;
         }
-        let succeeded = entry.success.unwrap_or(entry.states <= EPISODE_BLOCKS);
+        let succeeded = entry
+            .success
+            .unwrap_or(entry.states <= plannable_core::protocol::EPISODE_BLOCKS);
         if !succeeded {
             continue;
         }
@@ -303,6 +305,3 @@ pub fn expert_episodes(
     }
     Ok(episodes)
 }
-
-/// The episode limit in control steps (200 env actions).
-const EPISODE_BLOCKS: usize = 100;

@@ -12,10 +12,9 @@ use std::path::Path;
 use std::process::Command;
 
 use common::{Oracle, SERIAL};
-use plannable_data::latents::{
-    CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype, LatentEpisode, Split,
-    BLOCK_DIM, STATE_DIM,
-};
+use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
+use plannable_data::latents::{EpisodeEntry, LatentCache, LatentCacheWriter, LatentEpisode, Split};
+use plannable_data::synthetic::synthetic_manifest;
 use plannable_eval::probe::linalg::RidgeDecoder;
 use plannable_eval::probe::rows::training_rows;
 use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult};
@@ -43,21 +42,7 @@ struct Motion {
 /// A cache whose latents are a fixed linear map of the object position
 /// (plus a constant), episodes alternating expert and random.
 fn write_cache(dir: &Path, motions: &[Motion]) -> LatentCache {
-    let manifest = CacheManifest {
-        encoder: "synthetic".into(),
-        pretrained: false,
-        weights_sha256: None,
-        tokens: format!("{TOKENS} tokens"),
-        tokens_per_state: TOKENS,
-        dim: DIM,
-        dtype: LatentDtype::F32,
-        dataset: "/synthetic".into(),
-        dataset_sha256: "0".into(),
-        preprocessing: "none".into(),
-        env_steps_per_state: 2,
-        history_frames: 16,
-        plannable_version: "test".into(),
-    };
+    let manifest = synthetic_manifest(TOKENS, DIM);
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let map: Vec<[f32; 4]> = (0..TOKENS * DIM)
         .map(|_| std::array::from_fn(|_| rng.random_range(-20.0..20.0)))

@@ -5,8 +5,6 @@
 //! feature standardisation shared by every consumer of latents.
 
 pub mod adamw;
-pub mod bench;
-pub mod bench_reference;
 pub mod checkpoint;
 pub mod config;
 pub mod device;
@@ -17,7 +15,6 @@ pub mod standardise;
 pub mod train;
 pub mod windows;
 
-pub use bench::{rollout_flops, time_decision, DecisionTiming};
 pub use checkpoint::{
     trained_latents, Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE,
 };

@@ -17,7 +17,7 @@ use std::collections::BTreeMap;
 use std::io;
 use std::path::Path;
 
-use plannable_data::fsutil::partial_path;
+use plannable_core::fsutil::partial_path;
 use plannable_data::latents::{CacheManifest, LatentCache, Split};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;

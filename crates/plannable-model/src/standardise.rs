@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use plannable_data::latents::{LatentCache, LatentEpisode, BLOCK_DIM};
+use plannable_core::protocol::BLOCK_DIM;
+use plannable_data::latents::{LatentCache, LatentEpisode};
 use tch::{Kind, Tensor};
 
 /// Per-dimension statistics of latent states with `tokens` tokens of width `dim`.

@@ -45,8 +45,9 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use plannable_data::fsutil::write_atomic;
-use plannable_data::latents::{LatentCache, LatentError, Split, BLOCK_DIM};
+use plannable_core::fsutil::write_atomic;
+use plannable_core::protocol::BLOCK_DIM;
+use plannable_data::latents::{LatentCache, LatentError, Split};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -6,10 +6,11 @@ use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Mutex;
 
+use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{
-    split_episodes, CacheManifest, EpisodeEntry, LatentCacheWriter, LatentDtype, LatentEpisode,
-    BLOCK_DIM, STATE_DIM,
+    split_episodes, CacheManifest, EpisodeEntry, LatentCacheWriter, LatentEpisode,
 };
+use plannable_data::synthetic::synthetic_manifest;
 use plannable_model::resume::RESUME_FILE;
 use plannable_model::train::{
     train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor,
@@ -26,21 +27,7 @@ const EPISODES: usize = 60;
 const STATES: usize = 16;
 
 fn manifest(dim: usize) -> CacheManifest {
-    CacheManifest {
-        encoder: "synthetic".into(),
-        pretrained: false,
-        weights_sha256: None,
-        tokens: "pooled".into(),
-        tokens_per_state: 1,
-        dim,
-        dtype: LatentDtype::F32,
-        dataset: "/synthetic".into(),
-        dataset_sha256: "0".into(),
-        preprocessing: "none".into(),
-        env_steps_per_state: 2,
-        history_frames: 16,
-        plannable_version: "test".into(),
-    }
+    synthetic_manifest(1, dim)
 }
 
 /// Writes the synthetic cache; `poison` puts a NaN into the first state.

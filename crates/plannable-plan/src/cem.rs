@@ -7,15 +7,11 @@
 //! [-1, 1]. The elites' mean and std define the next iteration's Gaussian.
 //! After the last iteration the first block of the final mean is executed.
 
+use plannable_core::protocol::BLOCK_DIM;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
-
-/// Values in one action block: two consecutive 4-d env actions.
-pub const BLOCK_DIM: usize = 8;
-/// Env actions in one block (one control step).
-pub const ENV_STEPS_PER_BLOCK: usize = 2;
 
 /// CEM settings; the protocol's defaults in [`CemConfig::default`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -182,7 +178,7 @@ impl Cem {
 /// 4 consecutive values are one action, in order.
 pub fn env_actions(blocks: &[f32]) -> Vec<plannable_sim::Action> {
     blocks
-        .chunks_exact(plannable_sim::env::ACTION_DIM)
+        .chunks_exact(plannable_core::protocol::ACTION_DIM)
         .map(|a| a.try_into().expect("4 values"))
         .collect()
 }

@@ -4,12 +4,12 @@
 //! execute one block per control step until success or the step limit. The
 //! planners differ only in their [`Controller`] (and through it their critic).
 
-use crate::cem::{env_actions, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::cem::env_actions;
 use crate::targets::{GoalReset, TargetSpec};
-use plannable_data::episode::{run_episode, EpisodeSpec, Mode, RandomActions};
-use plannable_sim::{
-    Action, Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome, Task,
-};
+use plannable_collect::{run_episode, EpisodeSpec, Mode, RandomActions};
+use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_results::EpisodeOutcome;
+use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome, Task};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -177,31 +177,6 @@ pub trait Controller<E: Env> {
     fn timing(&self) -> Vec<(String, Duration)>;
 }
 
-/// What one closed-loop episode did.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeOutcome {
-    /// Why the episode was omitted from every condition (its expert failed), if it was.
-    pub omitted: Option<String>,
-    /// Whether the task was solved.
-    pub success: bool,
-    /// Env actions executed (up to and including the successful one).
-    pub steps: usize,
-    /// Planning decisions made.
-    pub decisions: usize,
-    /// Env steps the expert demonstration took.
-    pub expert_steps: usize,
-    /// Wall time of the whole episode, seconds.
-    pub wall_s: f64,
-    /// Mean planning time per decision, seconds.
-    pub plan_s_per_decision: f64,
-    /// Time by part, seconds: the controller's (e.g. `simulate`, `ipc`,
-    /// `encode`, `predict`, `cem`), then the loop's `reset` and `execute`
-    /// (the executed env steps with their frames: simulator and IPC).
-    pub timing: Vec<(String, f64)>,
-    /// The executed env actions.
-    pub actions: Vec<Action>,
-}
-
 /// Runs one episode: `controller` from the reset of `ep` until success or the limit.
 pub fn run_closed_loop<E: Env, C: Controller<E>>(
     env: &mut E,
@@ -211,7 +186,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
     controller: &mut C,
 ) -> Result<EpisodeOutcome, C::Error> {
     let start = Instant::now();
-    let mut out = EpisodeOutcome::not_started(demo);
+    let mut out = EpisodeOutcome::not_started(demo.steps);
     let render_first = controller.frames_wanted() != RenderWhen::Never;
     let (mut obs, frame) = env.reset(ep.seed, render_first)?;
     let reset_time = start.elapsed();
@@ -255,29 +230,9 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
     Ok(out)
 }
 
-impl EpisodeOutcome {
-    /// An episode with its demonstration recorded and nothing done yet.
-    fn not_started(demo: &Demonstration) -> EpisodeOutcome {
-        EpisodeOutcome {
-            omitted: None,
-            success: false,
-            steps: 0,
-            decisions: 0,
-            expert_steps: demo.steps,
-            wall_s: 0.0,
-            plan_s_per_decision: 0.0,
-            timing: Vec::new(),
-            actions: Vec::new(),
-        }
-    }
-}
-
 /// The outcome of an episode whose expert failed: omitted from every condition.
 pub fn omitted(reason: String, demo: &Demonstration) -> EpisodeOutcome {
-    EpisodeOutcome {
-        omitted: Some(reason),
-        ..EpisodeOutcome::not_started(demo)
-    }
+    EpisodeOutcome::omitted(reason, demo.steps)
 }
 
 #[cfg(test)]

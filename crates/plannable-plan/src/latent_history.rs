@@ -3,7 +3,7 @@
 //! episode start the first state is repeated with zero blocks between the
 //! copies.
 
-use crate::cem::BLOCK_DIM;
+use plannable_core::protocol::BLOCK_DIM;
 use tch::{Kind, Tensor};
 
 /// The last `H` latent states (real or imagined) and the blocks between them.

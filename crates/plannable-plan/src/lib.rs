@@ -9,8 +9,6 @@
 //! [`model_run`]) and the planners' benchmarks ([`bench`],
 //! [`bench_control_step`]).
 
-pub mod bench;
-pub mod bench_control_step;
 pub mod cem;
 pub mod closed_loop;
 pub mod frame_history;
@@ -19,15 +17,13 @@ pub mod live_encoder;
 pub mod model_critic;
 pub mod model_planner;
 pub mod model_run;
-pub mod results;
 pub mod run;
 pub mod sim_critic;
 pub mod sim_planner;
 pub mod targets;
 pub mod world_model;
 
-pub use cem::{Cem, CemConfig, Critic, BLOCK_DIM};
+pub use cem::{Cem, CemConfig, Critic};
 pub use model_planner::{Feedback, ModelLoopConfig};
-pub use results::{Condition, EpisodeRecord, ResultsError, ResultsFile, Shard};
 pub use targets::{GoalReset, TargetSpec};
 pub use world_model::{PredictorChoice, WorldModel, WorldModelSpec};

@@ -3,8 +3,9 @@
 //! of the whole population per CEM iteration) and scored by
 //! `J = min over k of d(ẑ_{t+k}, g)` against the target latent `g`.
 
-use crate::cem::{Critic, BLOCK_DIM};
+use crate::cem::Critic;
 use crate::latent_history::LatentHistory;
+use plannable_core::protocol::BLOCK_DIM;
 use plannable_model::{score, Distance, Predictor};
 use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};

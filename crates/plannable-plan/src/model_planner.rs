@@ -16,10 +16,10 @@
 //! latent state as the demonstration state of highest cosine similarity and
 //! advances `L` control steps (capped); a goal is the final frame's state.
 
-use crate::cem::{Cem, CemConfig, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
-    record_demonstrations, run_closed_loop, Controller, Demonstration, Demonstrations,
-    EpisodeOutcome, LoopConfig, PlanEpisode,
+    record_demonstrations, run_closed_loop, Controller, Demonstration, Demonstrations, LoopConfig,
+    PlanEpisode,
 };
 use crate::frame_history::{FrameHistory, MissingFrame};
 use crate::latent_history::LatentHistory;
@@ -28,8 +28,10 @@ use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::sim_planner::cem_rng;
 use crate::targets::{target_index_by_similarity, TargetSpec};
 use crate::world_model::WorldModel;
+use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_encoders::{EncodeError, HISTORY_FRAMES};
 use plannable_model::{step_distances, Distance};
+use plannable_results::EpisodeOutcome;
 use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, StepOutcome};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};

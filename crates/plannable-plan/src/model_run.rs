@@ -7,11 +7,12 @@
 //! threads, so that `--jobs` workers share the cores instead of each
 //! claiming all of them.
 
-use crate::closed_loop::{EpisodeOutcome, PlanEpisode};
+use crate::closed_loop::PlanEpisode;
 use crate::model_planner::{run_model_episode, ModelLoopConfig, ModelPlanError};
-use crate::results::{Condition, ResultsError};
 use crate::run::{run_condition, PlanReport, PlanSettings, RunScope};
 use crate::world_model::{WorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
+use plannable_results::EpisodeOutcome;
+use plannable_results::{Condition, ResultsError};
 use plannable_sim::{JobError, PythonEnv, RenderSettings, SimError};
 use serde::Serialize;
 use std::cell::RefCell;

@@ -4,10 +4,11 @@
 //! exact-dynamics planner, [`crate::model_run`] the learned one.
 
 use crate::cem::CemConfig;
-use crate::closed_loop::{EpisodeOutcome, LoopConfig, PlanEpisode};
-use crate::results::{Condition, ResultsError, ResultsFile, Shard};
+use crate::closed_loop::{LoopConfig, PlanEpisode};
 use crate::sim_planner::run_sim_episode;
 use crate::targets::TargetSpec;
+use plannable_results::EpisodeOutcome;
+use plannable_results::{Condition, ResultsError, ResultsFile, Shard};
 use plannable_sim::{
     JobError, MetaWorld, Pool, PoolItem, PythonEnv, RenderSettings, SimError, Task,
 };

@@ -3,8 +3,9 @@
 //! current state (one batched branch request per CEM iteration) and scored by
 //! the minimum unweighted Euclidean distance of its 7-d states to the target.
 
-use crate::cem::{env_actions, Critic, BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use crate::cem::{env_actions, Critic};
 use crate::targets::neg_euclidean;
+use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_sim::{Env, SimError, State7};
 use std::time::{Duration, Instant};
 

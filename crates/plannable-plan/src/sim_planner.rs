@@ -3,14 +3,15 @@
 //! space (nearest demonstrated state under the Euclidean distance, advanced
 //! `L` control steps).
 
-use crate::cem::{Cem, CemConfig, BLOCK_DIM};
+use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
-    record_demonstrations, run_closed_loop, Controller, Demonstrations, EpisodeOutcome, LoopConfig,
-    PlanEpisode,
+    record_demonstrations, run_closed_loop, Controller, Demonstrations, LoopConfig, PlanEpisode,
 };
 use crate::sim_critic::SimCritic;
 use crate::targets::{neg_euclidean, target_index, TargetSpec};
-use plannable_data::seeding::rng_for;
+use plannable_core::protocol::BLOCK_DIM;
+use plannable_core::seeding::rng_for;
+use plannable_results::EpisodeOutcome;
 use plannable_sim::{Env, Observation, SimError, State7};
 use rand_chacha::ChaCha8Rng;
 use std::time::Duration;

@@ -6,10 +6,11 @@
 //! the trained one, or the untrained `random-init` control of the same shape.
 
 use crate::live_encoder::LiveEncoder;
-use plannable_data::fsutil::sha256_file;
+use plannable_core::fsutil::sha256_file;
+use plannable_core::protocol::{ENV_STEPS_PER_BLOCK, HISTORY_FRAMES};
 use plannable_data::latents::{CacheManifest, LatentDtype};
 use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
-use plannable_encoders::{TokenSpec, HISTORY_FRAMES};
+use plannable_encoders::TokenSpec;
 use plannable_model::train::STATS_FILE;
 use plannable_model::{
     Checkpoint, CheckpointError, PredictorConfig, Standardiser, CONFIG_FILE, TRAINING_KEY,
@@ -21,7 +22,6 @@ use std::sync::Mutex;
 use tch::Device;
 
 /// Env steps per latent state the live loop encodes (one control step).
-const ENV_STEPS_PER_STATE: usize = crate::cem::ENV_STEPS_PER_BLOCK;
 /// Histories per encoder call when encoding a demonstration.
 pub const ENCODE_BATCH: usize = 16;
 
@@ -236,11 +236,11 @@ fn trained_latents(dir: &Path) -> Result<CacheManifest, WorldModelError> {
     let manifest = plannable_model::trained_latents(dir)
         .map_err(|e| record(e.to_string()))?
         .ok_or_else(|| WorldModelError::NoTrainingRecord { path: path.clone() })?;
-    if manifest.env_steps_per_state != ENV_STEPS_PER_STATE
+    if manifest.env_steps_per_state != ENV_STEPS_PER_BLOCK
         || manifest.history_frames != HISTORY_FRAMES
     {
         return Err(record(format!(
-            "the latents were encoded with {} env steps per state and {}-frame histories; the planner makes {ENV_STEPS_PER_STATE} and {HISTORY_FRAMES}",
+            "the latents were encoded with {} env steps per state and {}-frame histories; the planner makes {ENV_STEPS_PER_BLOCK} and {HISTORY_FRAMES}",
             manifest.env_steps_per_state, manifest.history_frames
         )));
     }

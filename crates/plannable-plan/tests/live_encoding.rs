@@ -5,13 +5,14 @@
 //! frame history of the live loop and for a recorded rollout (the
 //! demonstration path).
 
-use plannable_data::collect::{collect, CollectConfig};
-use plannable_data::episode::RandomActions;
+use plannable_collect::RandomActions;
+use plannable_collect::{collect, CollectConfig};
+use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentDtype, Split};
 use plannable_encoders::stage::{encode_dataset, EncodeConfig};
 use plannable_model::train::{train, RunMode, TrainConfig};
 use plannable_model::Standardiser;
-use plannable_plan::cem::{env_actions, BLOCK_DIM};
+use plannable_plan::cem::env_actions;
 use plannable_plan::frame_history::FrameHistory;
 use plannable_plan::{PredictorChoice, WorldModel, WorldModelSpec};
 use plannable_sim::{Env, MetaWorld, PythonEnv, RenderSettings, RenderWhen, Task};

@@ -6,11 +6,11 @@
 //! B solved and A did not.
 
 use crate::table::{pct, Table};
-use plannable_eval::stats::{
+use plannable_results::stats::{
     mcnemar_exact, sign_test, task_bootstrap, BootstrapInterval, McNemar, SignTest, TaskPairs,
     BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, LEVEL,
 };
-use plannable_plan::EpisodeRecord;
+use plannable_results::EpisodeRecord;
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -42,7 +42,7 @@ pub enum CompareError {
     },
     /// A statistic could not be computed.
     #[error(transparent)]
-    Stats(#[from] plannable_eval::stats::StatsError),
+    Stats(#[from] plannable_results::stats::StatsError),
 }
 
 /// One task's paired outcomes.

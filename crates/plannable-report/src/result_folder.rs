@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use plannable_data::fsutil::{sha256_file, write_atomic};
+use plannable_core::fsutil::{sha256_file, write_atomic};
 use plannable_data::latents::LatentCache;
 use serde::Serialize;
 

@@ -2,8 +2,8 @@
 //! intervals, split by task group, for every condition in the given results.
 
 use crate::table::{pct, Table};
-use plannable_eval::stats::SuccessRate;
-use plannable_plan::EpisodeRecord;
+use plannable_results::stats::SuccessRate;
+use plannable_results::EpisodeRecord;
 use plannable_sim::{Task, TaskGroup};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -162,7 +162,7 @@ impl Summary {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use plannable_plan::closed_loop::EpisodeOutcome;
+    use plannable_results::EpisodeOutcome;
 
     pub(crate) fn record(
         cond: &str,

@@ -3,15 +3,8 @@
 
 use crate::error::SimError;
 use crate::tasks::Task;
+use plannable_core::protocol::{ACTION_DIM, OBS_DIM, STATE_DIM};
 use serde::{Deserialize, Serialize};
-
-/// Length of a Meta-World observation vector.
-pub const OBS_DIM: usize = 39;
-/// Length of the paper's state: hand position (3), gripper opening (1), first
-/// object position (3), i.e. `obs[0:7]`.
-pub const STATE_DIM: usize = 7;
-/// Length of one env action.
-pub const ACTION_DIM: usize = 4;
 
 /// One env action: xyz mocap displacement and grip effort, each in [-1, 1].
 pub type Action = [f32; ACTION_DIM];

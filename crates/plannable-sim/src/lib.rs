@@ -3,7 +3,6 @@
 //! spawns and talks to Python worker processes (see `docs/worker-protocol.md`),
 //! with a [`Pool`] that runs several in parallel.
 
-pub mod bench;
 pub mod env;
 pub mod error;
 pub mod pool;

@@ -66,24 +66,17 @@ impl PythonEnv {
     /// the GL backend, single-threaded numeric libraries (workers run in
     /// parallel) and unbuffered output.
     pub fn worker_command(&self) -> std::process::Command {
-        let mut cmd = std::process::Command::new(&self.python);
-        cmd.arg("-m").arg("plannable_metaworld");
+        let mut cmd = plannable_core::python::module_command(
+            &self.python,
+            "plannable_metaworld",
+            self.worker_path.as_deref(),
+        );
         cmd.env("MUJOCO_GL", &self.gl)
             .env("PYOPENGL_PLATFORM", &self.gl)
             .env("PYTHONUNBUFFERED", "1")
             .env("OMP_NUM_THREADS", "1")
             .env("OPENBLAS_NUM_THREADS", "1")
             .env("MKL_NUM_THREADS", "1");
-        if let Some(path) = &self.worker_path {
-            let mut paths = vec![path.clone()];
-            if let Some(existing) = std::env::var_os("PYTHONPATH") {
-                paths.extend(std::env::split_paths(&existing));
-            }
-            cmd.env(
-                "PYTHONPATH",
-                std::env::join_paths(paths).expect("paths without separators"),
-            );
-        }
         cmd
     }
 }

@@ -3,12 +3,13 @@
 
 use crate::env::{
     Action, AppliedRender, BranchOutcome, Env, Frame, Observation, RenderSettings, RenderWhen,
-    SimState, StepOutcome, ACTION_DIM, OBS_DIM, STATE_DIM,
+    SimState, StepOutcome,
 };
 use crate::error::SimError;
 use crate::python::PythonEnv;
 use crate::tasks::Task;
 use crate::wire::{read_frame, write_frame, NdArray, PROTOCOL_VERSION};
+use plannable_core::protocol::{ACTION_DIM, OBS_DIM, STATE_DIM};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;

@@ -2,9 +2,9 @@
 
 use crate::exit::UsageError;
 use clap::{Args, Subcommand};
-use plannable_plan::bench::bench_plan;
+use plannable_bench::plan::bench_plan;
+use plannable_bench::sim::{bench_sim, SimBenchConfig};
 use plannable_plan::CemConfig;
-use plannable_sim::bench::{bench_sim, SimBenchConfig};
 use plannable_sim::{PythonEnv, RenderSettings, Task};
 use std::path::{Path, PathBuf};
 
@@ -20,7 +20,7 @@ pub enum BenchCommand {
     /// The predictor's CEM-decision and training-step times beside the same model in PyTorch eager.
     Predictor(PredictorBenchArgs),
     /// One learned-model control step (encode + plan + step) and the share of each part.
-    ControlStep(crate::commands::plan::ControlStepArgs),
+    ControlStep(crate::commands::bench_control_step::ControlStepArgs),
 }
 
 /// Arguments of `plannable bench predictor`.
@@ -93,9 +93,7 @@ pub struct SimArgs {
 pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
-        BenchCommand::ControlStep(args) => {
-            crate::commands::plan::bench_control_step_command(venv, args)
-        }
+        BenchCommand::ControlStep(args) => crate::commands::bench_control_step::run(venv, args),
         BenchCommand::Predictor(args) => bench_predictor_command(venv, args),
         BenchCommand::Sim(args) => {
             let python = PythonEnv::discover(venv)?;
@@ -174,7 +172,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
 /// `plannable bench predictor`: Rust and the PyTorch reference script
 /// (`bench/predictor_reference.py`, in the project's Python) side by side.
 fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> anyhow::Result<()> {
-    use plannable_model::bench_reference::{bench_predictor, PredictorBench};
+    use plannable_bench::predictor_reference::{bench_predictor, PredictorBench};
     let threads = args.threads.unwrap_or_else(plannable_sim::default_jobs);
     let mut bench = if args.quick {
         PredictorBench::quick(threads)
@@ -200,7 +198,7 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> any
 
 fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> anyhow::Result<()> {
     if let Some(out) = out {
-        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(value)?)?;
+        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(value)?)?;
         println!("wrote {}", out.display());
     }
     Ok(())

@@ -3,7 +3,7 @@
 
 use crate::exit::UsageError;
 use clap::Args;
-use plannable_encoders::bench::{
+use plannable_bench::encoder::{
     prepare_random_weights, time_encode, time_reference, ReferenceTiming,
 };
 use plannable_encoders::python_tools::PythonTools;
@@ -210,7 +210,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> anyhow::Result<()> {
             rows,
             reference_note,
         };
-        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&report)?)?;
+        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&report)?)?;
         println!("wrote {}", out.display());
     }
     drop(scratch);

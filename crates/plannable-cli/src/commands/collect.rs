@@ -3,9 +3,8 @@
 use crate::exit::UsageError;
 use crate::progress;
 use clap::{Args, ValueEnum};
-use plannable_data::collect::{collect, CollectConfig};
-use plannable_data::episode::RandomActions;
-use plannable_data::DataError;
+use plannable_collect::RandomActions;
+use plannable_collect::{collect, CollectConfig};
 use plannable_sim::{default_jobs, parse_task_list, PythonEnv, RenderSettings};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -36,10 +35,10 @@ pub struct CollectArgs {
     random_episodes: Option<u64>,
     /// Reset seed of episode 0; episode e uses seed-base + e. The evaluation
     /// episodes use 10000 + e, so collect training data with another base.
-    #[arg(long, default_value_t = plannable_data::seeding::DEFAULT_SEED_BASE)]
+    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
     seed_base: u64,
     /// Env-step limit per episode (200 = 100 control steps).
-    #[arg(long, default_value_t = plannable_data::episode::DEFAULT_MAX_STEPS)]
+    #[arg(long, default_value_t = plannable_core::protocol::EPISODE_ENV_STEPS)]
     max_steps: usize,
     /// Keep stepping after the first success, up to --max-steps.
     #[arg(long)]
@@ -123,8 +122,7 @@ pub fn run(venv: Option<&Path>, args: CollectArgs) -> anyhow::Result<()> {
     let report = collect(&python, &tasks, &cfg, &args.out, jobs, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
-    })
-    .map_err(DataError::from)?;
+    })?;
     bar.finish_and_clear();
     println!(
         "collected {} episodes ({} already present, {} planned) into {}",

@@ -1,9 +1,9 @@
 //! `plannable compare`.
 
 use clap::Args;
-use plannable_data::fsutil::write_atomic;
-use plannable_plan::results::read_records;
+use plannable_core::fsutil::write_atomic;
 use plannable_report::compare::compare;
+use plannable_results::episodes::read_records;
 use std::path::PathBuf;
 
 /// Arguments of `plannable compare`.

@@ -2,7 +2,7 @@
 
 use crate::progress;
 use clap::Args;
-use plannable_data::gate::{run_gate, GateConfig};
+use plannable_collect::{run_gate, GateConfig};
 use plannable_sim::{default_jobs, parse_task_list, Pool, PythonEnv};
 use std::path::{Path, PathBuf};
 
@@ -16,7 +16,7 @@ pub struct GateArgs {
     #[arg(long, default_value_t = 10)]
     episodes: u64,
     /// Reset seed of gate episode 0 (episode e uses seed-base + e).
-    #[arg(long, default_value_t = plannable_data::seeding::DEFAULT_SEED_BASE)]
+    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
     seed_base: u64,
     /// Env-step limit per episode.
     #[arg(long, default_value_t = 200)]
@@ -75,7 +75,7 @@ pub fn run(venv: Option<&Path>, args: GateArgs) -> anyhow::Result<()> {
         100.0 * args.pass_rate
     );
     if let Some(out) = &args.out {
-        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&results)?)?;
+        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&results)?)?;
         println!("wrote {}", out.display());
     }
     Ok(())

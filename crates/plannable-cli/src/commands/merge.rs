@@ -16,7 +16,7 @@ pub struct MergeArgs {
 
 /// Merges and reports the count.
 pub fn run(args: MergeArgs) -> anyhow::Result<()> {
-    let n = plannable_plan::results::merge(&args.inputs, &args.out)?;
+    let n = plannable_results::episodes::merge(&args.inputs, &args.out)?;
     println!(
         "merged {n} episodes from {} files into {}",
         args.inputs.len(),

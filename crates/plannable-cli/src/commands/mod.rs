@@ -1,6 +1,7 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_control_step;
 pub mod bench_encoder;
 pub mod collect;
 pub mod compare;

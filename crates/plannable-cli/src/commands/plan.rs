@@ -1,21 +1,20 @@
-//! `plannable plan` (both critics) and `plannable bench control-step`.
+//! `plannable plan`, with either critic.
 
 use crate::exit::UsageError;
 use crate::progress;
 use clap::{Args, ValueEnum};
-use plannable_encoders::TokenSpec;
-use plannable_plan::bench_control_step::{bench_control_step, ControlStepBenchConfig};
-use plannable_plan::closed_loop::{EpisodeOutcome, LoopConfig, PlanEpisode};
+use plannable_plan::closed_loop::{LoopConfig, PlanEpisode};
 use plannable_plan::model_run::{
     identify_world_model, run_model_condition, threads_per_job, ModelCondition, ModelRunError,
 };
 use plannable_plan::run::{run_sim_condition, PlanReport, PlanSettings, RunScope, SimCondition};
 use plannable_plan::world_model::WorldModelError;
 use plannable_plan::{
-    CemConfig, Condition, Feedback, GoalReset, ModelLoopConfig, PredictorChoice, Shard, TargetSpec,
-    WorldModelSpec,
+    CemConfig, Feedback, GoalReset, ModelLoopConfig, PredictorChoice, TargetSpec, WorldModelSpec,
 };
-use plannable_sim::{default_jobs, parse_task_list, PythonEnv, Task};
+use plannable_results::EpisodeOutcome;
+use plannable_results::{Condition, Shard};
+use plannable_sim::{default_jobs, parse_task_list, PythonEnv};
 use std::path::{Path, PathBuf};
 
 /// What scores the candidates.
@@ -85,7 +84,7 @@ pub struct PlanArgs {
     #[arg(long, default_value_t = 20)]
     episodes: u64,
     /// Reset seed of episode 0.
-    #[arg(long, default_value_t = plannable_data::seeding::DEFAULT_SEED_BASE)]
+    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
     seed_base: u64,
     /// Target: demonstration subgoals or the goal (final expert point).
     #[arg(long, value_enum, default_value = "subgoal")]
@@ -419,123 +418,5 @@ fn finish(report: &PlanReport, out: &Path) -> anyhow::Result<()> {
         report.ran, report.skipped, report.omitted, report.successes, evaluated
     );
     println!("results in {}", out.display());
-    Ok(())
-}
-
-/// Arguments of `plannable bench control-step`.
-#[derive(Args)]
-pub struct ControlStepArgs {
-    /// Task to measure on (episode 0's reset).
-    #[arg(long, default_value = "door-open")]
-    task: String,
-    /// The encoder (zoo name, as `plannable encode --encoder` takes it).
-    #[arg(long, default_value = "pixels")]
-    encoder: String,
-    /// The encoder's weights folder, if it has weights.
-    #[arg(long, value_name = "DIR")]
-    encoder_weights: Option<PathBuf>,
-    /// Token poolings to measure, comma-separated (`pooled`, `TxHxW`).
-    #[arg(long, default_value = "pooled,2x4x4")]
-    tokens: String,
-    /// CEM candidates.
-    #[arg(long, default_value_t = 100)]
-    candidates: usize,
-    /// CEM elites.
-    #[arg(long, default_value_t = 10)]
-    elites: usize,
-    /// Rollout horizon K (blocks).
-    #[arg(long, default_value_t = 5)]
-    horizon: usize,
-    /// CEM iterations.
-    #[arg(long, default_value_t = 3)]
-    iterations: usize,
-    /// Control steps timed per pooling (after two warm-up steps).
-    #[arg(long, default_value_t = 10)]
-    steps: usize,
-    /// cpu, cuda or cuda:N.
-    #[arg(long, default_value = "cpu")]
-    device: String,
-    /// libtorch intra-op threads (default: libtorch's own choice).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Also write the results as JSON to this file.
-    #[arg(long, value_name = "FILE")]
-    out: Option<PathBuf>,
-}
-
-/// `plannable bench control-step`: one learned-model control step's wall
-/// time (encode + plan + step) and the share of each part.
-pub fn bench_control_step_command(
-    venv: Option<&Path>,
-    args: ControlStepArgs,
-) -> anyhow::Result<()> {
-    let tokens: Vec<TokenSpec> = args
-        .tokens
-        .split(',')
-        .map(|t| t.trim().parse())
-        .collect::<Result<_, _>>()?;
-    let cem = CemConfig {
-        candidates: args.candidates,
-        elites: args.elites,
-        horizon: args.horizon,
-        iterations: args.iterations,
-        ..CemConfig::default()
-    };
-    cem.validate().map_err(UsageError)?;
-    if args.steps == 0 || args.threads == Some(0) {
-        return Err(UsageError("--steps and --threads must be at least 1".into()).into());
-    }
-    let cfg = ControlStepBenchConfig {
-        task: Task::parse(&args.task)?,
-        encoder: args.encoder,
-        encoder_weights: args.encoder_weights,
-        tokens,
-        cem,
-        steps: args.steps,
-        device: plannable_model::parse_device(&args.device)?,
-        threads: args.threads,
-    };
-    let python = PythonEnv::discover(venv)?;
-    let rows = bench_control_step(&python, &cfg)?;
-    println!(
-        "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, baseline predictor 256x4x4, {}):",
-        args.task,
-        cfg.cem.budget(),
-        args.device
-    );
-    let parts: Vec<&str> = rows
-        .first()
-        .map(|r| r.shares.iter().map(|(p, _)| p.as_str()).collect())
-        .unwrap_or_default();
-    println!(
-        "| encoder | tokens | N x D | threads | ms/step | predictor GFLOP/s | {} |",
-        parts.join(" | ")
-    );
-    println!(
-        "|---|---|---|---:|---:|---:|{}",
-        "---:|".repeat(parts.len())
-    );
-    for r in &rows {
-        let shares: Vec<String> = r
-            .shares
-            .iter()
-            .map(|(_, s)| format!("{:.1}%", 100.0 * s))
-            .collect();
-        println!(
-            "| {} | {} | {} x {} | {} | {:.0} | {:.1} | {} |",
-            r.encoder,
-            r.tokens,
-            r.tokens_per_state,
-            r.latent_dim,
-            r.threads,
-            r.ms_per_step,
-            r.predict_gflop_per_s,
-            shares.join(" | ")
-        );
-    }
-    if let Some(out) = &args.out {
-        plannable_data::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&rows)?)?;
-        println!("wrote {}", out.display());
-    }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `plannable report`: one HTML page for a folder of results.
 
 use clap::Args;
-use plannable_data::fsutil::write_atomic;
+use plannable_core::fsutil::write_atomic;
 use plannable_report::html::index_page;
 use std::path::PathBuf;
 

@@ -1,10 +1,10 @@
 //! `plannable summary`.
 
 use clap::Args;
-use plannable_data::fsutil::write_atomic;
-use plannable_plan::results::read_records;
+use plannable_core::fsutil::write_atomic;
 use plannable_report::chart::{success_chart, svg_to_png};
 use plannable_report::summary::summarise;
+use plannable_results::episodes::read_records;
 use std::path::PathBuf;
 
 /// Arguments of `plannable summary`.

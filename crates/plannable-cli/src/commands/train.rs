@@ -3,7 +3,7 @@
 use crate::progress;
 use clap::Args;
 use indicatif::ProgressBar;
-use plannable_data::fsutil::write_atomic;
+use plannable_core::fsutil::write_atomic;
 use plannable_model::train::{
     train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainMonitor, TrainSummary,
     TRAIN_LOG_FILE,

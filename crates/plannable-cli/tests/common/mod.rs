@@ -2,8 +2,8 @@
 //! results file by episode, comparing two runs' outcomes, and the error line
 //! of a refused command.
 
-use plannable_plan::results::{read_records, same_outcome};
-use plannable_plan::EpisodeRecord;
+use plannable_results::episodes::{read_records, same_outcome};
+use plannable_results::EpisodeRecord;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Output;

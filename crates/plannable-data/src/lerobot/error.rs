@@ -20,7 +20,7 @@ pub enum DatasetError {
         source: std::io::Error,
     },
 
-    /// A durable write through [`crate::fsutil`] failed; the message names the file.
+    /// A durable write through [`plannable_core::fsutil`] failed; the message names the file.
     #[error(transparent)]
     Write(std::io::Error),
 

@@ -1,4 +1,4 @@
-//! Where the files of a dataset live, durable file replacement (through [`crate::fsutil`]),
+//! Where the files of a dataset live, durable file replacement (through [`plannable_core::fsutil`]),
 //! and loading the committed state of a dataset folder.
 //!
 //! `meta/info.json` is the commit point: an episode is complete exactly when `total_episodes`
@@ -15,7 +15,7 @@ use super::error::{io_err, DatasetError, Result};
 use super::info::{InfoJson, DEFAULT_CHUNK_SIZE};
 use super::meta::{read_episodes_file, read_tasks_file, EpisodeMeta};
 use super::stats::{parse_stats_json, FeatureStats};
-use crate::fsutil::write_atomic_with;
+use plannable_core::fsutil::write_atomic_with;
 
 /// How many episode records one `meta/episodes` file holds before the next file is started
 /// (each write rewrites the current file, so this bounds the cost of a write).
@@ -61,7 +61,7 @@ pub(crate) fn create_dir(path: &Path) -> Result<()> {
 }
 
 /// Whether `name` is the temporary name of a file being written (see
-/// [`crate::fsutil::partial_path`]); such a file is never complete.
+/// [`plannable_core::fsutil::partial_path`]); such a file is never complete.
 pub(crate) fn is_partial(name: &str) -> bool {
     name.starts_with('.') && name.ends_with(".partial")
 }

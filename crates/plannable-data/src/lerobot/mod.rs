@@ -57,7 +57,7 @@
 //!
 //! # Durability
 //!
-//! Every file is written through [`crate::fsutil::write_atomic_with`]: into a `.name.partial`
+//! Every file is written through [`plannable_core::fsutil::write_atomic_with`]: into a `.name.partial`
 //! sibling, fsynced, then renamed into place. `meta/info.json` is written last and is the
 //! commit point: an episode is complete exactly when its `total_episodes` counts it, so a
 //! crash never leaves a data file that the metadata counts as complete.

@@ -4,8 +4,9 @@
 //! `max_rows` of them, drawn without replacement from a stream named by the
 //! seed, so the same cache and seed give the same rows.
 
-use plannable_data::latents::{LatentCache, Split, STATE_DIM};
-use plannable_data::seeding::rng_for;
+use plannable_core::protocol::STATE_DIM;
+use plannable_core::seeding::rng_for;
+use plannable_data::latents::{LatentCache, Split};
 use tch::{Kind, Tensor};
 
 use crate::world_model::DiagError;

@@ -88,7 +88,7 @@ pub fn baseline_errors(state: &[f32], tr: Transition, training_mean: [f64; 3]) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use plannable_data::latents::STATE_DIM;
+    use plannable_core::protocol::STATE_DIM;
 
     /// States whose object moves `step` metres along x per state.
     fn moving(states: usize, step: f32) -> Vec<f32> {

@@ -10,8 +10,8 @@
 //! checkpoint (the models are compared on paired candidates) and a shorter
 //! rollout horizon gets a prefix of a longer one's candidates.
 
-use plannable_data::latents::BLOCK_DIM;
-use plannable_data::seeding::rng_for;
+use plannable_core::protocol::BLOCK_DIM;
+use plannable_core::seeding::rng_for;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;

@@ -18,7 +18,8 @@ pub mod windows;
 
 use std::time::Instant;
 
-use plannable_data::latents::{LatentCache, BLOCK_DIM};
+use plannable_core::protocol::BLOCK_DIM;
+use plannable_data::latents::LatentCache;
 use plannable_model::{score, Distance, Standardiser};
 use serde::Serialize;
 use tch::{Kind, Tensor};

@@ -3,7 +3,7 @@
 //! interrupted run resumes with nothing lost or duplicated; `--shard i/n`
 //! splits a run deterministically and [`merge`] puts the shards together.
 
-use crate::closed_loop::EpisodeOutcome;
+use plannable_core::protocol::ACTION_DIM;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashSet};
@@ -104,6 +104,58 @@ fn canonical(v: serde_json::Value) -> serde_json::Value {
             serde_json::Value::Array(a.into_iter().map(canonical).collect())
         }
         other => other,
+    }
+}
+
+/// What one closed-loop episode did.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeOutcome {
+    /// Why the episode was omitted from every condition (its expert failed), if it was.
+    pub omitted: Option<String>,
+    /// Whether the task was solved.
+    pub success: bool,
+    /// Env actions executed (up to and including the successful one).
+    pub steps: usize,
+    /// Planning decisions made.
+    pub decisions: usize,
+    /// Env steps the expert demonstration took.
+    pub expert_steps: usize,
+    /// Wall time of the whole episode, seconds.
+    pub wall_s: f64,
+    /// Mean planning time per decision, seconds.
+    pub plan_s_per_decision: f64,
+    /// Time by part, seconds: the controller's (e.g. `simulate`, `ipc`,
+    /// `encode`, `predict`, `cem`), then the loop's `reset` and `execute`
+    /// (the executed env steps with their frames: simulator and IPC).
+    pub timing: Vec<(String, f64)>,
+    /// The executed env actions.
+    pub actions: Vec<[f32; ACTION_DIM]>,
+}
+
+impl EpisodeOutcome {
+    /// An episode whose expert demonstration took `expert_steps` env steps,
+    /// with nothing done yet.
+    pub fn not_started(expert_steps: usize) -> EpisodeOutcome {
+        EpisodeOutcome {
+            omitted: None,
+            success: false,
+            steps: 0,
+            decisions: 0,
+            expert_steps,
+            wall_s: 0.0,
+            plan_s_per_decision: 0.0,
+            timing: Vec::new(),
+            actions: Vec::new(),
+        }
+    }
+
+    /// The outcome of an episode whose expert failed: omitted from every
+    /// condition alike, for `reason`.
+    pub fn omitted(reason: String, expert_steps: usize) -> EpisodeOutcome {
+        EpisodeOutcome {
+            omitted: Some(reason),
+            ..EpisodeOutcome::not_started(expert_steps)
+        }
     }
 }
 
@@ -359,7 +411,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
         text.push_str(&serde_json::to_string(r).expect("records serialise"));
         text.push('\n');
     }
-    plannable_data::fsutil::write_atomic(out, text.as_bytes()).map_err(|source| {
+    plannable_core::fsutil::write_atomic(out, text.as_bytes()).map_err(|source| {
         ResultsError::Io {
             action: "write",
             path: out.to_path_buf(),

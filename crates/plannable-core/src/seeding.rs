@@ -6,10 +6,6 @@ use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
 
-/// The default first reset seed: episode `e` of a task resets with `10000 + e`
-/// (PROTOCOL.md section 2).
-pub const DEFAULT_SEED_BASE: u64 = 10_000;
-
 /// A seed derived from a base seed and a list of labels (e.g. the stream's
 /// purpose, the task and the episode), stable across platforms and versions.
 pub fn derive_seed(base: u64, labels: &[&str]) -> u64 {

@@ -1,17 +1,11 @@
 //! `plannable bench sim`: env steps/s through the worker against the same
 //! loop in plain Python, and branch-rollout throughput.
 
-use crate::env::{Action, Env, RenderWhen, ACTION_DIM};
-use crate::error::SimError;
-use crate::python::PythonEnv;
-use crate::tasks::Task;
-use crate::worker::MetaWorld;
-use crate::RenderSettings;
+use plannable_core::protocol::{ACTION_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_sim::worker::MetaWorld;
+use plannable_sim::{Action, Env, PythonEnv, RenderSettings, RenderWhen, SimError, Task};
 use serde::Serialize;
 use std::time::Instant;
-
-/// Env actions per control step (one block).
-const ENV_STEPS_PER_BLOCK: usize = 2;
 
 /// What to measure.
 #[derive(Clone, Debug)]

@@ -2,12 +2,12 @@
 //! planner on one worker and on several in parallel, and the share of the
 //! critic's time spent in IPC rather than simulation.
 
-use crate::cem::{env_actions, CemConfig};
-use crate::closed_loop::{
+use plannable_plan::cem::{env_actions, CemConfig};
+use plannable_plan::closed_loop::{
     record_demonstration, Controller, Demonstrations, LoopConfig, PlanEpisode,
 };
-use crate::sim_planner::SimPlanner;
-use crate::targets::TargetSpec;
+use plannable_plan::sim_planner::SimPlanner;
+use plannable_plan::targets::TargetSpec;
 use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, SimError, Task};
 use serde::Serialize;
 use std::time::{Duration, Instant};

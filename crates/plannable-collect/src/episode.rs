@@ -1,14 +1,11 @@
 //! Running one episode in an [`Env`] with the scripted expert or random
 //! actions, recording what a dataset needs.
 
-use crate::seeding::rng_for;
+use plannable_core::seeding::rng_for;
 use plannable_sim::{Action, Env, Frame, Observation, RenderWhen, SimError, Task};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
-
-/// The protocol's episode limit: 200 env actions (100 control steps).
-pub const DEFAULT_MAX_STEPS: usize = 200;
 
 /// Who chooses the actions of a collected episode.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

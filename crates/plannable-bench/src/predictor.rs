@@ -3,19 +3,17 @@
 //! shared history, with FLOPs counted analytically so the achieved rate can
 //! be set against the machine's peak), and one training step (recursive
 //! rollout, backward pass and AdamW update of a micro-batch). The comparison
-//! with the same model in PyTorch eager is [`crate::bench_reference`].
+//! with the same model in PyTorch eager is [`crate::predictor_reference`].
 
 use std::time::Instant;
 
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
-use crate::adamw::AdamW;
-use crate::checkpoint::Checkpoint;
-use crate::config::PredictorConfig;
-use crate::predictor::Predictor;
-use crate::train::{window_losses, TrainConfig};
-use crate::windows::WindowBatch;
+use plannable_model::adamw::AdamW;
+use plannable_model::train::window_losses;
+use plannable_model::windows::WindowBatch;
+use plannable_model::{Checkpoint, Predictor, PredictorConfig, TrainConfig};
 
 /// The timing of one CEM decision's predictor work.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -206,7 +204,7 @@ pub struct TrainStepTiming {
     pub samples_per_s: f64,
 }
 
-/// A training step as [`crate::train::train`] takes it, ready to be timed
+/// A training step as [`plannable_model::train`] takes it, ready to be timed
 /// again and again: the recursive rollout of a random micro-batch of
 /// windows, the loss, the backward pass and an AdamW update with the
 /// protocol's hyper-parameters. Every step changes the weights.

@@ -2,7 +2,7 @@
 //! project virtualenv) and pasted here, so the tests need no Python.
 //! Each block gives the Python that produced its numbers.
 
-use plannable_eval::stats::{
+use plannable_results::stats::{
     binomial_two_sided_p, mcnemar_exact, quantile_linear, sign_test, task_bootstrap,
     wilson_interval, wilson_interval_95, SuccessRate, TaskPairs, BOOTSTRAP_RESAMPLES,
     BOOTSTRAP_SEED, LEVEL, Z_95,

@@ -23,8 +23,8 @@ impl Default for GateConfig {
     fn default() -> Self {
         GateConfig {
             episodes: 10,
-            seed_base: crate::seeding::DEFAULT_SEED_BASE,
-            max_steps: crate::episode::DEFAULT_MAX_STEPS,
+            seed_base: plannable_core::protocol::EVAL_SEED_BASE,
+            max_steps: plannable_core::protocol::EPISODE_ENV_STEPS,
             pass_rate: 0.95,
         }
     }

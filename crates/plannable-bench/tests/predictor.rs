@@ -1,8 +1,9 @@
 //! The CEM-decision benchmark: the analytic FLOP count, and (ignored by
 //! default) the timing table of the protocol's sizes.
 
-use plannable_model::bench::time_train_step;
-use plannable_model::{rollout_flops, time_decision, Checkpoint, PredictorConfig};
+use plannable_bench::predictor::time_train_step;
+use plannable_bench::predictor::{rollout_flops, time_decision};
+use plannable_model::{Checkpoint, PredictorConfig};
 use tch::Device;
 
 #[test]
@@ -96,7 +97,7 @@ fn cem_decision_timing() {
 /// every case gets a time on both sides.
 #[test]
 fn the_pytorch_reference_is_the_same_model_and_every_case_is_timed() {
-    use plannable_model::bench_reference::{bench_predictor, PredictorBench};
+    use plannable_bench::predictor_reference::{bench_predictor, PredictorBench};
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let bench = PredictorBench {
         latent_dim: 16,

@@ -10,11 +10,14 @@
 //! and runs the rest; a kill loses at most the episodes in flight.
 
 use crate::episode::{run_episode, EpisodeSpec, Mode, RandomActions, RecordedEpisode};
-use crate::lerobot::{
+use plannable_core::protocol::{OBS_DIM, STATE_DIM};
+use plannable_data::columns::{
+    ACTION_KEY, DONE_KEY, ENV_STATE_KEY, FPS, IMAGE_KEY, REWARD_KEY, STATE_KEY, SUCCESS_KEY,
+};
+use plannable_data::lerobot::{
     encode_png_rgb, DatasetError, DatasetInfo, Dtype, Episode, EpisodeBuffer, ExtraValue,
     FeatureSpec, LeRobotWriter,
 };
-use plannable_sim::env::{OBS_DIM, STATE_DIM};
 use plannable_sim::{
     AppliedRender, JobError, MetaWorld, Pool, PoolItem, PythonEnv, RenderSettings, SimError, Task,
     WorkerInfo,
@@ -24,24 +27,6 @@ use std::collections::{BTreeMap, HashSet};
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// Frames per second of a collected dataset: one frame per env step of
-/// 12.5 ms simulated time.
-pub const FPS: u32 = 80;
-/// The image feature: the `corner` camera.
-pub const IMAGE_KEY: &str = "observation.images.corner";
-/// The 7-d state: hand position, gripper opening, first object position.
-pub const STATE_KEY: &str = "observation.state";
-/// The full 39-d Meta-World observation.
-pub const ENV_STATE_KEY: &str = "observation.environment_state";
-/// The 4-d env action taken at the frame (zero at the final frame).
-pub const ACTION_KEY: &str = "action";
-/// The reward of the frame's action.
-pub const REWARD_KEY: &str = "next.reward";
-/// Meta-World's success flag after the frame's action.
-pub const SUCCESS_KEY: &str = "next.success";
-/// True at the episode's final frame.
-pub const DONE_KEY: &str = "next.done";
 
 /// What to collect.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -2,8 +2,8 @@
 //! call of a Rust encoder, and of its PyTorch reference run by
 //! `python -m plannable_tools.bench_encoder` on the same weights.
 
-use crate::python_tools::PythonTools;
-use crate::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
+use plannable_encoders::python_tools::PythonTools;
+use plannable_encoders::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -114,7 +114,7 @@ fn run(tools: &PythonTools, step: &'static str, args: &[&str]) -> Result<String,
 }
 
 /// Writes random weights with `encoder`'s released ViT-L configuration into
-/// `out` (loadable by [`crate::zoo::load`]; not pretrained).
+/// `out` (loadable by [`plannable_encoders::zoo::load`]; not pretrained).
 pub fn prepare_random_weights(
     tools: &PythonTools,
     encoder: &str,
@@ -160,7 +160,7 @@ mod tests {
 
     #[test]
     fn timing_counts_the_calls_after_the_warm_up() {
-        let seconds = time_encode(&crate::Pixels, 2, 3, Device::Cpu).unwrap();
+        let seconds = time_encode(&plannable_encoders::Pixels, 2, 3, Device::Cpu).unwrap();
         assert_eq!(seconds.len(), 3);
         assert!(seconds.iter().all(|s| *s > 0.0));
     }

@@ -23,10 +23,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 use tch::{Device, Kind, Tensor};
 
-use crate::bench::{median, rollout_flops, DecisionCase, TrainStepCase};
-use crate::checkpoint::Checkpoint;
-use crate::config::PredictorConfig;
-use crate::resume::write_safetensors_atomic;
+use crate::predictor::{median, rollout_flops, DecisionCase, TrainStepCase};
+use plannable_model::resume::write_safetensors_atomic;
+use plannable_model::{Checkpoint, PredictorConfig};
 
 /// What [`bench_predictor`] measures.
 #[derive(Clone, Debug, PartialEq, Serialize)]

@@ -379,15 +379,4 @@ mod tests {
         let want: Vec<Vec<usize>> = INDICES_5_TASKS_SEED_0.iter().map(|r| r.to_vec()).collect();
         assert_eq!(got, want);
     }
-
-    /// Prints the resampling indices the numpy reference values in
-    /// `tests/reference.rs` were computed from:
-    /// `cargo test --release -p plannable-eval -- --ignored --nocapture print_indices`.
-    #[test]
-    #[ignore = "prints the resampling indices used to compute the numpy reference values"]
-    fn print_indices() {
-        for (n, b) in [(5usize, 20usize), (12, BOOTSTRAP_RESAMPLES)] {
-            println!("INDICES {n} {b} {:?}", collect_indices(n, b, 0));
-        }
-    }
 }

@@ -5,18 +5,19 @@
 //! (width 256, 4 blocks, 4 heads). The predictor is untrained and the
 //! statistics are unit: weights and values do not change the time.
 
-use crate::cem::CemConfig;
-use crate::closed_loop::{
-    record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
-};
-use crate::live_encoder::LiveEncoder;
-use crate::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
-use crate::targets::TargetSpec;
-use crate::world_model::{random_predictor, WorldModel, ENCODE_BATCH};
+use crate::predictor::rollout_flops;
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
-use plannable_model::{rollout_flops, Distance, PredictorConfig, Standardiser};
+use plannable_model::{Distance, PredictorConfig, Standardiser};
+use plannable_plan::cem::CemConfig;
+use plannable_plan::closed_loop::{
+    record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
+};
+use plannable_plan::live_encoder::LiveEncoder;
+use plannable_plan::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
+use plannable_plan::targets::TargetSpec;
+use plannable_plan::world_model::{random_predictor, WorldModel, ENCODE_BATCH};
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
 use serde::Serialize;
 use std::path::PathBuf;

@@ -3,8 +3,8 @@
 //! resume; the same settings give the same bytes; a folder holding another
 //! collection is refused untouched.
 
-use plannable_data::collect::{collect, CollectConfig, CollectError};
-use plannable_data::episode::RandomActions;
+use plannable_collect::RandomActions;
+use plannable_collect::{collect, CollectConfig, CollectError};
 use plannable_data::lerobot::LeRobotDataset;
 use plannable_sim::{parse_task_list, PythonEnv, RenderSettings};
 use std::collections::BTreeMap;
@@ -29,10 +29,7 @@ fn config(tasks: &str, expert: u64, random: u64) -> CollectConfig {
     }
 }
 
-fn run(
-    cfg: &CollectConfig,
-    dir: &Path,
-) -> Result<plannable_data::collect::CollectReport, CollectError> {
+fn run(cfg: &CollectConfig, dir: &Path) -> Result<plannable_collect::CollectReport, CollectError> {
     let tasks = parse_task_list(&cfg.tasks.join(",")).unwrap();
     collect(&python(), &tasks, cfg, dir, 2, |_, _| {})
 }

@@ -1,0 +1,125 @@
+//! `plannable bench control-step`: one learned-model control step's wall
+//! time and the share of each part.
+
+use crate::exit::UsageError;
+use clap::Args;
+use plannable_bench::control_step::{bench_control_step, ControlStepBenchConfig};
+use plannable_encoders::TokenSpec;
+use plannable_plan::CemConfig;
+use plannable_sim::{PythonEnv, Task};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `plannable bench control-step`.
+#[derive(Args)]
+pub struct ControlStepArgs {
+    /// Task to measure on (episode 0's reset).
+    #[arg(long, default_value = "door-open")]
+    task: String,
+    /// The encoder (zoo name, as `plannable encode --encoder` takes it).
+    #[arg(long, default_value = "pixels")]
+    encoder: String,
+    /// The encoder's weights folder, if it has weights.
+    #[arg(long, value_name = "DIR")]
+    encoder_weights: Option<PathBuf>,
+    /// Token poolings to measure, comma-separated (`pooled`, `TxHxW`).
+    #[arg(long, default_value = "pooled,2x4x4")]
+    tokens: String,
+    /// CEM candidates.
+    #[arg(long, default_value_t = 100)]
+    candidates: usize,
+    /// CEM elites.
+    #[arg(long, default_value_t = 10)]
+    elites: usize,
+    /// Rollout horizon K (blocks).
+    #[arg(long, default_value_t = 5)]
+    horizon: usize,
+    /// CEM iterations.
+    #[arg(long, default_value_t = 3)]
+    iterations: usize,
+    /// Control steps timed per pooling (after two warm-up steps).
+    #[arg(long, default_value_t = 10)]
+    steps: usize,
+    /// cpu, cuda or cuda:N.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// libtorch intra-op threads (default: libtorch's own choice).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+/// `plannable bench control-step`: one learned-model control step's wall
+/// time (encode + plan + step) and the share of each part.
+pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> anyhow::Result<()> {
+    let tokens: Vec<TokenSpec> = args
+        .tokens
+        .split(',')
+        .map(|t| t.trim().parse())
+        .collect::<Result<_, _>>()?;
+    let cem = CemConfig {
+        candidates: args.candidates,
+        elites: args.elites,
+        horizon: args.horizon,
+        iterations: args.iterations,
+        ..CemConfig::default()
+    };
+    cem.validate().map_err(UsageError)?;
+    if args.steps == 0 || args.threads == Some(0) {
+        return Err(UsageError("--steps and --threads must be at least 1".into()).into());
+    }
+    let cfg = ControlStepBenchConfig {
+        task: Task::parse(&args.task)?,
+        encoder: args.encoder,
+        encoder_weights: args.encoder_weights,
+        tokens,
+        cem,
+        steps: args.steps,
+        device: plannable_model::parse_device(&args.device)?,
+        threads: args.threads,
+    };
+    let python = PythonEnv::discover(venv)?;
+    let rows = bench_control_step(&python, &cfg)?;
+    println!(
+        "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, baseline predictor 256x4x4, {}):",
+        args.task,
+        cfg.cem.budget(),
+        args.device
+    );
+    let parts: Vec<&str> = rows
+        .first()
+        .map(|r| r.shares.iter().map(|(p, _)| p.as_str()).collect())
+        .unwrap_or_default();
+    println!(
+        "| encoder | tokens | N x D | threads | ms/step | predictor GFLOP/s | {} |",
+        parts.join(" | ")
+    );
+    println!(
+        "|---|---|---|---:|---:|---:|{}",
+        "---:|".repeat(parts.len())
+    );
+    for r in &rows {
+        let shares: Vec<String> = r
+            .shares
+            .iter()
+            .map(|(_, s)| format!("{:.1}%", 100.0 * s))
+            .collect();
+        println!(
+            "| {} | {} | {} x {} | {} | {:.0} | {:.1} | {} |",
+            r.encoder,
+            r.tokens,
+            r.tokens_per_state,
+            r.latent_dim,
+            r.threads,
+            r.ms_per_step,
+            r.predict_gflop_per_s,
+            shares.join(" | ")
+        );
+    }
+    if let Some(out) = &args.out {
+        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&rows)?)?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
