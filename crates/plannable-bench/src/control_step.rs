@@ -9,7 +9,7 @@ use crate::predictor::rollout_flops;
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
-use plannable_model::{Distance, PredictorConfig, Standardiser};
+use plannable_model::{Checkpoint, Distance, PredictorConfig, Standardiser};
 use plannable_plan::cem::CemConfig;
 use plannable_plan::closed_loop::{
     record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
@@ -17,7 +17,7 @@ use plannable_plan::closed_loop::{
 use plannable_plan::live_encoder::LiveEncoder;
 use plannable_plan::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
 use plannable_plan::targets::TargetSpec;
-use plannable_plan::world_model::{random_predictor, WorldModel, ENCODE_BATCH};
+use plannable_plan::world_model::{LiveWorldModel, ENCODE_BATCH};
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -92,6 +92,18 @@ pub enum ControlStepBenchError {
     Stats(String),
 }
 
+impl plannable_core::Classify for ControlStepBenchError {
+    fn is_input_error(&self) -> bool {
+        match self {
+            ControlStepBenchError::Sim(e) => e.is_input_error(),
+            ControlStepBenchError::Encoder(e) => e.is_input_error(),
+            ControlStepBenchError::Tokens(_) => true,
+            ControlStepBenchError::Plan(e) => e.is_input_error(),
+            ControlStepBenchError::Stats(_) => false,
+        }
+    }
+}
+
 /// Unit statistics (mean 0, std 1) for `tokens x dim` latents. `Standardiser`
 /// is built from a file, so they pass through a temporary one.
 fn unit_standardiser(tokens: usize, dim: usize) -> Result<Standardiser, ControlStepBenchError> {
@@ -109,13 +121,13 @@ fn unit_standardiser(tokens: usize, dim: usize) -> Result<Standardiser, ControlS
 fn baseline_model(
     cfg: &ControlStepBenchConfig,
     tokens: TokenSpec,
-) -> Result<WorldModel, ControlStepBenchError> {
+) -> Result<LiveWorldModel, ControlStepBenchError> {
     let loaded = zoo::load(&cfg.encoder, cfg.encoder_weights.as_deref(), cfg.device)?;
     let (grid, dim) = loaded.encoder.output_shape();
     tokens.check(grid)?;
     let predictor = PredictorConfig::baseline(dim, tokens.tokens());
-    let checkpoint =
-        random_predictor(predictor, 0, cfg.device).expect("the baseline configuration is valid");
+    let checkpoint = Checkpoint::random_init(predictor, 0, cfg.device)
+        .expect("the baseline configuration is valid");
     let standardiser = unit_standardiser(tokens.tokens(), dim)?;
     let encoder = LiveEncoder::new(
         loaded.encoder,
@@ -125,7 +137,7 @@ fn baseline_model(
         cfg.device,
         ENCODE_BATCH,
     );
-    Ok(WorldModel {
+    Ok(LiveWorldModel {
         encoder,
         checkpoint,
     })

@@ -16,7 +16,7 @@ const MODULE: &str = "bench_encoder";
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
     /// The interpreter could not be started.
-    #[error("cannot run {python}: {source}")]
+    #[error("cannot run {python}")]
     Spawn {
         /// The interpreter.
         python: std::path::PathBuf,
@@ -36,6 +36,13 @@ pub enum BenchError {
     /// Its output was not the JSON line expected.
     #[error("python -m plannable_tools.{MODULE} time printed no result line: {0}")]
     Output(String),
+}
+
+impl plannable_core::Classify for BenchError {
+    /// The reference side failing is a runtime failure.
+    fn is_input_error(&self) -> bool {
+        false
+    }
 }
 
 /// The reference's timing, as `plannable_tools.bench_encoder time` prints it.

@@ -162,7 +162,7 @@ enum ReferenceLine {
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
     /// A file of the benchmark's work folder could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file or folder.
         path: PathBuf,
@@ -179,6 +179,13 @@ pub enum BenchError {
         /// What went wrong, with the end of its stderr.
         problem: String,
     },
+}
+
+impl plannable_core::Classify for BenchError {
+    /// The reference side failing is a runtime failure.
+    fn is_input_error(&self) -> bool {
+        false
+    }
 }
 
 /// A work folder removed when dropped.

@@ -58,7 +58,7 @@ enum Command {
     Bench(commands::bench::BenchCommand),
 }
 
-fn main() {
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     progress::init_logging();
     let venv = cli.venv.as_deref();
@@ -80,8 +80,11 @@ fn main() {
         Command::Report(args) => commands::report::run(args),
         Command::Bench(cmd) => commands::bench::run(venv, cmd),
     };
-    if let Err(err) = result {
-        eprintln!("error: {}", exit::describe(&err));
-        std::process::exit(exit::code(&err));
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(failure) => {
+            eprintln!("error: {}", failure.message());
+            failure.exit_code()
+        }
     }
 }

@@ -215,7 +215,8 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
         .output()
         .unwrap();
     assert_eq!(shard.status.code(), Some(2));
-    assert!(error_line(&shard).contains("--shard `3/2`"));
+    let line = error_line(&shard);
+    assert!(line.contains("--shard") && line.contains("3/2"), "{line}");
 
     let critic = plan(&["--critic", "oracle"], &dir.path().join("c.jsonl"))
         .output()

@@ -105,9 +105,14 @@ fn checkpoint() -> &'static Path {
 
 /// `plan --critic model` on the test checkpoint with the tiny budget, plus `extra`.
 fn plan(tasks: &str, extra: &[&str], out: &Path) -> Command {
+    plan_with(checkpoint().as_os_str(), tasks, extra, out)
+}
+
+/// [`plan`] with another `--checkpoint` value (e.g. `random-init:DIR`).
+fn plan_with(spec: &std::ffi::OsStr, tasks: &str, extra: &[&str], out: &Path) -> Command {
     let mut cmd = plannable();
     cmd.args(["plan", "--critic", "model", "--checkpoint"])
-        .arg(checkpoint())
+        .arg(spec)
         .args(TINY)
         .args(["--tasks", tasks])
         .args(extra)
@@ -228,8 +233,6 @@ fn the_untrained_control_other_targets_and_feedback_modes_run() {
     let control = [
         "--episodes",
         "1",
-        "--predictor",
-        "random-init",
         "--init-seed",
         "3",
         "--target",
@@ -239,7 +242,13 @@ fn the_untrained_control_other_targets_and_feedback_modes_run() {
         "--observe-every",
         "3",
     ];
-    ok(&mut plan("reach", &control, &p("control")));
+    let untrained = format!("random-init:{}", checkpoint().display());
+    ok(&mut plan_with(
+        untrained.as_ref(),
+        "reach",
+        &control,
+        &p("control"),
+    ));
     let imagination = [
         "--episodes",
         "1",
@@ -360,7 +369,7 @@ fn bad_inputs_are_refused_with_one_sentence() {
     );
     let weighted = copy("weighted", "dinov2-vitl14", Some("ab12"));
     let e = refused(&mut with_checkpoint(&weighted, &[]));
-    assert!(e.contains("--encoder-weights DIR"), "{e}");
+    assert!(e.contains("--encoder-weights"), "{e}");
     let e = refused(&mut with_checkpoint(
         &weighted,
         &[

@@ -11,6 +11,7 @@
 
 use crate::episode::{run_episode, EpisodeSpec, Mode, RandomActions, RecordedEpisode};
 use plannable_core::protocol::{OBS_DIM, STATE_DIM};
+use plannable_core::Classify;
 use plannable_data::columns::{
     ACTION_KEY, DONE_KEY, ENV_STATE_KEY, FPS, IMAGE_KEY, REWARD_KEY, STATE_KEY, SUCCESS_KEY,
 };
@@ -110,13 +111,12 @@ impl JobError for CollectError {
     }
 }
 
-impl CollectError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for CollectError {
+    fn is_input_error(&self) -> bool {
         match self {
             CollectError::OtherSettings { .. } => true,
             CollectError::Dataset(e) => e.is_input_error(),
-            CollectError::Sim(_) => false,
+            CollectError::Sim(e) => e.is_input_error(),
         }
     }
 }

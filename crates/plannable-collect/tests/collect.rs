@@ -5,6 +5,7 @@
 
 use plannable_collect::RandomActions;
 use plannable_collect::{collect, CollectConfig, CollectError};
+use plannable_core::Classify;
 use plannable_data::lerobot::LeRobotDataset;
 use plannable_sim::{parse_task_list, PythonEnv, RenderSettings};
 use std::collections::BTreeMap;

@@ -25,6 +25,41 @@ pub trait Classify {
     fn is_input_error(&self) -> bool;
 }
 
+/// A setting whose value cannot be used, named by its key in the library's
+/// configuration (`elites`, `observe_every`); the CLI turns the key into its
+/// flag (`--elites`), so library messages never name flags.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct InvalidSetting {
+    /// The configuration key.
+    pub setting: &'static str,
+    /// What is wrong with its value, as a sentence fragment (`must be at least 1`).
+    pub reason: String,
+}
+
+impl InvalidSetting {
+    /// The setting `setting` is wrong for `reason`.
+    pub fn new(setting: &'static str, reason: impl Into<String>) -> InvalidSetting {
+        InvalidSetting {
+            setting,
+            reason: reason.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for InvalidSetting {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}` {}", self.setting, self.reason)
+    }
+}
+
+impl std::error::Error for InvalidSetting {}
+
+impl Classify for InvalidSetting {
+    fn is_input_error(&self) -> bool {
+        true
+    }
+}
+
 impl Classify for std::io::Error {
     /// An I/O failure is the machine's, not the user's.
     fn is_input_error(&self) -> bool {

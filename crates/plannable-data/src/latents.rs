@@ -17,11 +17,18 @@
 
 use plannable_core::fsutil::write_atomic;
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
+use plannable_core::Classify;
 use safetensors::tensor::{Dtype as StDtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+/// The cache's manifest: the encoder, tokens, preprocessing, dataset.
+pub const MANIFEST_FILE: &str = "manifest.json";
+/// The cache's episode index: one entry per encoded episode.
+pub const INDEX_FILE: &str = "index.json";
+/// The training split's per-dimension mean and std (`mean`, `std`).
+pub const STATS_FILE: &str = "stats.safetensors";
 /// A feature's std is floored at this fraction of the mean std over all
 /// dimensions before standardising.
 pub const STD_FLOOR_FRACTION: f64 = 0.1;
@@ -59,9 +66,8 @@ pub enum LatentError {
     },
 }
 
-impl LatentError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for LatentError {
+    fn is_input_error(&self) -> bool {
         !matches!(self, LatentError::Io { .. })
     }
 }
@@ -278,7 +284,7 @@ impl LatentCacheWriter {
     /// Creates the cache in `dir`, or resumes it if it holds a cache of the
     /// same manifest (refusing another).
     pub fn open(dir: &Path, manifest: CacheManifest) -> Result<LatentCacheWriter> {
-        let manifest_path = dir.join("manifest.json");
+        let manifest_path = dir.join(MANIFEST_FILE);
         let mut index = BTreeMap::new();
         if manifest_path.exists() {
             let text = std::fs::read_to_string(&manifest_path)
@@ -339,7 +345,7 @@ impl LatentCacheWriter {
         )?;
         self.index.insert(ep.entry.episode_index, ep.entry.clone());
         let entries: Vec<&EpisodeEntry> = self.index.values().collect();
-        let index_path = self.dir.join("index.json");
+        let index_path = self.dir.join(INDEX_FILE);
         write_atomic(
             &index_path,
             &serde_json::to_vec_pretty(&entries).expect("index serialises"),
@@ -368,7 +374,7 @@ impl LatentCacheWriter {
         }
         if n == 0 {
             return Err(invalid(
-                &self.dir.join("index.json"),
+                &self.dir.join(INDEX_FILE),
                 "the training split holds no state; collect more episodes (every fifth episode of a task is validation)",
             ));
         }
@@ -387,7 +393,7 @@ impl LatentCacheWriter {
         let floor = (STD_FLOOR_FRACTION * raw.iter().sum::<f64>() / width as f64).max(1e-6);
         let std: Vec<f32> = raw.iter().map(|s| s.max(floor) as f32).collect();
         write_tensors(
-            &self.dir.join("stats.safetensors"),
+            &self.dir.join(STATS_FILE),
             &[
                 ("mean", vec![width], &mean, LatentDtype::F32),
                 ("std", vec![width], &std, LatentDtype::F32),
@@ -419,7 +425,7 @@ fn differences(found: &CacheManifest, wanted: &CacheManifest) -> String {
 }
 
 fn read_index(dir: &Path) -> Result<Vec<EpisodeEntry>> {
-    let path = dir.join("index.json");
+    let path = dir.join(INDEX_FILE);
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -446,7 +452,7 @@ impl LatentCache {
     /// Opens a finished cache (with its statistics).
     pub fn open(dir: &Path) -> Result<LatentCache> {
         let mut cache = Self::open_without_stats(dir)?;
-        let stats = dir.join("stats.safetensors");
+        let stats = dir.join(STATS_FILE);
         if !stats.exists() {
             return Err(invalid(
                 &stats,
@@ -460,7 +466,7 @@ impl LatentCache {
     }
 
     fn open_without_stats(dir: &Path) -> Result<LatentCache> {
-        let path = dir.join("manifest.json");
+        let path = dir.join(MANIFEST_FILE);
         let text = std::fs::read_to_string(&path).map_err(|_| {
             invalid(
                 &path,

@@ -41,10 +41,10 @@ pub struct Conversion {
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
     /// No converter for this encoder.
-    #[error("--encoder {0} has no converter (convertible: {list}); pixels, dinov2 and vjepa2 load their Hugging Face folders directly", list = CONVERTIBLE.join(", "))]
+    #[error("the encoder `{0}` has no converter (convertible: {list}); pixels, dinov2 and vjepa2 load their Hugging Face folders directly", list = CONVERTIBLE.join(", "))]
     NotConvertible(String),
     /// The interpreter could not be started.
-    #[error("cannot run {python}: {source}")]
+    #[error("cannot run {python}")]
     Spawn {
         /// The interpreter.
         python: PathBuf,
@@ -64,9 +64,10 @@ pub enum ConvertError {
     },
 }
 
-impl ConvertError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl plannable_core::Classify for ConvertError {
+    /// An encoder without a converter or an input the converter refuses is
+    /// the user's; the interpreter failing is a runtime failure.
+    fn is_input_error(&self) -> bool {
         matches!(
             self,
             ConvertError::NotConvertible(_) | ConvertError::Refused(_)

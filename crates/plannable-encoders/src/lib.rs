@@ -75,8 +75,16 @@ pub enum EncodeError {
         shape: Vec<i64>,
     },
     /// libtorch failed.
-    #[error("libtorch failed while encoding: {0}")]
+    #[error("libtorch failed while encoding")]
     Torch(#[from] tch::TchError),
+}
+
+impl plannable_core::Classify for EncodeError {
+    /// Encoding fails on data the pipeline prepared, or in libtorch: a
+    /// runtime failure.
+    fn is_input_error(&self) -> bool {
+        false
+    }
 }
 
 /// Checks the input contract of [`Encoder::encode`].

@@ -22,16 +22,22 @@ pub enum TokenSpec {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TokenSpecError {
     /// Not `pooled` and not three positive integers joined by `x`.
-    #[error("--tokens `{0}` is neither `pooled` nor a grid such as 2x4x4")]
+    #[error("the token reduction `{0}` is neither `pooled` nor a grid such as 2x4x4")]
     Malformed(String),
     /// The grid does not divide the encoder's.
-    #[error("--tokens {asked} does not divide the encoder's {t}x{h}x{w} token grid", t = .grid[0], h = .grid[1], w = .grid[2])]
+    #[error("the token grid {asked} does not divide the encoder's {t}x{h}x{w} token grid", t = .grid[0], h = .grid[1], w = .grid[2])]
     NotDividing {
         /// The grid asked for.
         asked: TokenSpec,
         /// The encoder's grid.
         grid: [usize; 3],
     },
+}
+
+impl plannable_core::Classify for TokenSpecError {
+    fn is_input_error(&self) -> bool {
+        true
+    }
 }
 
 impl fmt::Display for TokenSpec {
@@ -129,7 +135,7 @@ mod tests {
         let err = TokenSpec::Grid([3, 3, 3]).check([8, 16, 16]).unwrap_err();
         assert_eq!(
             err.to_string(),
-            "--tokens 3x3x3 does not divide the encoder's 8x16x16 token grid"
+            "the token grid 3x3x3 does not divide the encoder's 8x16x16 token grid"
         );
         assert!(TokenSpec::Grid([2, 4, 4]).check([8, 16, 16]).is_ok());
         assert!(TokenSpec::Grid([2, 7, 7]).check([8, 14, 14]).is_ok());

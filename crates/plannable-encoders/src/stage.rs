@@ -4,6 +4,7 @@
 use crate::pooling::{TokenSpec, TokenSpecError};
 use crate::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_core::Classify;
 use plannable_data::columns::{ACTION_KEY, STATE_KEY};
 use plannable_data::latents::{
     split_episodes, CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype,
@@ -40,9 +41,8 @@ pub enum EncodeStageError {
     },
 }
 
-impl EncodeStageError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for EncodeStageError {
+    fn is_input_error(&self) -> bool {
         match self {
             EncodeStageError::Dataset(e) => e.is_input_error(),
             EncodeStageError::Latent(e) => e.is_input_error(),
@@ -280,7 +280,7 @@ fn decode_frames(images: &[Vec<u8>], dir: &Path) -> Result<Tensor, EncodeStageEr
             return Err(EncodeStageError::Unusable {
                 dir: dir.to_path_buf(),
                 reason: format!(
-                    "frames are {}x{}, expected {FRAME_SIZE}x{FRAME_SIZE} (collect with --image-size {FRAME_SIZE})",
+                    "frames are {}x{}, expected {FRAME_SIZE}x{FRAME_SIZE} (collect at {FRAME_SIZE}x{FRAME_SIZE})",
                     img.width, img.height
                 ),
             });

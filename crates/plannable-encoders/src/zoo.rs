@@ -22,13 +22,13 @@ pub const AVAILABLE: [&str; 6] = [
 #[derive(Debug, thiserror::Error)]
 pub enum ZooError {
     /// Not a known encoder name.
-    #[error("--encoder `{name}` is not available (available: {})", AVAILABLE.join(", "))]
+    #[error("the encoder `{name}` is not available (available: {})", AVAILABLE.join(", "))]
     Unknown {
         /// The name given.
         name: String,
     },
     /// A pretrained encoder without `--weights`.
-    #[error("--encoder {name} needs --weights DIR: a folder with config.json and model.safetensors ({source_hint})")]
+    #[error("the encoder `{name}` needs a weights folder with config.json and model.safetensors ({source_hint})")]
     NeedsWeights {
         /// The encoder.
         name: String,
@@ -36,19 +36,27 @@ pub enum ZooError {
         source_hint: &'static str,
     },
     /// `--weights` for the weight-free default.
-    #[error("--weights does not apply to the weight-free `pixels` encoder")]
+    #[error("the weight-free `pixels` encoder takes no weights folder")]
     NoWeights,
     /// The weights could not be loaded.
     #[error(transparent)]
     Load(#[from] LoadError),
     /// The weights file could not be hashed.
-    #[error("cannot read {path} to hash it: {source}")]
+    #[error("cannot read {path} to hash it")]
     Hash {
         /// The file.
         path: PathBuf,
         /// The OS error.
         source: std::io::Error,
     },
+}
+
+impl plannable_core::Classify for ZooError {
+    /// A wrong name or weights folder is the user's; a file that cannot be
+    /// read to hash it is a runtime failure.
+    fn is_input_error(&self) -> bool {
+        !matches!(self, ZooError::Hash { .. })
+    }
 }
 
 /// A loaded encoder with what its cache manifest records.
@@ -142,7 +150,7 @@ mod tests {
             "{err}"
         );
         let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
-        assert!(err.contains("needs --weights"), "{err}");
+        assert!(err.contains("needs a weights folder"), "{err}");
         assert!(matches!(
             load("pixels", Some(Path::new("/x")), Device::Cpu),
             Err(ZooError::NoWeights)

@@ -7,6 +7,7 @@
 mod common;
 
 use common::{synthetic_histories, HISTORY_SEED};
+use plannable_core::Classify;
 use plannable_encoders::convert::{convert_weights, Conversion, ConvertError};
 use plannable_encoders::python_tools::PythonTools;
 use plannable_encoders::zoo;

@@ -3,6 +3,7 @@
 //! encoder computes for each state's history, the action blocks and the
 //! split; reruns resume; unusable datasets and grids are refused.
 
+use plannable_core::Classify;
 use plannable_data::columns::{ACTION_KEY, IMAGE_KEY, STATE_KEY};
 use plannable_data::latents::{LatentDtype, Split};
 use plannable_data::lerobot::{

@@ -1,15 +1,22 @@
-//! The evaluation room of plannable: the offline diagnostics of a world
-//! model (PROTOCOL.md section 4: [`range`], the plannable range, with the
-//! checkpoints and expert episodes it reads in [`world_model`]) and the
-//! statistics a paper needs ([`stats`]: Wilson intervals for success rates,
-//! the exact McNemar test on paired episodes, the exact sign test over
-//! matched conditions, and the task bootstrap of a success-rate difference,
-//! PROTOCOL.md section 8).
+//! The offline diagnostics of a world model (PROTOCOL.md section 4), run on
+//! a latent cache: the plannable range ([`range`]: the expert's percentile
+//! among random candidates by target lookahead, `P*`, dispersion, the K
+//! sweep and harder alternatives), action identification ([`identify`]) and
+//! the prediction-error probe ([`probe`]: a ridge decoder to object
+//! position, in mm, against baselines).
+//!
+//! Each diagnostic measures [`measured::MeasuredModel`]s (checkpoints opened
+//! through `plannable_model::TrainedModel`, or the untrained control) at the
+//! successful expert episodes of the cache ([`episodes`]) through the
+//! [`range::Imaginer`] trait, so an oracle can stand in for a model in
+//! tests. Errors are [`error::DiagError`].
 
 #![warn(missing_docs)]
 
+pub mod episodes;
+pub mod error;
 pub mod identify;
+pub mod measured;
 pub mod probe;
 pub mod range;
 pub mod rollouts;
-pub mod world_model;

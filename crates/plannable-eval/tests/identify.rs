@@ -6,14 +6,16 @@
 
 mod common;
 
+use plannable_core::Classify;
 use std::path::Path;
 
 use common::{Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
+use plannable_eval::episodes::ExpertEpisode;
 use plannable_eval::identify::{run_identify, IdentifyConfig, IdentifyResult, Protocol};
+use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::range::Imaginer;
-use plannable_eval::world_model::{load_models, ExpertEpisode, ModelInfo};
 use plannable_model::Standardiser;
 use tch::{Device, Tensor};
 

@@ -8,6 +8,7 @@
 
 mod common;
 
+use plannable_core::Classify;
 use std::path::Path;
 use std::process::Command;
 
@@ -15,12 +16,13 @@ use common::{Oracle, SERIAL};
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{EpisodeEntry, LatentCache, LatentCacheWriter, LatentEpisode, Split};
 use plannable_data::synthetic::synthetic_manifest;
+use plannable_eval::episodes::{expert_episodes, ExpertEpisode};
+use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::probe::linalg::RidgeDecoder;
 use plannable_eval::probe::rows::training_rows;
 use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult};
 use plannable_eval::range::Imaginer;
 use plannable_eval::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
-use plannable_eval::world_model::{expert_episodes, load_models, ExpertEpisode, ModelInfo};
 use plannable_model::Standardiser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

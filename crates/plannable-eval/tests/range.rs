@@ -10,8 +10,9 @@ mod common;
 use common::{Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
+use plannable_eval::episodes::expert_episodes;
+use plannable_eval::measured::load_models;
 use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
-use plannable_eval::world_model::{expert_episodes, load_models};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;

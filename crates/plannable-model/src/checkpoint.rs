@@ -1,7 +1,8 @@
 //! Predictor checkpoints: a folder holding `model.safetensors` (every
 //! variable by its VarStore name, e.g. `blocks.0.qkv.weight`) and
 //! `config.json` (the [`PredictorConfig`]; a checkpoint written by training also
-//! records its settings there under [`TRAINING_KEY`], which loading ignores).
+//! records its settings there under [`TRAINING_KEY`], which loading ignores;
+//! [`crate::trained`] opens such a folder whole).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,20 +11,18 @@ use tch::{nn, Device, Kind};
 
 use crate::config::{ConfigError, PredictorConfig};
 use crate::predictor::Predictor;
+use crate::trained::TRAINING_KEY;
 
 /// The weights file of a checkpoint folder.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 /// The configuration file of a checkpoint folder.
 pub const CONFIG_FILE: &str = "config.json";
-/// The key of `config.json` under which training records its settings
-/// (ignored when loading the predictor).
-pub const TRAINING_KEY: &str = "training";
 
 /// What can go wrong saving or loading a checkpoint.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -31,7 +30,7 @@ pub enum CheckpointError {
         source: std::io::Error,
     },
     /// `config.json` is not a predictor configuration.
-    #[error("{path} is not a predictor config: {source}")]
+    #[error("{path} is not a predictor config")]
     Json {
         /// The file.
         path: PathBuf,
@@ -39,7 +38,7 @@ pub enum CheckpointError {
         source: serde_json::Error,
     },
     /// `config.json` parses but describes no buildable model.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Config {
         /// The file.
         path: PathBuf,
@@ -117,6 +116,13 @@ pub enum CheckpointError {
     },
 }
 
+impl plannable_core::Classify for CheckpointError {
+    /// A folder that is not a usable checkpoint is the user's to fix.
+    fn is_input_error(&self) -> bool {
+        !matches!(self, CheckpointError::Io { .. })
+    }
+}
+
 /// A predictor together with the VarStore owning its weights: what is
 /// initialised, saved, loaded and (later) trained.
 #[derive(Debug)]
@@ -129,12 +135,16 @@ pub struct Checkpoint {
 
 impl Checkpoint {
     /// A randomly initialised (untrained) predictor: the `random-init`
-    /// control. The same `seed` gives the same weights.
+    /// control, and the start of training. The same `seed` gives the same
+    /// weights, whatever runs beside it: initialisation draws from
+    /// libtorch's global generator, so one initialisation runs at a time.
     pub fn random_init(
         cfg: PredictorConfig,
         seed: i64,
         device: Device,
     ) -> Result<Checkpoint, ConfigError> {
+        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let predictor = Predictor::new(&vs.root(), cfg)?;
@@ -259,30 +269,5 @@ impl Checkpoint {
             }
         }
         Ok(checkpoint)
-    }
-}
-
-/// The cache manifest a checkpoint was trained on: `config.json`'s
-/// `training.latents` (written by `plannable train`); `None` for a
-/// checkpoint that records none. What the diagnostics and the planner check
-/// a cache or a live encoder against.
-pub fn trained_latents(
-    dir: &Path,
-) -> Result<Option<plannable_data::latents::CacheManifest>, CheckpointError> {
-    let path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    let json_error = |source| CheckpointError::Json {
-        path: path.clone(),
-        source,
-    };
-    let value: serde_json::Value = serde_json::from_str(&text).map_err(json_error)?;
-    match value.get(TRAINING_KEY).and_then(|t| t.get("latents")) {
-        None => Ok(None),
-        Some(latents) => serde_json::from_value(latents.clone())
-            .map(Some)
-            .map_err(json_error),
     }
 }

@@ -13,6 +13,12 @@ pub struct ConfigError {
     pub reason: String,
 }
 
+impl plannable_core::Classify for ConfigError {
+    fn is_input_error(&self) -> bool {
+        true
+    }
+}
+
 /// The shape of the action-conditioned predictor (PROTOCOL section 1).
 ///
 /// Every field is a config key; [`PredictorConfig::baseline`] gives the

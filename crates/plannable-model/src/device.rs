@@ -11,16 +11,24 @@ pub const LIBTORCH_LIB: &str = env!("PLANNABLE_LIBTORCH_LIB");
 #[derive(Debug, thiserror::Error)]
 pub enum DeviceError {
     /// Not of the form `cpu`, `cuda` or `cuda:N`.
-    #[error("--device `{0}` is not one of cpu, cuda, cuda:N")]
+    #[error("the device `{0}` is not one of cpu, cuda, cuda:N")]
     Malformed(String),
     /// CUDA asked for where none is available.
-    #[error("--device `{asked}` asks for CUDA, but libtorch sees {available} CUDA device(s) here")]
+    #[error(
+        "the device `{asked}` asks for CUDA, but libtorch sees {available} CUDA device(s) here"
+    )]
     Unavailable {
         /// The value given.
         asked: String,
         /// How many CUDA devices libtorch sees.
         available: usize,
     },
+}
+
+impl plannable_core::Classify for DeviceError {
+    fn is_input_error(&self) -> bool {
+        true
+    }
 }
 
 /// Parses `cpu`, `cuda` (device 0) or `cuda:N` and checks that the device exists.

@@ -13,16 +13,19 @@ pub mod resume;
 pub mod score;
 pub mod standardise;
 pub mod train;
+pub mod trained;
 pub mod windows;
 
-pub use checkpoint::{
-    trained_latents, Checkpoint, CheckpointError, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE,
-};
+pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
 pub use config::{ConfigError, PredictorConfig};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;
 pub use score::{score, step_distances, Distance};
-pub use standardise::Standardiser;
+pub use standardise::{Standardiser, StatsError};
 pub use train::{
     train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor, TrainSummary,
+};
+pub use trained::{
+    read_training_record, ModelSpec, ModelSpecError, PredictorChoice, TrainedModel,
+    TrainedModelError, TrainingRecord, RANDOM_INIT, STATS_FILE, TRAINING_KEY,
 };

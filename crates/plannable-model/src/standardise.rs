@@ -2,11 +2,54 @@
 //! (PROTOCOL.md section 1): the cache's `stats.safetensors`, copied into every
 //! checkpoint so that live encodings are standardised exactly as training was.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentCache, LatentEpisode};
 use tch::{Kind, Tensor};
+
+/// Why a statistics file cannot standardise the latents at hand.
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    /// The file is missing or not safetensors.
+    #[error("{path}: cannot read the statistics ({reason})")]
+    Unreadable {
+        /// The file.
+        path: PathBuf,
+        /// libtorch's reason.
+        reason: String,
+    },
+    /// A tensor is absent.
+    #[error("{path} has no tensor `{name}`; is it a statistics file of `plannable encode`?")]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// `mean` or `std`.
+        name: &'static str,
+    },
+    /// A tensor has another size than the latents.
+    #[error(
+        "{path}: tensor `{name}` has {found} values, but the latents are {tokens} tokens x {dim}"
+    )]
+    Size {
+        /// The file.
+        path: PathBuf,
+        /// `mean` or `std`.
+        name: &'static str,
+        /// Its number of values.
+        found: usize,
+        /// Tokens per latent state.
+        tokens: usize,
+        /// Width of a token.
+        dim: usize,
+    },
+}
+
+impl plannable_core::Classify for StatsError {
+    fn is_input_error(&self) -> bool {
+        true
+    }
+}
 
 /// Per-dimension statistics of latent states with `tokens` tokens of width `dim`.
 #[derive(Debug)]
@@ -30,21 +73,28 @@ impl Standardiser {
 
     /// Reads a `stats.safetensors` (tensors `mean` and `std`) for states of
     /// `tokens` x `dim`; the error names the file and what was wrong.
-    pub fn load(path: &Path, tokens: usize, dim: usize) -> Result<Standardiser, String> {
-        let tensors = Tensor::read_safetensors(path)
-            .map_err(|e| format!("{}: cannot read statistics: {e}", path.display()))?;
-        let get = |name: &str| {
+    pub fn load(path: &Path, tokens: usize, dim: usize) -> Result<Standardiser, StatsError> {
+        let tensors = Tensor::read_safetensors(path).map_err(|e| StatsError::Unreadable {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        let get = |name: &'static str| {
             let t = tensors
                 .iter()
                 .find(|(n, _)| n == name)
                 .map(|(_, t)| t.to_kind(Kind::Float))
-                .ok_or_else(|| format!("{}: has no tensor `{name}`", path.display()))?;
+                .ok_or_else(|| StatsError::Missing {
+                    path: path.to_path_buf(),
+                    name,
+                })?;
             if t.numel() != tokens * dim {
-                return Err(format!(
-                    "{}: tensor `{name}` has {} values, expected {tokens} x {dim}",
-                    path.display(),
-                    t.numel()
-                ));
+                return Err(StatsError::Size {
+                    path: path.to_path_buf(),
+                    name,
+                    found: t.numel(),
+                    tokens,
+                    dim,
+                });
             }
             Ok(t.reshape([tokens as i64, dim as i64]))
         };

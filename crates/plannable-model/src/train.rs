@@ -41,6 +41,7 @@
 //! `resume.safetensors`. Every file is replaced atomically (written beside
 //! its name, then renamed).
 
+use plannable_core::Classify;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -55,19 +56,18 @@ use serde::{Deserialize, Serialize};
 use tch::{Device, Tensor};
 
 use crate::adamw::{AdamW, AdamWConfig};
-use crate::checkpoint::{Checkpoint, CONFIG_FILE, TRAINING_KEY, WEIGHTS_FILE};
+use crate::checkpoint::{Checkpoint, CONFIG_FILE, WEIGHTS_FILE};
 use crate::config::{ConfigError, PredictorConfig};
 use crate::device::{parse_device, DeviceError};
 use crate::predictor::Predictor;
 use crate::resume::{
     self, write_safetensors_atomic, Progress, ResumeState, RunIdentity, SavedRun, RESUME_FILE,
 };
+use crate::trained::{write_config, TrainingRecord, STATS_FILE};
 use crate::windows::{WindowBatch, Windows};
 
 /// The training log of an output folder.
 pub const TRAIN_LOG_FILE: &str = "train_log.jsonl";
-/// The copy of the cache's statistics in an output folder.
-pub const STATS_FILE: &str = "stats.safetensors";
 
 /// Every setting of a training run; [`TrainConfig::default`] is the protocol's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -226,7 +226,7 @@ pub enum TrainError {
         dir: PathBuf,
     },
     /// A split has episodes but none long enough for one window.
-    #[error("no {split} window: a window needs {needed} states (history {history} + h_train {h_train}) but the longest {split} episode of {dir} has {longest}; lower --h-train")]
+    #[error("no {split} window: a window needs {needed} states (history {history} + h_train {h_train}) but the longest {split} episode of {dir} has {longest}; lower h_train")]
     NoWindow {
         /// `training` or `validation`.
         split: &'static str,
@@ -242,7 +242,7 @@ pub enum TrainError {
         dir: PathBuf,
     },
     /// Without [`RunMode::Resume`], the output folder already holds a run.
-    #[error("{dir} already holds a training run ({file}); pass --resume to continue it or choose another --out")]
+    #[error("{dir} already holds a training run ({file}); resume it or train into another folder")]
     RunExists {
         /// The output folder.
         dir: PathBuf,
@@ -250,7 +250,7 @@ pub enum TrainError {
         file: &'static str,
     },
     /// The run to resume was made with other settings or another cache.
-    #[error("{path} was trained with {key} = {saved}, but this run has {key} = {given}; resume with the saved settings and cache, or train into another --out")]
+    #[error("{path} was trained with {key} = {saved}, but this run has {key} = {given}; resume with the saved settings and cache, or train into another folder")]
     ResumeMismatch {
         /// The resume file.
         path: PathBuf,
@@ -284,7 +284,7 @@ pub enum TrainError {
         last_finite: String,
     },
     /// A file could not be written.
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -293,11 +293,8 @@ pub enum TrainError {
     },
 }
 
-impl TrainError {
-    /// Whether the user can fix this by changing what they asked for (a
-    /// setting, the cache, the output folder); not for I/O failures or a
-    /// diverging run.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for TrainError {
+    fn is_input_error(&self) -> bool {
         match self {
             TrainError::Latents(e) => e.is_input_error(),
             TrainError::NonFinite { .. } | TrainError::Io { .. } => false,
@@ -662,27 +659,20 @@ impl Run<'_> {
         let weights = self.out_dir.join(WEIGHTS_FILE);
         let tensors: Vec<(String, Tensor)> = self.checkpoint.vs.variables().into_iter().collect();
         write_safetensors_atomic(&weights, &tensors).map_err(io_error(&weights))?;
-        let record = serde_json::json!({
-            "settings": self.cfg,
-            "latents": self.cache.manifest,
-            "stats": self.cache.dir.join("stats.safetensors"),
-            "stats_copy": STATS_FILE,
-            "seed": self.cfg.seed,
-            "best_epoch": self.progress.best_epoch,
-            "best_val_loss": self.progress.best_val_loss,
-            "no_motion_val_loss": no_motion,
-            "train_windows": self.train.len(),
-            "val_windows": self.val.len(),
-        });
-        let mut config =
-            serde_json::to_value(self.checkpoint.predictor.config()).expect("serialises");
-        config
-            .as_object_mut()
-            .expect("a config is an object")
-            .insert(TRAINING_KEY.to_string(), record);
-        let path = self.out_dir.join(CONFIG_FILE);
-        let text = serde_json::to_string_pretty(&config).expect("serialises") + "\n";
-        write_atomic(&path, text.as_bytes()).map_err(io_error(&path))
+        let record = TrainingRecord {
+            settings: self.cfg.clone(),
+            latents: self.cache.manifest.clone(),
+            stats: self.cache.dir.join(STATS_FILE),
+            stats_copy: STATS_FILE.to_string(),
+            seed: self.cfg.seed,
+            best_epoch: self.progress.best_epoch,
+            best_val_loss: self.progress.best_val_loss,
+            no_motion_val_loss: no_motion,
+            train_windows: self.train.len(),
+            val_windows: self.val.len(),
+        };
+        write_config(self.out_dir, self.checkpoint.predictor.config(), &record)
+            .map_err(io_error(&self.out_dir.join(CONFIG_FILE)))
     }
 }
 
@@ -748,8 +738,7 @@ pub fn train(
 
     std::fs::create_dir_all(out_dir).map_err(io_error(out_dir))?;
     let stats_copy = out_dir.join(STATS_FILE);
-    std::fs::copy(cache_dir.join("stats.safetensors"), &stats_copy)
-        .map_err(io_error(&stats_copy))?;
+    std::fs::copy(cache_dir.join(STATS_FILE), &stats_copy).map_err(io_error(&stats_copy))?;
     let checkpoint = Checkpoint::random_init(model_cfg, cfg.seed as i64, device)?;
     let mut opt = AdamW::new(&checkpoint.vs, cfg.adamw());
     let (progress, records) = match saved {

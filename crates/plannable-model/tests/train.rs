@@ -2,6 +2,7 @@
 //! `z_{t+1} = 0.9 z_t + W a_t` for a fixed `W`, random action blocks; and
 //! resuming an interrupted run to the same bytes.
 
+use plannable_core::Classify;
 use std::ops::ControlFlow;
 use std::path::Path;
 use std::sync::Mutex;
@@ -243,7 +244,7 @@ fn an_empty_training_split_a_too_long_h_train_and_a_nan_are_refused() {
     )
     .unwrap_err();
     assert!(matches!(err, TrainError::NoWindow { .. }), "{err}");
-    assert!(err.to_string().contains("lower --h-train"), "{err}");
+    assert!(err.to_string().contains("lower h_train"), "{err}");
 
     let index = cache.join("index.json");
     let text = std::fs::read_to_string(&index).unwrap();
@@ -380,7 +381,7 @@ fn a_finished_run_resumes_as_a_no_op_and_an_occupied_or_different_run_is_refused
 
     let err = train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::RunExists { .. }), "{err}");
-    assert!(err.to_string().contains("pass --resume"), "{err}");
+    assert!(err.to_string().contains("resume it"), "{err}");
 
     let err = train(&cache, &out, &tiny(3), RunMode::Resume, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::ResumeMismatch { .. }), "{err}");

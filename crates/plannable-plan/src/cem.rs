@@ -8,6 +8,7 @@
 //! After the last iteration the first block of the final mean is executed.
 
 use plannable_core::protocol::BLOCK_DIM;
+use plannable_core::InvalidSetting;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -50,19 +51,31 @@ impl CemConfig {
         format!("{}x{}x{}", self.candidates, self.horizon, self.iterations)
     }
 
-    /// Checks that the settings make a search; the error names the flag.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.candidates == 0 || self.iterations == 0 || self.horizon == 0 {
-            return Err("--candidates, --iterations and --horizon must be at least 1".into());
+    /// Checks that the settings make a search; the error names the setting.
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
+        for (setting, value) in [
+            ("candidates", self.candidates),
+            ("iterations", self.iterations),
+            ("horizon", self.horizon),
+        ] {
+            if value == 0 {
+                return Err(InvalidSetting::new(setting, "must be at least 1"));
+            }
         }
         if self.elites == 0 || self.elites > self.candidates {
-            return Err(format!(
-                "--elites {} must be between 1 and --candidates {}",
-                self.elites, self.candidates
+            return Err(InvalidSetting::new(
+                "elites",
+                format!(
+                    "{} must be between 1 and the candidates ({})",
+                    self.elites, self.candidates
+                ),
             ));
         }
         if self.init_std.is_nan() || self.init_std <= 0.0 {
-            return Err(format!("--init-std {} must be positive", self.init_std));
+            return Err(InvalidSetting::new(
+                "init_std",
+                format!("{} must be positive", self.init_std),
+            ));
         }
         Ok(())
     }
@@ -393,7 +406,7 @@ mod tests {
             elites: 200,
             ..CemConfig::default()
         };
-        assert!(bad.validate().unwrap_err().contains("--elites"));
+        assert_eq!(bad.validate().unwrap_err().setting, "elites");
         assert!(CemConfig::default().validate().is_ok());
     }
 }

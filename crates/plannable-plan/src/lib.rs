@@ -26,4 +26,4 @@ pub mod world_model;
 pub use cem::{Cem, CemConfig, Critic};
 pub use model_planner::{Feedback, ModelLoopConfig};
 pub use targets::{GoalReset, TargetSpec};
-pub use world_model::{PredictorChoice, WorldModel, WorldModelSpec};
+pub use world_model::{LiveWorldModel, WorldModelSpec};

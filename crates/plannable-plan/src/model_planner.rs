@@ -27,8 +27,9 @@ use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::sim_planner::cem_rng;
 use crate::targets::{target_index_by_similarity, TargetSpec};
-use crate::world_model::WorldModel;
+use crate::world_model::LiveWorldModel;
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_core::InvalidSetting;
 use plannable_encoders::{EncodeError, HISTORY_FRAMES};
 use plannable_model::{step_distances, Distance};
 use plannable_results::EpisodeOutcome;
@@ -60,15 +61,21 @@ pub struct ModelLoopConfig {
 }
 
 impl ModelLoopConfig {
-    /// Checks the settings; the error names the flag.
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks the settings; the error names the setting.
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if self.observe_every == 0 {
-            return Err("--observe-every 0: observations come every N >= 1 control steps".into());
+            return Err(InvalidSetting::new(
+                "observe_every",
+                "0: observations come every N >= 1 control steps",
+            ));
         }
         if self.feedback == Feedback::None && self.observe_every != 1 {
-            return Err(format!(
-                "--observe-every {} applies to --feedback mpc; --feedback none observes only the first state",
-                self.observe_every
+            return Err(InvalidSetting::new(
+                "observe_every",
+                format!(
+                    "{} applies to MPC feedback; pure imagination observes only the first state",
+                    self.observe_every
+                ),
             ));
         }
         Ok(())
@@ -98,11 +105,19 @@ pub enum ModelPlanError {
     #[error(transparent)]
     Encode(#[from] EncodeError),
     /// libtorch failed.
-    #[error("libtorch failed while planning: {0}")]
+    #[error("libtorch failed while planning")]
     Torch(#[from] tch::TchError),
     /// A needed frame was not rendered (a bug in the render schedule).
     #[error(transparent)]
     Frame(#[from] MissingFrame),
+}
+
+impl plannable_core::Classify for ModelPlanError {
+    /// Only the simulator's input errors (a task, the virtualenv) are the
+    /// user's; the rest fail mid-episode.
+    fn is_input_error(&self) -> bool {
+        matches!(self, ModelPlanError::Sim(e) if e.is_input_error())
+    }
 }
 
 impl From<LiveEncodeError> for ModelPlanError {
@@ -126,7 +141,7 @@ impl LatentTargets {
     /// Encodes what `target` needs: every point of the own demonstration for
     /// subgoals, else the final state of the goal's demonstration.
     fn encode(
-        model: &WorldModel,
+        model: &LiveWorldModel,
         demos: &Demonstrations,
         target: &TargetSpec,
     ) -> Result<LatentTargets, ModelPlanError> {
@@ -167,7 +182,7 @@ struct Timers {
 
 /// The learned-model controller of one episode.
 pub struct ModelPlanner<'m> {
-    model: &'m WorldModel,
+    model: &'m LiveWorldModel,
     cfg: ModelLoopConfig,
     cem: Cem,
     rng: ChaCha8Rng,
@@ -183,7 +198,7 @@ impl<'m> ModelPlanner<'m> {
     /// A planner for one episode, encoding the target latents of `demos`
     /// (which must have been recorded with frames).
     pub fn new(
-        model: &'m WorldModel,
+        model: &'m LiveWorldModel,
         cem: CemConfig,
         target: TargetSpec,
         cfg: ModelLoopConfig,
@@ -322,7 +337,7 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
 pub fn run_model_episode<E: Env>(
     env: &mut E,
     ep: &PlanEpisode,
-    model: &WorldModel,
+    model: &LiveWorldModel,
     cem: &CemConfig,
     target: &TargetSpec,
     cfg: &ModelLoopConfig,
@@ -400,15 +415,13 @@ mod tests {
     }
 
     #[test]
-    fn settings_that_make_no_sense_are_refused_naming_the_flag() {
-        assert!(cfg(Feedback::Mpc, 0)
-            .validate()
-            .unwrap_err()
-            .contains("--observe-every 0"));
-        assert!(cfg(Feedback::None, 5)
-            .validate()
-            .unwrap_err()
-            .contains("--feedback mpc"));
+    fn settings_that_make_no_sense_are_refused_naming_the_setting() {
+        let err = cfg(Feedback::Mpc, 0).validate().unwrap_err();
+        assert_eq!(err.setting, "observe_every");
+        assert!(err.reason.starts_with("0:"), "{err}");
+        let err = cfg(Feedback::None, 5).validate().unwrap_err();
+        assert_eq!(err.setting, "observe_every");
+        assert!(err.reason.contains("MPC feedback"), "{err}");
         assert!(cfg(Feedback::Mpc, 5).validate().is_ok());
     }
 }

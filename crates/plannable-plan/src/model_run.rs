@@ -10,7 +10,7 @@
 use crate::closed_loop::PlanEpisode;
 use crate::model_planner::{run_model_episode, ModelLoopConfig, ModelPlanError};
 use crate::run::{run_condition, PlanReport, PlanSettings, RunScope};
-use crate::world_model::{WorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
+use crate::world_model::{LiveWorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, ResultsError};
 use plannable_sim::{JobError, PythonEnv, RenderSettings, SimError};
@@ -47,6 +47,16 @@ pub enum ModelRunError {
     Results(#[from] ResultsError),
 }
 
+impl plannable_core::Classify for ModelRunError {
+    fn is_input_error(&self) -> bool {
+        match self {
+            ModelRunError::Plan(e) => e.is_input_error(),
+            ModelRunError::WorldModel(e) => e.is_input_error(),
+            ModelRunError::Results(e) => e.is_input_error(),
+        }
+    }
+}
+
 impl From<SimError> for ModelRunError {
     fn from(e: SimError) -> Self {
         ModelRunError::Plan(e.into())
@@ -61,12 +71,15 @@ impl JobError for ModelRunError {
 
 thread_local! {
     /// This worker thread's world model, with the spec it was loaded from.
-    static WORKER_MODEL: RefCell<Option<(WorldModelSpec, Rc<WorldModel>)>> =
+    static WORKER_MODEL: RefCell<Option<(WorldModelSpec, Rc<LiveWorldModel>)>> =
         const { RefCell::new(None) };
 }
 
 /// This thread's world model for `spec` (loaded once per thread).
-fn worker_model(spec: &WorldModelSpec, threads: usize) -> Result<Rc<WorldModel>, WorldModelError> {
+fn worker_model(
+    spec: &WorldModelSpec,
+    threads: usize,
+) -> Result<Rc<LiveWorldModel>, WorldModelError> {
     WORKER_MODEL.with(|slot| {
         let mut slot = slot.borrow_mut();
         if let Some((loaded, model)) = slot.as_ref() {
@@ -75,7 +88,7 @@ fn worker_model(spec: &WorldModelSpec, threads: usize) -> Result<Rc<WorldModel>,
             }
         }
         tch::set_num_threads(threads as i32);
-        let model = Rc::new(WorldModel::load(spec)?.0);
+        let model = Rc::new(LiveWorldModel::load(spec)?.0);
         *slot = Some((spec.clone(), Rc::clone(&model)));
         Ok(model)
     })
@@ -89,7 +102,7 @@ pub fn identify_world_model(
     threads: usize,
 ) -> Result<WorldModelIdentity, WorldModelError> {
     tch::set_num_threads(threads as i32);
-    Ok(WorldModel::load(spec)?.1)
+    Ok(LiveWorldModel::load(spec)?.1)
 }
 
 /// The libtorch intra-op threads of each of `jobs` workers on `cores` cores:

@@ -84,6 +84,15 @@ pub enum PlanError {
     Results(#[from] ResultsError),
 }
 
+impl plannable_core::Classify for PlanError {
+    fn is_input_error(&self) -> bool {
+        match self {
+            PlanError::Sim(e) => e.is_input_error(),
+            PlanError::Results(e) => e.is_input_error(),
+        }
+    }
+}
+
 impl JobError for PlanError {
     fn worker_died(&self) -> bool {
         matches!(self, PlanError::Sim(e) if e.worker_died())

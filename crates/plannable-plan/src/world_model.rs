@@ -1,43 +1,25 @@
-//! The learned world model a planner runs, loaded from a checkpoint folder
-//! written by `plannable train`: the frozen encoder its training cache was
-//! made with (found through the cache manifest in the checkpoint's
-//! `config.json`, its weights checked by hash), with that cache's token
-//! pooling, precision and statistics ([`LiveEncoder`]), and the predictor:
-//! the trained one, or the untrained `random-init` control of the same shape.
+//! The learned world model a planner runs: a checkpoint folder opened through
+//! [`TrainedModel`] (the trained predictor, or the untrained `random-init`
+//! control of its shape, and the training cache's statistics) plus the
+//! frozen encoder its training cache was made with (found through the cache
+//! manifest of the training record, its weights checked by hash), with that
+//! cache's token pooling and precision ([`LiveEncoder`]).
 
 use crate::live_encoder::LiveEncoder;
-use plannable_core::fsutil::sha256_file;
 use plannable_core::protocol::{ENV_STEPS_PER_BLOCK, HISTORY_FRAMES};
+use plannable_core::Classify;
 use plannable_data::latents::{CacheManifest, LatentDtype};
 use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
 use plannable_encoders::TokenSpec;
-use plannable_model::train::STATS_FILE;
 use plannable_model::{
-    Checkpoint, CheckpointError, PredictorConfig, Standardiser, CONFIG_FILE, TRAINING_KEY,
-    WEIGHTS_FILE,
+    Checkpoint, PredictorChoice, PredictorConfig, TrainedModel, TrainedModelError, CONFIG_FILE,
 };
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use tch::Device;
 
-/// Env steps per latent state the live loop encodes (one control step).
 /// Histories per encoder call when encoding a demonstration.
 pub const ENCODE_BATCH: usize = 16;
-
-/// Which predictor plans: the checkpoint's, or an untrained one of its shape.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", tag = "kind")]
-pub enum PredictorChoice {
-    /// The trained weights of `model.safetensors`.
-    Trained,
-    /// The untrained control: the checkpoint's configuration, weights from
-    /// `tch::manual_seed(seed)`.
-    RandomInit {
-        /// The initialisation seed.
-        seed: u64,
-    },
-}
 
 /// What to load.
 #[derive(Clone, Debug, PartialEq)]
@@ -81,19 +63,10 @@ pub struct WorldModelIdentity {
 /// or flag and what was expected.
 #[derive(Debug, thiserror::Error)]
 pub enum WorldModelError {
-    /// The folder lacks the files of a checkpoint.
-    #[error("--checkpoint {dir} is not a predictor checkpoint (it needs {CONFIG_FILE}, {WEIGHTS_FILE} and {STATS_FILE}, as `plannable train` writes them)")]
-    NotACheckpoint {
-        /// The folder.
-        dir: PathBuf,
-    },
-    /// `config.json` does not say what latents the predictor was trained on.
-    #[error("{path} has no `{TRAINING_KEY}.latents` cache manifest, so the encoder the predictor was trained for is unknown; use a checkpoint written by `plannable train`")]
-    NoTrainingRecord {
-        /// The config file.
-        path: PathBuf,
-    },
-    /// The training record is unreadable or describes latents the live loop cannot make.
+    /// The checkpoint folder could not be opened.
+    #[error(transparent)]
+    Model(#[from] TrainedModelError),
+    /// The training record describes latents the live loop cannot make.
     #[error("{path}: {reason}")]
     Record {
         /// The config file.
@@ -110,7 +83,7 @@ pub enum WorldModelError {
         encoder: String,
     },
     /// The encoder needs weights and none were given.
-    #[error("checkpoint {dir} was trained on latents of `{encoder}` (weights SHA-256 {sha256}); give that encoder's weights folder with --encoder-weights DIR")]
+    #[error("checkpoint {dir} was trained on latents of `{encoder}` (weights SHA-256 {sha256}); give that encoder's weights folder")]
     NeedsWeights {
         /// The checkpoint folder.
         dir: PathBuf,
@@ -120,7 +93,7 @@ pub enum WorldModelError {
         sha256: String,
     },
     /// Weights were given for the weight-free encoder.
-    #[error("--encoder-weights does not apply: checkpoint {dir} was trained on latents of the weight-free `{encoder}` encoder")]
+    #[error("encoder weights do not apply: checkpoint {dir} was trained on latents of the weight-free `{encoder}` encoder")]
     NoWeights {
         /// The checkpoint folder.
         dir: PathBuf,
@@ -128,7 +101,7 @@ pub enum WorldModelError {
         encoder: String,
     },
     /// The encoder could not be loaded from the given weights.
-    #[error("--encoder-weights: {0}")]
+    #[error("cannot load the encoder weights")]
     Encoder(#[source] ZooError),
     /// The loaded encoder is not the one the latents came from.
     #[error("checkpoint {dir} was trained on `{expected}` latents, but {weights} loads `{found}`; give the weights of `{expected}`")]
@@ -143,7 +116,7 @@ pub enum WorldModelError {
         found: String,
     },
     /// The weights are not the ones the cache was encoded with.
-    #[error("--encoder-weights {weights} hashes to {found}, but checkpoint {dir} was trained on latents encoded with weights {expected}")]
+    #[error("the encoder weights {weights} hash to {found}, but checkpoint {dir} was trained on latents encoded with weights {expected}")]
     WeightsMismatch {
         /// The checkpoint folder.
         dir: PathBuf,
@@ -166,54 +139,24 @@ pub enum WorldModelError {
         /// The preprocessing of this build.
         now: String,
     },
-    /// The checkpoint itself is unusable.
-    #[error(transparent)]
-    Checkpoint(#[from] CheckpointError),
-    /// The statistics file is unusable.
-    #[error("{0}")]
-    Stats(String),
-    /// A file could not be read to hash it.
-    #[error("cannot read {path} to hash it: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
 }
 
-impl WorldModelError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for WorldModelError {
+    fn is_input_error(&self) -> bool {
         match self {
-            WorldModelError::Io { .. } => false,
+            WorldModelError::Model(e) => e.is_input_error(),
             WorldModelError::Encoder(e) => !matches!(e, ZooError::Hash { .. }),
             _ => true,
         }
     }
 }
 
-/// A world model ready to plan: the encoder and the predictor.
-pub struct WorldModel {
+/// A world model ready to plan: the live encoder and the predictor.
+pub struct LiveWorldModel {
     /// The encoder with the training cache's pooling and statistics.
     pub encoder: LiveEncoder,
     /// The predictor and its weights.
     pub checkpoint: Checkpoint,
-}
-
-/// Random initialisation seeds libtorch's global generator: one at a time,
-/// so that workers loading in parallel get the same weights for a seed.
-static RANDOM_INIT: Mutex<()> = Mutex::new(());
-
-/// A randomly initialised predictor of `cfg` (the same weights for a seed,
-/// whatever runs beside it).
-pub fn random_predictor(
-    cfg: PredictorConfig,
-    seed: u64,
-    device: Device,
-) -> Result<Checkpoint, plannable_model::ConfigError> {
-    let _one_at_a_time = RANDOM_INIT.lock().unwrap_or_else(|e| e.into_inner());
-    Checkpoint::random_init(cfg, seed as i64, device)
 }
 
 /// The zoo name (`--encoder` of `plannable encode`) of the encoder a cache
@@ -226,53 +169,34 @@ fn zoo_name(manifest_encoder: &str) -> Option<&'static str> {
         .find(|name| manifest_encoder == *name || manifest_encoder.starts_with(&format!("{name}-")))
 }
 
-/// The cache manifest recorded in a checkpoint's `config.json`.
-fn trained_latents(dir: &Path) -> Result<CacheManifest, WorldModelError> {
-    let path = dir.join(CONFIG_FILE);
-    let record = |reason: String| WorldModelError::Record {
-        path: path.clone(),
-        reason,
-    };
-    let manifest = plannable_model::trained_latents(dir)
-        .map_err(|e| record(e.to_string()))?
-        .ok_or_else(|| WorldModelError::NoTrainingRecord { path: path.clone() })?;
+/// Refuses latents that the live loop does not make: other env steps per
+/// state or another history length than the encode stage writes.
+fn check_live_latents(dir: &Path, manifest: &CacheManifest) -> Result<(), WorldModelError> {
     if manifest.env_steps_per_state != ENV_STEPS_PER_BLOCK
         || manifest.history_frames != HISTORY_FRAMES
     {
-        return Err(record(format!(
-            "the latents were encoded with {} env steps per state and {}-frame histories; the planner makes {ENV_STEPS_PER_BLOCK} and {HISTORY_FRAMES}",
-            manifest.env_steps_per_state, manifest.history_frames
-        )));
+        return Err(WorldModelError::Record {
+            path: dir.join(CONFIG_FILE),
+            reason: format!(
+                "the latents were encoded with {} env steps per state and {}-frame histories; the planner makes {ENV_STEPS_PER_BLOCK} and {HISTORY_FRAMES}",
+                manifest.env_steps_per_state, manifest.history_frames
+            ),
+        });
     }
-    Ok(manifest)
+    Ok(())
 }
 
-fn hash(path: &Path) -> Result<String, WorldModelError> {
-    sha256_file(path).map_err(|source| WorldModelError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
-
-impl WorldModel {
-    /// Loads and checks everything `spec` names (see [`WorldModelError`]);
+impl LiveWorldModel {
+    /// Opens the checkpoint `spec` names ([`TrainedModel::open`]), loads and
+    /// checks the encoder its latents came from (see [`WorldModelError`]);
     /// returns the model and what identifies it in a condition.
     pub fn load(
         spec: &WorldModelSpec,
-    ) -> Result<(WorldModel, WorldModelIdentity), WorldModelError> {
+    ) -> Result<(LiveWorldModel, WorldModelIdentity), WorldModelError> {
         let dir = &spec.checkpoint;
-        let (weights_file, stats_file) = (dir.join(WEIGHTS_FILE), dir.join(STATS_FILE));
-        if ![
-            dir.join(CONFIG_FILE),
-            weights_file.clone(),
-            stats_file.clone(),
-        ]
-        .iter()
-        .all(|f| f.is_file())
-        {
-            return Err(WorldModelError::NotACheckpoint { dir: dir.clone() });
-        }
-        let manifest = trained_latents(dir)?;
+        let model = TrainedModel::open(dir, spec.predictor, spec.device)?;
+        let manifest = model.trained_on().clone();
+        check_live_latents(dir, &manifest)?;
         let encoder = load_encoder(spec, &manifest)?;
         let tokens: TokenSpec =
             manifest
@@ -298,26 +222,6 @@ impl WorldModel {
                 ),
             });
         }
-        let trained = Checkpoint::load_for_latents(
-            dir,
-            spec.device,
-            manifest.dim,
-            manifest.tokens_per_state,
-        )?;
-        let predictor_config = trained.predictor.config().clone();
-        let checkpoint = match spec.predictor {
-            PredictorChoice::Trained => trained,
-            PredictorChoice::RandomInit { seed } => {
-                random_predictor(predictor_config.clone(), seed, spec.device).map_err(|e| {
-                    WorldModelError::Record {
-                        path: dir.join(CONFIG_FILE),
-                        reason: e.to_string(),
-                    }
-                })?
-            }
-        };
-        let standardiser = Standardiser::load(&stats_file, manifest.tokens_per_state, manifest.dim)
-            .map_err(WorldModelError::Stats)?;
         let identity = WorldModelIdentity {
             encoder: manifest.encoder.clone(),
             encoder_weights_sha256: manifest.weights_sha256.clone(),
@@ -325,22 +229,22 @@ impl WorldModel {
             preprocessing: manifest.preprocessing.clone(),
             latent_dtype: manifest.dtype,
             predictor: spec.predictor,
-            predictor_config,
-            checkpoint_sha256: hash(&weights_file)?,
-            stats_sha256: hash(&stats_file)?,
+            predictor_config: model.checkpoint.predictor.config().clone(),
+            checkpoint_sha256: model.weights_sha256.clone(),
+            stats_sha256: model.stats_sha256.clone(),
         };
         let encoder = LiveEncoder::new(
             encoder.encoder,
             tokens,
             manifest.dtype,
-            standardiser,
+            model.standardiser,
             spec.device,
             ENCODE_BATCH,
         );
         Ok((
-            WorldModel {
+            LiveWorldModel {
                 encoder,
-                checkpoint,
+                checkpoint: model.checkpoint,
             },
             identity,
         ))
@@ -416,31 +320,6 @@ mod tests {
     }
 
     #[test]
-    fn random_init_is_the_same_for_a_seed_under_concurrent_loads() {
-        let cfg = PredictorConfig {
-            width: 16,
-            depth: 1,
-            heads: 2,
-            ..PredictorConfig::baseline(4, 2)
-        };
-        let weights = |seed| {
-            let c = random_predictor(cfg.clone(), seed, Device::Cpu).unwrap();
-            let mut vars: Vec<(String, tch::Tensor)> = c.vs.variables().into_iter().collect();
-            vars.sort_by(|a, b| a.0.cmp(&b.0));
-            vars.into_iter()
-                .map(|(_, t)| Vec::<f32>::try_from(t.flatten(0, -1)).unwrap())
-                .collect::<Vec<_>>()
-        };
-        let reference = weights(3);
-        let parallel: Vec<_> = std::thread::scope(|s| {
-            let handles: Vec<_> = (0..4).map(|_| s.spawn(|| weights(3))).collect();
-            handles.into_iter().map(|h| h.join().unwrap()).collect()
-        });
-        assert!(parallel.iter().all(|w| *w == reference));
-        assert_ne!(weights(4), reference);
-    }
-
-    #[test]
     fn a_folder_that_is_not_a_checkpoint_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let spec = WorldModelSpec {
@@ -449,9 +328,12 @@ mod tests {
             encoder_weights: None,
             device: Device::Cpu,
         };
-        let err = WorldModel::load(&spec).err().unwrap();
+        let err = LiveWorldModel::load(&spec).err().unwrap();
         assert!(
-            matches!(err, WorldModelError::NotACheckpoint { .. }),
+            matches!(
+                err,
+                WorldModelError::Model(TrainedModelError::NotACheckpoint { .. })
+            ),
             "{err}"
         );
         assert!(err.to_string().contains(&dir.path().display().to_string()));

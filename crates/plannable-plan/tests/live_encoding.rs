@@ -11,10 +11,11 @@ use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentDtype, Split};
 use plannable_encoders::stage::{encode_dataset, EncodeConfig};
 use plannable_model::train::{train, RunMode, TrainConfig};
+use plannable_model::PredictorChoice;
 use plannable_model::Standardiser;
 use plannable_plan::cem::env_actions;
 use plannable_plan::frame_history::FrameHistory;
-use plannable_plan::{PredictorChoice, WorldModel, WorldModelSpec};
+use plannable_plan::{LiveWorldModel, WorldModelSpec};
 use plannable_sim::{Env, MetaWorld, PythonEnv, RenderSettings, RenderWhen, Task};
 use std::collections::BTreeMap;
 use tch::{Device, Tensor};
@@ -67,7 +68,7 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
     };
     train(&latents, &model, &train_cfg, RunMode::New, &mut ()).unwrap();
 
-    let (world_model, identity) = WorldModel::load(&WorldModelSpec {
+    let (world_model, identity) = LiveWorldModel::load(&WorldModelSpec {
         checkpoint: model,
         predictor: PredictorChoice::Trained,
         encoder_weights: None,

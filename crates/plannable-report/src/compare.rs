@@ -45,6 +45,13 @@ pub enum CompareError {
     Stats(#[from] plannable_results::stats::StatsError),
 }
 
+impl plannable_core::Classify for CompareError {
+    /// Files that are not paired runs are the user's to fix.
+    fn is_input_error(&self) -> bool {
+        true
+    }
+}
+
 /// One task's paired outcomes.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TaskComparison {

@@ -4,6 +4,7 @@
 //! splits a run deterministically and [`merge`] puts the shards together.
 
 use plannable_core::protocol::ACTION_DIM;
+use plannable_core::Classify;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashSet};
@@ -15,7 +16,7 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum ResultsError {
     /// The file could not be read or written.
-    #[error("cannot {action} {path}: {source}")]
+    #[error("cannot {action} {path}")]
     Io {
         /// What was attempted.
         action: &'static str,
@@ -37,7 +38,7 @@ pub enum ResultsError {
         reason: String,
     },
     /// The file holds results of another condition.
-    #[error("{path} holds results of condition {found}, not of this run's condition {expected}; write to another --out (or run `plannable merge` only on shards of one condition)")]
+    #[error("{path} holds results of condition {found}, not of this run's condition {expected}; write to another file (or run `plannable merge` only on shards of one condition)")]
     OtherCondition {
         /// The file.
         path: PathBuf,
@@ -57,16 +58,15 @@ pub enum ResultsError {
         episode: u64,
     },
     /// A `--shard` value that is not `i/n` with `0 <= i < n`.
-    #[error("--shard `{0}` is not of the form i/n with 0 <= i < n (e.g. 0/4 ... 3/4)")]
+    #[error("the shard `{0}` is not of the form i/n with 0 <= i < n (e.g. 0/4 ... 3/4)")]
     BadShard(String),
     /// Nothing to work on.
     #[error("{0}")]
     Empty(String),
 }
 
-impl ResultsError {
-    /// Whether the user can fix this by changing what they asked for.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for ResultsError {
+    fn is_input_error(&self) -> bool {
         !matches!(self, ResultsError::Io { .. })
     }
 }

@@ -23,7 +23,7 @@ pub enum SimError {
         python: PathBuf,
     },
     /// The worker could not be started at all.
-    #[error("could not start the Meta-World worker `{program}`: {source}")]
+    #[error("could not start the Meta-World worker `{program}`")]
     Spawn {
         /// The program that failed to start.
         program: String,
@@ -85,4 +85,19 @@ fn task_text(task: &Option<String>) -> String {
     task.as_ref()
         .map(|t| format!(", task {t}"))
         .unwrap_or_default()
+}
+
+impl plannable_core::Classify for SimError {
+    /// A task name, the virtualenv or its packages are the user's to fix; a
+    /// worker that dies or fails mid-run is a runtime failure.
+    fn is_input_error(&self) -> bool {
+        matches!(
+            self,
+            SimError::UnknownTask { .. }
+                | SimError::EmptyTaskList(_)
+                | SimError::MissingPython { .. }
+                | SimError::MissingPackage(_)
+                | SimError::ProtocolVersion { .. }
+        )
+    }
 }

@@ -1,6 +1,6 @@
 //! `plannable bench ...`.
 
-use crate::exit::UsageError;
+use crate::exit::{flag, CliResult, Failure, UsageError};
 use clap::{Args, Subcommand};
 use plannable_bench::plan::bench_plan;
 use plannable_bench::sim::{bench_sim, SimBenchConfig};
@@ -90,7 +90,7 @@ pub struct SimArgs {
 }
 
 /// Runs a benchmark and prints its table.
-pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
     match cmd {
         BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
         BenchCommand::ControlStep(args) => crate::commands::bench_control_step::run(venv, args),
@@ -125,7 +125,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
                 iterations: args.iterations,
                 ..CemConfig::default()
             };
-            cem.validate().map_err(UsageError)?;
+            cem.validate().map_err(flag)?;
             let jobs: Vec<usize> = args
                 .jobs
                 .split(',')
@@ -171,7 +171,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> anyhow::Result<()> {
 
 /// `plannable bench predictor`: Rust and the PyTorch reference script
 /// (`bench/predictor_reference.py`, in the project's Python) side by side.
-fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> anyhow::Result<()> {
+fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> CliResult {
     use plannable_bench::predictor_reference::{bench_predictor, PredictorBench};
     let threads = args.threads.unwrap_or_else(plannable_sim::default_jobs);
     let mut bench = if args.quick {
@@ -186,19 +186,19 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> any
     let python = PythonEnv::discover(venv)?;
     let script = PythonEnv::source_root().join("bench/predictor_reference.py");
     if !script.is_file() {
-        anyhow::bail!(
+        return Err(Failure::runtime(anyhow::anyhow!(
             "the PyTorch reference script {} is missing (it ships with the plannable checkout)",
             script.display()
-        );
+        )));
     }
     let report = bench_predictor(&bench, &python.python, &script)?;
     print!("{}", report.table());
     write_json(args.out.as_deref(), &report)
 }
 
-fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> anyhow::Result<()> {
+fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> CliResult {
     if let Some(out) = out {
-        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(value)?)?;
+        crate::exit::write_json(out, value)?;
         println!("wrote {}", out.display());
     }
     Ok(())

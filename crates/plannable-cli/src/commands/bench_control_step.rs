@@ -1,7 +1,7 @@
 //! `plannable bench control-step`: one learned-model control step's wall
 //! time and the share of each part.
 
-use crate::exit::UsageError;
+use crate::exit::{flag, CliResult, UsageError, WithContext};
 use clap::Args;
 use plannable_bench::control_step::{bench_control_step, ControlStepBenchConfig};
 use plannable_encoders::TokenSpec;
@@ -52,7 +52,7 @@ pub struct ControlStepArgs {
 
 /// `plannable bench control-step`: one learned-model control step's wall
 /// time (encode + plan + step) and the share of each part.
-pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
     let tokens: Vec<TokenSpec> = args
         .tokens
         .split(',')
@@ -65,7 +65,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> anyhow::Result<()> {
         iterations: args.iterations,
         ..CemConfig::default()
     };
-    cem.validate().map_err(UsageError)?;
+    cem.validate().map_err(flag)?;
     if args.steps == 0 || args.threads == Some(0) {
         return Err(UsageError("--steps and --threads must be at least 1".into()).into());
     }
@@ -76,7 +76,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> anyhow::Result<()> {
         tokens,
         cem,
         steps: args.steps,
-        device: plannable_model::parse_device(&args.device)?,
+        device: plannable_model::parse_device(&args.device).context("--device")?,
         threads: args.threads,
     };
     let python = PythonEnv::discover(venv)?;
@@ -118,7 +118,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(out) = &args.out {
-        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&rows)?)?;
+        crate::exit::write_json(out, &rows)?;
         println!("wrote {}", out.display());
     }
     Ok(())

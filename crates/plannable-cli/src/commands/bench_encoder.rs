@@ -1,7 +1,7 @@
 //! `plannable bench encoder`: histories/s of one encoder in Rust, beside its
 //! PyTorch reference (transformers) timed in the same run on the same weights.
 
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError, WithContext};
 use clap::Args;
 use plannable_bench::encoder::{
     prepare_random_weights, time_encode, time_reference, ReferenceTiming,
@@ -90,11 +90,11 @@ impl Drop for Scratch {
 }
 
 /// Runs the benchmark and prints its table.
-pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
     if args.batch == 0 || args.repeats == 0 {
         return Err(UsageError("--batch and --repeats must be at least 1".into()).into());
     }
-    let device = plannable_model::parse_device(&args.device)?;
+    let device = plannable_model::parse_device(&args.device).context("--device")?;
     let needs_python = !args.no_reference || (args.weights.is_none() && args.encoder != "pixels");
     let tools = if needs_python {
         Some(PythonTools {
@@ -210,7 +210,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> anyhow::Result<()> {
             rows,
             reference_note,
         };
-        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&report)?)?;
+        crate::exit::write_json(out, &report)?;
         println!("wrote {}", out.display());
     }
     drop(scratch);

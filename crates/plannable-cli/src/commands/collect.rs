@@ -1,6 +1,6 @@
 //! `plannable collect`.
 
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError};
 use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_collect::RandomActions;
@@ -68,7 +68,7 @@ pub struct CollectArgs {
 }
 
 /// Collects, resuming what the folder already holds, and reports throughput.
-pub fn run(venv: Option<&Path>, args: CollectArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: CollectArgs) -> CliResult {
     let tasks = parse_task_list(&args.tasks)?;
     let mut episodes = BTreeMap::new();
     for mode in args

@@ -1,7 +1,7 @@
 //! `plannable compare`.
 
+use crate::exit::CliResult;
 use clap::Args;
-use plannable_core::fsutil::write_atomic;
 use plannable_report::compare::compare;
 use plannable_results::episodes::read_records;
 use std::path::PathBuf;
@@ -21,7 +21,7 @@ pub struct CompareArgs {
 }
 
 /// Pairs the episodes, prints the statistics and the per-task table.
-pub fn run(args: CompareArgs) -> anyhow::Result<()> {
+pub fn run(args: CompareArgs) -> CliResult {
     let a = read_records(&args.a)?;
     let b = read_records(&args.b)?;
     let cmp = compare(&a, &b).map_err(|e| crate::exit::UsageError(e.to_string()))?;
@@ -29,7 +29,7 @@ pub fn run(args: CompareArgs) -> anyhow::Result<()> {
     println!();
     print!("{}", cmp.table().to_markdown());
     if let Some(out) = &args.out {
-        write_atomic(out, &serde_json::to_vec_pretty(&cmp)?)?;
+        crate::exit::write_json(out, &cmp)?;
         println!("wrote {}", out.display());
     }
     Ok(())

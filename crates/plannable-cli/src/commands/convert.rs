@@ -1,9 +1,9 @@
 //! `plannable convert-weights`: an official checkpoint into the folder an
 //! encoder loads, then loaded once by the Rust loader as a check.
 
-use crate::exit::UsageError;
+use crate::exit::CliResult;
 use clap::Args;
-use plannable_encoders::convert::{convert_weights, Conversion, ConvertError};
+use plannable_encoders::convert::{convert_weights, Conversion};
 use plannable_encoders::python_tools::PythonTools;
 use plannable_sim::PythonEnv;
 use std::path::{Path, PathBuf};
@@ -37,7 +37,7 @@ pub struct ConvertArgs {
 }
 
 /// Converts with the virtualenv's Python and checks the result loads.
-pub fn run(venv: Option<&Path>, args: ConvertArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: ConvertArgs) -> CliResult {
     let tools = PythonTools {
         python: PythonEnv::discover(venv)?.python,
         path: PythonEnv::source_root().join("python"),
@@ -51,12 +51,7 @@ pub fn run(venv: Option<&Path>, args: ConvertArgs) -> anyhow::Result<()> {
         key: args.key,
         allow_pickle: args.allow_pickle,
     };
-    let summary = convert_weights(&tools, &conversion).map_err(|e| match e {
-        e @ (ConvertError::NotConvertible(_) | ConvertError::Refused(_)) => {
-            anyhow::Error::new(UsageError(e.to_string()))
-        }
-        e => anyhow::Error::new(e),
-    })?;
+    let summary = convert_weights(&tools, &conversion)?;
     println!("{summary}");
     let cpu = plannable_model::parse_device("cpu")?;
     let loaded = plannable_encoders::zoo::load(&args.encoder, Some(&args.out), cpu)?;

@@ -5,12 +5,12 @@
 use clap::Args;
 use indicatif::ProgressBar;
 use plannable_data::latents::LatentCache;
+use plannable_eval::measured::{load_models, MeasuredModel};
 use plannable_eval::range::parse_positive_list;
-use plannable_eval::world_model::{load_models, WorldModel};
 use plannable_model::parse_device;
 use std::path::PathBuf;
 
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError, WithContext};
 use crate::progress;
 
 /// The inputs of a diagnostic.
@@ -18,8 +18,9 @@ use crate::progress;
 pub struct DiagnosticInputs {
     /// A predictor checkpoint folder (written by `plannable train`), as DIR
     /// or LABEL=DIR, or `random-init` for the untrained control (shaped like
-    /// the first checkpoint folder given, else the baseline). Repeat (or
-    /// separate with commas) to put several on the same axes.
+    /// the first checkpoint folder given, else the baseline; `random-init:DIR`
+    /// names the checkpoint to copy). Repeat (or separate with commas) to put
+    /// several on the same axes.
     #[arg(
         long = "checkpoint",
         required = true,
@@ -33,9 +34,12 @@ pub struct DiagnosticInputs {
     /// The result folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
-    /// Seed of the diagnostic's random draws (and of random-init weights).
+    /// Seed of the diagnostic's random draws.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Seed of the random-init predictor's weights.
+    #[arg(long, default_value_t = 0)]
+    pub init_seed: u64,
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     pub device: String,
@@ -43,10 +47,10 @@ pub struct DiagnosticInputs {
 
 impl DiagnosticInputs {
     /// Opens the cache and loads every model onto the device (at least one).
-    pub fn load(&self) -> anyhow::Result<(LatentCache, Vec<WorldModel>)> {
-        let device = parse_device(&self.device)?;
+    pub fn load(&self) -> CliResult<(LatentCache, Vec<MeasuredModel>)> {
+        let device = parse_device(&self.device).context("--device")?;
         let cache = LatentCache::open(&self.cache)?;
-        let models = load_models(&self.checkpoints, &cache, self.seed as i64, device)?;
+        let models = load_models(&self.checkpoints, &cache, self.init_seed, device)?;
         Ok((cache, models))
     }
 }

@@ -1,5 +1,6 @@
 //! `plannable doctor`: what this installation has, and how to fix what it lacks.
 
+use crate::exit::{CliResult, Failure};
 use plannable_model::TorchInfo;
 use plannable_sim::{Env, MetaWorld, PythonEnv, RenderSettings, Task};
 use std::path::Path;
@@ -13,7 +14,7 @@ fn line(ok: bool, what: &str, detail: &str) {
 }
 
 /// Prints what was found; fails when anything needed is missing.
-pub fn run(venv: Option<&Path>) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>) -> CliResult {
     let mut missing = 0;
     println!("plannable {}", env!("CARGO_PKG_VERSION"));
     let torch = TorchInfo::probe();
@@ -42,7 +43,9 @@ pub fn run(venv: Option<&Path>) -> anyhow::Result<()> {
         }
     }
     if missing > 0 {
-        anyhow::bail!("{missing} required part(s) missing; run `make setup` to install them");
+        return Err(Failure::runtime(anyhow::anyhow!(
+            "{missing} required part(s) missing; run `make setup` to install them"
+        )));
     }
     println!("everything plannable needs is here");
     Ok(())
@@ -80,7 +83,7 @@ fn check_worker(python: &PythonEnv) -> usize {
                 &format!("gl {gl}"),
                 &format!(
                     "{} (fix: apt-get install {})",
-                    first_line(&e.to_string()),
+                    first_line(&e.message()),
                     if gl == "egl" {
                         "libegl1 libgl1"
                     } else {
@@ -102,16 +105,17 @@ fn check_worker(python: &PythonEnv) -> usize {
     }
 }
 
-fn render_once(python: &PythonEnv) -> anyhow::Result<()> {
+fn render_once(python: &PythonEnv) -> CliResult {
     let task = Task::parse("reach")?;
     let mut env = MetaWorld::spawn(python)?;
     env.make(task, Some(&RenderSettings::default()))?;
     env.reset(0, false)?;
     let frame = env.render()?;
-    anyhow::ensure!(
-        frame.rgb.iter().any(|&b| b != 0),
-        "the rendered frame is all black"
-    );
+    if frame.rgb.iter().all(|&b| b == 0) {
+        return Err(Failure::runtime(anyhow::anyhow!(
+            "the rendered frame is all black"
+        )));
+    }
     env.close()?;
     Ok(())
 }

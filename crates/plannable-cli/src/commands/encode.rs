@@ -1,5 +1,6 @@
 //! `plannable encode`.
 
+use crate::exit::{CliResult, WithContext};
 use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_data::latents::LatentDtype;
@@ -50,9 +51,9 @@ pub struct EncodeArgs {
 }
 
 /// Encodes and reports where the cache went.
-pub fn run(args: EncodeArgs) -> anyhow::Result<()> {
+pub fn run(args: EncodeArgs) -> CliResult {
     let tokens: TokenSpec = args.tokens.parse()?;
-    let device = plannable_model::parse_device(&args.device)?;
+    let device = plannable_model::parse_device(&args.device).context("--device")?;
     let loaded = plannable_encoders::zoo::load(&args.encoder, args.weights.as_deref(), device)?;
     let encoder = loaded.encoder;
     let cfg = EncodeConfig {

@@ -1,5 +1,6 @@
 //! `plannable gate`.
 
+use crate::exit::CliResult;
 use crate::progress;
 use clap::Args;
 use plannable_collect::{run_gate, GateConfig};
@@ -33,7 +34,7 @@ pub struct GateArgs {
 }
 
 /// Runs the gate and prints one line per task.
-pub fn run(venv: Option<&Path>, args: GateArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: GateArgs) -> CliResult {
     if !(args.pass_rate > 0.0 && args.pass_rate <= 1.0) {
         return Err(crate::exit::UsageError(format!(
             "--pass-rate {} is outside (0, 1]",
@@ -75,7 +76,7 @@ pub fn run(venv: Option<&Path>, args: GateArgs) -> anyhow::Result<()> {
         100.0 * args.pass_rate
     );
     if let Some(out) = &args.out {
-        plannable_core::fsutil::write_atomic(out, &serde_json::to_vec_pretty(&results)?)?;
+        crate::exit::write_json(out, &results)?;
         println!("wrote {}", out.display());
     }
     Ok(())

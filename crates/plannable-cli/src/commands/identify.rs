@@ -8,7 +8,7 @@ use plannable_report::identify::{identify_table, write_identify_report};
 use plannable_report::result_folder::diagnostic_manifest;
 
 use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError};
 
 /// Arguments of `plannable identify`.
 #[derive(Args)]
@@ -41,7 +41,7 @@ impl IdentifyArgs {
 }
 
 /// Measures, prints the identification table and writes the result folder.
-pub fn run(args: IdentifyArgs) -> anyhow::Result<()> {
+pub fn run(args: IdentifyArgs) -> CliResult {
     let cfg = args.config()?;
     let (cache, models) = args.inputs.load()?;
     let (bar, on_progress) = progress_bar("identify");

@@ -1,5 +1,6 @@
 //! `plannable merge`.
 
+use crate::exit::CliResult;
 use clap::Args;
 use std::path::PathBuf;
 
@@ -15,7 +16,7 @@ pub struct MergeArgs {
 }
 
 /// Merges and reports the count.
-pub fn run(args: MergeArgs) -> anyhow::Result<()> {
+pub fn run(args: MergeArgs) -> CliResult {
     let n = plannable_results::episodes::merge(&args.inputs, &args.out)?;
     println!(
         "merged {n} episodes from {} files into {}",

@@ -1,17 +1,16 @@
 //! `plannable plan`, with either critic.
 
-use crate::exit::UsageError;
+use crate::exit::{flag, CliResult, Failure, UsageError, WithContext};
 use crate::progress;
 use clap::{Args, ValueEnum};
+use plannable_model::{ModelSpec, PredictorChoice};
 use plannable_plan::closed_loop::{LoopConfig, PlanEpisode};
 use plannable_plan::model_run::{
-    identify_world_model, run_model_condition, threads_per_job, ModelCondition, ModelRunError,
+    identify_world_model, run_model_condition, threads_per_job, ModelCondition,
 };
 use plannable_plan::run::{run_sim_condition, PlanReport, PlanSettings, RunScope, SimCondition};
 use plannable_plan::world_model::WorldModelError;
-use plannable_plan::{
-    CemConfig, Feedback, GoalReset, ModelLoopConfig, PredictorChoice, TargetSpec, WorldModelSpec,
-};
+use plannable_plan::{CemConfig, Feedback, GoalReset, ModelLoopConfig, TargetSpec, WorldModelSpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, Shard};
 use plannable_sim::{default_jobs, parse_task_list, PythonEnv};
@@ -42,15 +41,6 @@ enum ResetKind {
     Same,
     /// Another reset of the task (the next episode's seed).
     Other,
-}
-
-/// Which predictor the learned critic runs.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum PredictorKind {
-    /// The checkpoint's trained weights.
-    Trained,
-    /// The untrained control: the checkpoint's shape, weights from --init-seed.
-    RandomInit,
 }
 
 /// Where the learned critic's latent states come from.
@@ -136,12 +126,11 @@ pub struct PlanArgs {
 #[derive(Args)]
 struct ModelArgs {
     /// The predictor checkpoint folder written by `plannable train` (its
-    /// config.json names the encoder and latents it was trained on).
-    #[arg(long, value_name = "DIR")]
-    checkpoint: Option<PathBuf>,
-    /// The trained predictor, or the untrained control of the same shape.
-    #[arg(long, value_enum)]
-    predictor: Option<PredictorKind>,
+    /// config.json names the encoder and latents it was trained on), or
+    /// `random-init:DIR` for the untrained control of that checkpoint's
+    /// shape, encoder and statistics.
+    #[arg(long, value_name = "DIR|random-init:DIR")]
+    checkpoint: Option<ModelSpec>,
     /// Seed of the random-init predictor's weights.
     #[arg(long)]
     init_seed: Option<u64>,
@@ -170,7 +159,6 @@ impl ModelArgs {
     fn given(&self) -> Vec<&'static str> {
         [
             ("--checkpoint", self.checkpoint.is_some()),
-            ("--predictor", self.predictor.is_some()),
             ("--init-seed", self.init_seed.is_some()),
             ("--encoder-weights", self.encoder_weights.is_some()),
             ("--feedback", self.feedback.is_some()),
@@ -186,9 +174,9 @@ impl ModelArgs {
 }
 
 /// Runs the condition and reports where its results went.
-pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
+pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
     let tasks = parse_task_list(&args.tasks)?;
-    let shard = Shard::parse(&args.shard)?;
+    let shard = Shard::parse(&args.shard).context("--shard")?;
     let cem = CemConfig {
         candidates: args.candidates,
         elites: args.elites,
@@ -197,7 +185,7 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> anyhow::Result<()> {
         init_std: 1.0,
         warm_start: !args.no_warm_start,
     };
-    cem.validate().map_err(UsageError)?;
+    cem.validate().map_err(flag)?;
     if args.max_steps == 0 || args.episodes == 0 {
         return Err(UsageError("--max-steps and --episodes must be at least 1".into()).into());
     }
@@ -283,21 +271,23 @@ fn run_model(
     plan: PlanSettings,
     scope: &RunScope,
     out: &Path,
-) -> anyhow::Result<()> {
-    let checkpoint = m.checkpoint.clone().ok_or_else(|| {
+) -> CliResult {
+    let spec = m.checkpoint.clone().ok_or_else(|| {
         UsageError(
             "--critic model needs --checkpoint DIR (a folder written by `plannable train`)".into(),
         )
     })?;
-    let predictor = match (m.predictor.unwrap_or(PredictorKind::Trained), m.init_seed) {
-        (PredictorKind::Trained, Some(_)) => {
-            return Err(UsageError("--init-seed applies to --predictor random-init".into()).into())
-        }
-        (PredictorKind::Trained, None) => PredictorChoice::Trained,
-        (PredictorKind::RandomInit, seed) => PredictorChoice::RandomInit {
-            seed: seed.unwrap_or(0),
-        },
-    };
+    if matches!(spec, ModelSpec::Trained(_)) && m.init_seed.is_some() {
+        return Err(
+            UsageError("--init-seed applies to --checkpoint random-init:DIR".into()).into(),
+        );
+    }
+    let (checkpoint, predictor) = spec.resolve(m.init_seed.unwrap_or(0)).ok_or_else(|| {
+        UsageError(
+            "--checkpoint random-init plans with the encoder and statistics of a trained checkpoint: give random-init:DIR".into(),
+        )
+    })?;
+    let checkpoint = checkpoint.to_path_buf();
     let model_loop = ModelLoopConfig {
         feedback: match m.feedback.unwrap_or(FeedbackKind::Mpc) {
             FeedbackKind::Mpc => Feedback::Mpc,
@@ -309,11 +299,12 @@ fn run_model(
             DistanceKind::SquaredEuclidean => plannable_model::Distance::SquaredEuclidean,
         },
     };
-    model_loop.validate().map_err(UsageError)?;
+    model_loop.validate().map_err(flag)?;
     if m.threads == Some(0) {
         return Err(UsageError("--threads must be at least 1".into()).into());
     }
-    let device = plannable_model::parse_device(m.device.as_deref().unwrap_or("cpu"))?;
+    let device =
+        plannable_model::parse_device(m.device.as_deref().unwrap_or("cpu")).context("--device")?;
     let spec = WorldModelSpec {
         checkpoint,
         predictor,
@@ -323,7 +314,22 @@ fn run_model(
     let threads = m
         .threads
         .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs));
-    let world_model = identify_world_model(&spec, threads).map_err(world_model_error)?;
+    let world_model = identify_world_model(&spec, threads).map_err(|e| {
+        let about_weights = matches!(
+            e,
+            WorldModelError::NeedsWeights { .. }
+                | WorldModelError::NoWeights { .. }
+                | WorldModelError::Encoder(_)
+                | WorldModelError::EncoderMismatch { .. }
+                | WorldModelError::WeightsMismatch { .. }
+        );
+        let failure = Failure::from(e);
+        if about_weights {
+            failure.context("--encoder-weights")
+        } else {
+            failure
+        }
+    })?;
     let python = PythonEnv::discover(venv)?;
     let condition = ModelCondition {
         critic: "model",
@@ -350,29 +356,11 @@ fn run_model(
     );
     announce(&hash, &critic, &condition.plan, scope);
     let report = with_progress(|on_episode| {
-        run_model_condition(&python, scope, &spec, threads, &condition, out, on_episode)
-            .map_err(model_run_error)
+        Ok(run_model_condition(
+            &python, scope, &spec, threads, &condition, out, on_episode,
+        )?)
     })?;
     finish(&report, out)
-}
-
-/// A world-model error as the CLI reports it: the user's input (exit 2) or a failure.
-fn world_model_error(e: WorldModelError) -> anyhow::Error {
-    if e.is_input_error() {
-        UsageError(e.to_string()).into()
-    } else {
-        e.into()
-    }
-}
-
-/// A learned-model run's error, unwrapped so the exit code sees its cause.
-fn model_run_error(e: ModelRunError) -> anyhow::Error {
-    match e {
-        ModelRunError::Plan(plannable_plan::model_planner::ModelPlanError::Sim(e)) => e.into(),
-        ModelRunError::Results(e) => e.into(),
-        ModelRunError::WorldModel(e) => world_model_error(e),
-        other => other.into(),
-    }
 }
 
 fn announce(hash: &str, critic: &str, plan: &PlanSettings, scope: &RunScope) {
@@ -394,8 +382,8 @@ fn announce(hash: &str, critic: &str, plan: &PlanSettings, scope: &RunScope) {
 fn with_progress(
     body: impl FnOnce(
         &mut dyn FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
-    ) -> anyhow::Result<PlanReport>,
-) -> anyhow::Result<PlanReport> {
+    ) -> CliResult<PlanReport>,
+) -> CliResult<PlanReport> {
     let bar = progress::bar(0, "plan");
     let mut solved = 0;
     let report = body(&mut |ep, o, done, total| {
@@ -411,7 +399,7 @@ fn with_progress(
     Ok(report)
 }
 
-fn finish(report: &PlanReport, out: &Path) -> anyhow::Result<()> {
+fn finish(report: &PlanReport, out: &Path) -> CliResult {
     let evaluated = report.ran - report.omitted;
     println!(
         "ran {} episodes ({} already in the file, {} omitted: expert failed): {}/{} solved",

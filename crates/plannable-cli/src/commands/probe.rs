@@ -8,7 +8,7 @@ use plannable_report::probe::{probe_table, write_probe_report};
 use plannable_report::result_folder::diagnostic_manifest;
 
 use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError};
 
 /// Arguments of `plannable probe`.
 #[derive(Args)]
@@ -49,7 +49,7 @@ impl ProbeArgs {
 }
 
 /// Measures, prints the error table and writes the result folder.
-pub fn run(args: ProbeArgs) -> anyhow::Result<()> {
+pub fn run(args: ProbeArgs) -> CliResult {
     let cfg = args.config()?;
     let (cache, models) = args.inputs.load()?;
     let (bar, on_progress) = progress_bar("probe");

@@ -9,7 +9,7 @@ use plannable_report::range::{range_table, write_range_report};
 use plannable_report::result_folder::diagnostic_manifest;
 
 use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError};
 
 /// Arguments of `plannable range`.
 #[derive(Args)]
@@ -65,7 +65,7 @@ impl RangeArgs {
 }
 
 /// Measures, prints the range table and writes the result folder.
-pub fn run(args: RangeArgs) -> anyhow::Result<()> {
+pub fn run(args: RangeArgs) -> CliResult {
     let cfg = args.config()?;
     let (cache, models) = args.inputs.load()?;
     let (bar, on_progress) = progress_bar("range");

@@ -5,7 +5,7 @@ use plannable_core::fsutil::write_atomic;
 use plannable_report::html::index_page;
 use std::path::PathBuf;
 
-use crate::exit::UsageError;
+use crate::exit::{CliResult, UsageError};
 
 /// Arguments of `plannable report`.
 #[derive(Args)]
@@ -19,7 +19,7 @@ pub struct ReportArgs {
 }
 
 /// Writes DIR/index.html showing every figure and table under DIR.
-pub fn run(args: ReportArgs) -> anyhow::Result<()> {
+pub fn run(args: ReportArgs) -> CliResult {
     if !args.dir.is_dir() {
         return Err(UsageError(format!(
             "{}: not a folder; give the folder of results to index",

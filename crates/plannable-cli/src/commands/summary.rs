@@ -1,5 +1,6 @@
 //! `plannable summary`.
 
+use crate::exit::CliResult;
 use clap::Args;
 use plannable_core::fsutil::write_atomic;
 use plannable_report::chart::{success_chart, svg_to_png};
@@ -24,7 +25,7 @@ pub struct SummaryArgs {
 }
 
 /// Prints the table and writes it beside the results.
-pub fn run(args: SummaryArgs) -> anyhow::Result<()> {
+pub fn run(args: SummaryArgs) -> CliResult {
     let mut records = Vec::new();
     for path in &args.inputs {
         records.extend(read_records(path)?);
@@ -47,7 +48,7 @@ pub fn run(args: SummaryArgs) -> anyhow::Result<()> {
     let with_ext = |ext: &str| PathBuf::from(format!("{}.{ext}", prefix.display()));
     write_atomic(&with_ext("md"), markdown.as_bytes())?;
     write_atomic(&with_ext("csv"), table.to_csv().as_bytes())?;
-    write_atomic(&with_ext("json"), &serde_json::to_vec_pretty(&summary)?)?;
+    crate::exit::write_json(&with_ext("json"), &summary)?;
     let mut written = vec![with_ext("md"), with_ext("csv"), with_ext("json")];
     if args.plot {
         let svg = success_chart(&summary, "Success per task (Wilson 95% intervals)");

@@ -1,11 +1,12 @@
 //! `plannable train`.
 
+use crate::exit::{CliResult, Failure};
 use crate::progress;
 use clap::Args;
 use indicatif::ProgressBar;
 use plannable_core::fsutil::write_atomic;
 use plannable_model::train::{
-    train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainMonitor, TrainSummary,
+    train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor, TrainSummary,
     TRAIN_LOG_FILE,
 };
 use plannable_report::chart::svg_to_png;
@@ -58,7 +59,7 @@ pub struct TrainArgs {
 
 /// Trains (or resumes), showing a progress bar and each epoch's losses
 /// beside the no-motion baseline, and reports where the outputs went.
-pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+pub fn run(args: TrainArgs) -> CliResult {
     let cfg = TrainConfig {
         h_train: args.h_train,
         epochs: args.epochs,
@@ -80,7 +81,20 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     if let Some(bar) = monitor.bar.take() {
         bar.finish_and_clear();
     }
-    let summary = result?;
+    let summary = result.map_err(|e| {
+        let hint = match &e {
+            TrainError::RunExists { .. } => {
+                Some("pass --resume to continue it, or choose another --out")
+            }
+            TrainError::NoWindow { .. } => Some("lower --h-train"),
+            _ => None,
+        };
+        let failure = Failure::from(e);
+        match hint {
+            Some(hint) => failure.hint(hint),
+            None => failure,
+        }
+    })?;
     if summary.resumed_after == summary.epochs_run && summary.finished {
         println!(
             "the run in {} had already finished after {} epochs; nothing to do",

@@ -1,5 +1,6 @@
 //! The error type of the LeRobot dataset reader and writer.
 
+use plannable_core::Classify;
 use std::path::PathBuf;
 
 /// Everything that can go wrong while writing or reading a LeRobot v3.0 dataset.
@@ -9,7 +10,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     /// A file-system operation failed.
-    #[error("could not {action} {}: {source}", path.display())]
+    #[error("could not {action} {}", path.display())]
     Io {
         /// What was being done ("read", "create", "rename into place", ...).
         action: &'static str,
@@ -32,7 +33,7 @@ pub enum DatasetError {
     },
 
     /// A JSON metadata file could not be parsed or does not have the expected fields.
-    #[error("{} is not valid LeRobot metadata: {source}", path.display())]
+    #[error("{} is not valid LeRobot metadata", path.display())]
     Json {
         /// The JSON file.
         path: PathBuf,
@@ -51,7 +52,7 @@ pub enum DatasetError {
     },
 
     /// A parquet file could not be opened or decoded (for example truncated or corrupt).
-    #[error("{} is not a readable parquet file (truncated or corrupt?): {source}", path.display())]
+    #[error("{} is not a readable parquet file (truncated or corrupt?)", path.display())]
     Parquet {
         /// The parquet file.
         path: PathBuf,
@@ -61,7 +62,7 @@ pub enum DatasetError {
     },
 
     /// Encoding a parquet file failed.
-    #[error("could not encode the parquet file {}: {source}", path.display())]
+    #[error("could not encode the parquet file {}", path.display())]
     ParquetWrite {
         /// The parquet file being written.
         path: PathBuf,
@@ -71,7 +72,7 @@ pub enum DatasetError {
     },
 
     /// Arrow data read from, or about to be written to, a parquet file is malformed.
-    #[error("{} holds malformed Arrow data: {source}", path.display())]
+    #[error("{} holds malformed Arrow data", path.display())]
     Arrow {
         /// The parquet file.
         path: PathBuf,
@@ -165,10 +166,8 @@ pub enum DatasetError {
 }
 
 /// Shorthand for results in this module.
-impl DatasetError {
-    /// Whether the user can fix this by changing what they asked for (a wrong
-    /// or mismatched folder or file) rather than a failed write.
-    pub fn is_input_error(&self) -> bool {
+impl Classify for DatasetError {
+    fn is_input_error(&self) -> bool {
         !matches!(
             self,
             DatasetError::Io { .. } | DatasetError::Write(_) | DatasetError::ParquetWrite { .. }

@@ -27,10 +27,12 @@ use plannable_data::latents::{LatentCache, LatentEpisode, Split};
 use serde::Serialize;
 use tch::{Device, Kind, Tensor};
 
+use crate::episodes::ExpertEpisode;
+use crate::error::DiagError;
+use crate::measured::ModelInfo;
 use crate::range::aggregate::task_weighted_mean;
 use crate::range::Imaginer;
 use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
-use crate::world_model::{DiagError, ExpertEpisode, ModelInfo};
 use linalg::RidgeDecoder;
 use rows::{object_position, training_rows};
 use transitions::{baseline_errors, distance_mm, transitions, Transition};

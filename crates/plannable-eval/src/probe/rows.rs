@@ -9,7 +9,7 @@ use plannable_core::seeding::rng_for;
 use plannable_data::latents::{LatentCache, Split};
 use tch::{Kind, Tensor};
 
-use crate::world_model::DiagError;
+use crate::error::DiagError;
 
 /// Where the object position sits in the 7-d state (hand xyz, gripper, object xyz).
 pub const OBJECT: std::ops::Range<usize> = 4..7;

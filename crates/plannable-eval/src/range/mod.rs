@@ -24,7 +24,9 @@ use plannable_model::{score, Distance, Standardiser};
 use serde::Serialize;
 use tch::{Kind, Tensor};
 
-use crate::world_model::{expert_episodes, DiagError, ExpertEpisode, ModelInfo, WorldModel};
+use crate::episodes::{expert_episodes, ExpertEpisode};
+use crate::error::DiagError;
+use crate::measured::{MeasuredModel, ModelInfo};
 use aggregate::{plannable_range, task_weighted_mean, PlannableRange};
 use candidates::{alternatives, Alternatives, WindowKey};
 use measure::{window_scores, WindowScores};
@@ -264,7 +266,7 @@ pub trait Imaginer {
     fn standardiser(&self) -> &Standardiser;
 }
 
-impl Imaginer for WorldModel {
+impl Imaginer for MeasuredModel {
     fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
         self.imagine_windows(episode, &[start], &candidates.unsqueeze(0))
             .squeeze_dim(0)

@@ -2,8 +2,9 @@
 //! knows the recorded futures.
 
 use plannable_data::latents::LatentCache;
+use plannable_eval::episodes::ExpertEpisode;
+use plannable_eval::measured::ModelInfo;
 use plannable_eval::range::Imaginer;
-use plannable_eval::world_model::{ExpertEpisode, ModelInfo};
 use plannable_model::{PredictorConfig, Standardiser};
 use tch::{Device, Kind, Tensor};
 
