@@ -18,8 +18,10 @@
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError, QkvNames,
+    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
+    SelfAttention,
 };
+use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder};
 use serde::Deserialize;
 use std::path::Path;
@@ -93,8 +95,7 @@ pub struct Dinov2 {
     hidden: i64,
     channels: i64,
     patch: [i64; 2],
-    patch_weight: Tensor,
-    patch_bias: Tensor,
+    patch_embed: PatchEmbed<2>,
     cls_token: Tensor,
     /// `[1, 1 + S*S, D]`: the CLS position and an `S x S` grid.
     position_embeddings: Tensor,
@@ -128,27 +129,29 @@ impl Dinov2 {
             )));
         }
         let d = c.hidden_size;
-        let blocks_cfg = folder.block_config(
+        let cfg = folder.block_config(
             d,
             c.num_attention_heads,
             (d as f64 * c.mlp_ratio) as i64,
             c.layer_norm_eps,
         )?;
-        let patch_weight = folder.get(
-            "embeddings.patch_embeddings.projection.weight",
-            &[d, c.num_channels, patch[0], patch[1]],
+        let vb = folder.weights();
+        let embeddings = vb.pp("embeddings");
+        let patch_embed = PatchEmbed::load(
+            &embeddings.pp("patch_embeddings.projection"),
+            c.num_channels,
+            d,
+            patch,
         )?;
-        let patch_bias = folder.get("embeddings.patch_embeddings.projection.bias", &[d])?;
-        let cls_token = folder.get("embeddings.cls_token", &[1, 1, d])?;
-        let position_embeddings = folder.get(
-            "embeddings.position_embeddings",
-            &[1, 1 + grid[0] * grid[1], d],
-        )?;
+        let cls_token = embeddings.get("cls_token", &[1, 1, d])?;
+        let position_embeddings =
+            embeddings.get("position_embeddings", &[1, 1 + grid[0] * grid[1], d])?;
         let register_tokens = registers
-            .then(|| folder.get("embeddings.register_tokens", &[1, c.num_register_tokens, d]))
+            .then(|| embeddings.get("register_tokens", &[1, c.num_register_tokens, d]))
             .transpose()?;
+        let layers = vb.pp("encoder.layer");
         let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+            .map(|i| block(&layers.pp(i), &cfg, c.qkv_bias))
             .collect::<Result<Vec<_>, _>>()?;
         let prefix = if registers { "dinov2-reg" } else { "dinov2" };
         Ok(Dinov2 {
@@ -158,13 +161,12 @@ impl Dinov2 {
             hidden: d,
             channels: c.num_channels,
             patch,
-            patch_weight,
-            patch_bias,
+            patch_embed,
             cls_token,
             position_embeddings,
             register_tokens,
             blocks,
-            layernorm: folder.layer_norm("layernorm", d, c.layer_norm_eps)?,
+            layernorm: LayerNorm::load(&vb.pp("layernorm"), &cfg)?,
         })
     }
 
@@ -191,19 +193,11 @@ impl Dinov2 {
         }
         let (b, h, w) = (size[0], size[2], size[3]);
         Ok(tch::no_grad(|| {
-            let x = pixel_values
-                .to_device(self.device)
-                .to_kind(tch::Kind::Float)
-                .conv2d(
-                    &self.patch_weight,
-                    Some(&self.patch_bias),
-                    self.patch,
-                    0,
-                    1,
-                    1,
-                )
-                .flatten(2, -1)
-                .transpose(1, 2);
+            let x = self.patch_embed.forward(
+                &pixel_values
+                    .to_device(self.device)
+                    .to_kind(tch::Kind::Float),
+            );
             let n = x.size()[1];
             let cls = self.cls_token.expand([b, -1, -1], false);
             let x = Tensor::cat(&[cls, x], 1) + self.positions(n, h, w);
@@ -235,7 +229,7 @@ impl Dinov2 {
             .narrow(1, 1, stored)
             .reshape([1, side, side, self.hidden])
             .permute([0, 3, 1, 2]);
-        let out_size = [h / self.patch[0], w / self.patch[1]];
+        let out_size = self.patch_embed.grid([h, w]);
         let grid = match self.register_tokens {
             Some(_) => grid.internal_upsample_bicubic2d_aa(out_size, false, None, None),
             None => grid.upsample_bicubic2d(out_size, false, None, None),
@@ -245,24 +239,19 @@ impl Dinov2 {
     }
 }
 
-/// The tensor names of block `i` in the Hugging Face DINOv2 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("encoder.layer.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Separate {
-            query: format!("{p}.attention.attention.query"),
-            key: format!("{p}.attention.attention.key"),
-            value: format!("{p}.attention.attention.value"),
-            bias: qkv_bias,
-        },
-        output: format!("{p}.attention.output.dense"),
-        scale1: Some(format!("{p}.layer_scale1.lambda1")),
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: Some(format!("{p}.layer_scale2.lambda1")),
-    }
+/// Block `vb` (`encoder.layer.{i}`) in the Hugging Face DINOv2 layout.
+fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, WeightError> {
+    let attention = vb.pp("attention");
+    let qkv = Linear::load_qkv(
+        &attention.pp("attention"),
+        ["query", "key", "value"],
+        cfg.hidden,
+        qkv_bias,
+    )?;
+    let attention = SelfAttention::load(qkv, &attention.pp("output.dense"), cfg)?;
+    let scale = |name: &str| vb.pp(name).get("lambda1", &[cfg.hidden]);
+    Ok(Block::load(vb, ["norm1", "norm2"], attention, cfg)?
+        .with_layer_scales(scale("layer_scale1")?, scale("layer_scale2")?))
 }
 
 impl Encoder for Dinov2 {

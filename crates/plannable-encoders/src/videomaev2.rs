@@ -24,9 +24,10 @@
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, FusedBias, HfFolder, LayerNorm, LoadError, PatchEmbed,
-    QkvNames,
+    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
+    SelfAttention,
 };
+use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder, HISTORY_FRAMES};
 use serde::Deserialize;
 use std::path::Path;
@@ -82,7 +83,7 @@ pub struct VideoMaeV2 {
     channels: i64,
     frames: i64,
     image: i64,
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     /// `[1, N, D]`: the fixed sine-cosine position table.
     positions: Tensor,
     blocks: Vec<Block>,
@@ -105,21 +106,21 @@ impl VideoMaeV2 {
                 c.img_size, c.patch_size, c.num_frames, c.tubelet_size
             )));
         }
-        let blocks_cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
-        let patch_embed = folder.patch_embed(
-            "patch_embed.proj",
+        let cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
+        let vb = folder.weights();
+        let patch_embed = PatchEmbed::load(
+            &vb.pp("patch_embed.proj"),
             c.in_chans,
             d,
-            c.tubelet_size,
-            c.patch_size,
+            [c.tubelet_size, c.patch_size, c.patch_size],
         )?;
         let blocks = (0..c.depth)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+            .map(|i| block(&vb.pp("blocks").pp(i), &cfg, c.qkv_bias))
             .collect::<Result<Vec<_>, _>>()?;
         let norm = (!c.use_mean_pooling)
-            .then(|| folder.layer_norm("norm", d, c.layer_norm_eps))
+            .then(|| LayerNorm::load(&vb.pp("norm"), &cfg))
             .transpose()?;
-        let [t, h, w] = patch_embed.grid(c.num_frames, c.img_size, c.img_size);
+        let [t, h, w] = patch_embed.grid([c.num_frames, c.img_size, c.img_size]);
         Ok(VideoMaeV2 {
             name: format!(
                 "videomaev2-{}-{}",
@@ -168,29 +169,23 @@ impl VideoMaeV2 {
     }
 }
 
-/// The tensor names of block `i` in the official VideoMAEv2 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("blocks.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Fused {
-            qkv: format!("{p}.attn.qkv"),
-            bias: if qkv_bias {
-                FusedBias::QueryValue {
-                    query: format!("{p}.attn.q_bias"),
-                    value: format!("{p}.attn.v_bias"),
-                }
-            } else {
-                FusedBias::None
-            },
-        },
-        output: format!("{p}.attn.proj"),
-        scale1: None,
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
-    }
+/// Block `vb` (`blocks.{i}`) in the official VideoMAEv2 layout: a fused
+/// `attn.qkv` projection whose bias, if `qkv_bias`, is `attn.q_bias` for
+/// the query, zero for the key (the reference adds none) and `attn.v_bias`
+/// for the value.
+fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, WeightError> {
+    let attn = vb.pp("attn");
+    let d = cfg.hidden;
+    let bias = if qkv_bias {
+        let key = Tensor::zeros([d], (Kind::Float, vb.device()));
+        let parts = [attn.get("q_bias", &[d])?, key, attn.get("v_bias", &[d])?];
+        Some(Tensor::cat(&parts, 0))
+    } else {
+        None
+    };
+    let qkv = Linear::new(attn.pp("qkv").get("weight", &[3 * d, d])?, bias);
+    let attention = SelfAttention::load(qkv, &attn.pp("proj"), cfg)?;
+    Block::load(vb, ["norm1", "norm2"], attention, cfg)
 }
 
 /// `get_sinusoid_encoding_table(n, d)` of the reference, `[1, n, d]`:
@@ -215,7 +210,7 @@ impl Encoder for VideoMaeV2 {
     }
 
     fn output_shape(&self) -> ([usize; 3], usize) {
-        let [t, h, w] = self.patch_embed.grid(self.frames, self.image, self.image);
+        let [t, h, w] = self.patch_embed.grid([self.frames, self.image, self.image]);
         ([t as usize, h as usize, w as usize], self.hidden as usize)
     }
 

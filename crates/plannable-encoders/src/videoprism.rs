@@ -28,9 +28,10 @@
 
 use crate::preprocess::{evenly_spaced, EvalTransform};
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockConfig, BlockNames, HfFolder, LayerNorm, LoadError,
-    PatchEmbed, QkvNames,
+    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
+    SelfAttention,
 };
+use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder, HISTORY_FRAMES};
 use serde::Deserialize;
 use std::path::Path;
@@ -88,7 +89,7 @@ pub struct VideoPrism {
     channels: i64,
     patch: i64,
     frames: i64,
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     /// `[1, S x S, D]`.
     spatial_positions: Tensor,
     /// `[1, T, D]`.
@@ -121,21 +122,22 @@ impl VideoPrism {
             )));
         }
         let d = c.hidden_size;
-        let mut blocks_cfg = folder.block_config(
+        let mut cfg = folder.block_config(
             d,
             c.num_attention_heads,
             c.intermediate_size,
             c.layer_norm_eps,
         )?;
-        blocks_cfg.logit_cap = c.attn_logit_softcapping.filter(|&cap| cap > 0.0);
-        blocks_cfg.norm_weight_offset = 1.0;
-        let stack = |prefix: &str, layers: i64, cfg: &BlockConfig| {
+        cfg.logit_cap = c.attn_logit_softcapping.filter(|&cap| cap > 0.0);
+        cfg.norm_weight_offset = 1.0;
+        let vb = folder.weights();
+        let stack = |name: &str, layers: i64| {
             (0..layers)
-                .map(|i| folder.block(&block_names(prefix, i, c.qkv_bias), cfg))
+                .map(|i| block(&vb.pp(name).pp(i), &cfg, c.qkv_bias))
                 .collect::<Result<Vec<_>, _>>()
         };
         let grid = c.image_size / patch;
-        let norm = |name: &str| folder.layer_norm_offset(name, d, c.layer_norm_eps, 1.0);
+        let spatial = vb.pp("spatial_embeddings");
         Ok(VideoPrism {
             name: format!(
                 "videoprism-{}-{}",
@@ -148,25 +150,20 @@ impl VideoPrism {
             channels: c.num_channels,
             patch,
             frames: c.num_frames,
-            patch_embed: folder.patch_embed(
-                "spatial_embeddings.patch_embeddings.projection",
+            patch_embed: PatchEmbed::load(
+                &spatial.pp("patch_embeddings.projection"),
                 c.num_channels,
                 d,
-                1,
-                patch,
+                [1, patch, patch],
             )?,
-            spatial_positions: folder.get(
-                "spatial_embeddings.position_embeddings",
-                &[1, grid * grid, d],
-            )?,
-            temporal_positions: folder.get(
-                "temporal_embeddings.position_embeddings",
-                &[1, c.num_frames, d],
-            )?,
-            spatial_blocks: stack("spatial_layers", c.num_spatial_layers, &blocks_cfg)?,
-            spatial_norm: norm("layernorm1")?,
-            temporal_blocks: stack("temporal_layers", c.num_temporal_layers, &blocks_cfg)?,
-            temporal_norm: norm("layernorm2")?,
+            spatial_positions: spatial.get("position_embeddings", &[1, grid * grid, d])?,
+            temporal_positions: vb
+                .pp("temporal_embeddings")
+                .get("position_embeddings", &[1, c.num_frames, d])?,
+            spatial_blocks: stack("spatial_layers", c.num_spatial_layers)?,
+            spatial_norm: LayerNorm::load(&vb.pp("layernorm1"), &cfg)?,
+            temporal_blocks: stack("temporal_layers", c.num_temporal_layers)?,
+            temporal_norm: LayerNorm::load(&vb.pp("layernorm2"), &cfg)?,
         })
     }
 
@@ -188,7 +185,7 @@ impl VideoPrism {
                 .to_device(self.device)
                 .to_kind(Kind::Float)
                 .permute([0, 2, 1, 3, 4]);
-            let [_, gh, gw] = self.patch_embed.grid(t, s[3], s[4]);
+            let [_, gh, gw] = self.patch_embed.grid([t, s[3], s[4]]);
             let n = gh * gw;
             let x = self
                 .patch_embed
@@ -239,24 +236,17 @@ impl VideoPrism {
     }
 }
 
-/// The tensor names of layer `i` of a stack (`spatial_layers`, `temporal_layers`).
-fn block_names(stack: &str, i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("{stack}.{i}");
-    BlockNames {
-        norm1: format!("{p}.layernorm_before"),
-        qkv: QkvNames::Separate {
-            query: format!("{p}.attention.q_proj"),
-            key: format!("{p}.attention.k_proj"),
-            value: format!("{p}.attention.v_proj"),
-            bias: qkv_bias,
-        },
-        output: format!("{p}.attention.o_proj"),
-        scale1: None,
-        norm2: format!("{p}.layernorm_after"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
-    }
+/// Layer `vb` of a stack (`spatial_layers.{i}`, `temporal_layers.{i}`).
+fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, WeightError> {
+    let attention = vb.pp("attention");
+    let qkv = Linear::load_qkv(
+        &attention,
+        ["q_proj", "k_proj", "v_proj"],
+        cfg.hidden,
+        qkv_bias,
+    )?;
+    let attention = SelfAttention::load(qkv, &attention.pp("o_proj"), cfg)?;
+    Block::load(vb, ["layernorm_before", "layernorm_after"], attention, cfg)
 }
 
 impl Encoder for VideoPrism {

@@ -4,8 +4,12 @@
 //!
 //! Inference only: the blocks hold frozen plain tensors (no `VarStore`, no
 //! gradients, no dropout or drop-path) on the encoder's device, float32.
+//! Each layer's `load` reads its tensors from a [`WeightsView`] under its
+//! own name (`weight`, `bias`, `fc1`, ...); the encoder files name those
+//! views where they build the layers, so each file shows the tensor names
+//! of its checkpoints.
 
-use crate::weights::{WeightError, Weights};
+use crate::weights::{WeightError, Weights, WeightsView};
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
@@ -54,8 +58,6 @@ pub(crate) struct HfFolder<C> {
     pub(crate) model_type: String,
     /// The folder's `model.safetensors`.
     weights: Weights,
-    /// Where the loaded tensors go.
-    device: Device,
 }
 
 impl<C: DeserializeOwned> HfFolder<C> {
@@ -82,14 +84,18 @@ impl<C: DeserializeOwned> HfFolder<C> {
             });
         }
         let config = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
-        let weights = Weights::load(&dir.join("model.safetensors"))?;
+        let weights = Weights::load(&dir.join("model.safetensors"), device)?;
         Ok(HfFolder {
             config_path,
             config,
             model_type,
             weights,
-            device,
         })
+    }
+
+    /// The view of every tensor of `model.safetensors`, under its full name.
+    pub(crate) fn weights(&self) -> WeightsView<'_> {
+        self.weights.view()
     }
 
     /// An error for a setting of the config this crate does not implement.
@@ -133,209 +139,69 @@ impl<C: DeserializeOwned> HfFolder<C> {
             norm_weight_offset: 0.0,
         })
     }
-
-    /// The tensor `name`, checked to have `shape`, as float32 on the device.
-    pub(crate) fn get(&self, name: &str, shape: &[i64]) -> Result<Tensor, WeightError> {
-        Ok(self.weights.get(name, shape)?.to_device(self.device))
-    }
-
-    /// The fixed-shape layers of one pre-norm transformer block.
-    pub(crate) fn block(
-        &self,
-        names: &BlockNames,
-        cfg: &BlockConfig,
-    ) -> Result<Block, WeightError> {
-        let d = cfg.hidden;
-        let ln = |name: &str| self.layer_norm_offset(name, d, cfg.eps, cfg.norm_weight_offset);
-        let lin = |name: &str, inp: i64, out: i64| -> Result<Linear, WeightError> {
-            Ok(Linear {
-                weight: self.get(&format!("{name}.weight"), &[out, inp])?,
-                bias: Some(self.get(&format!("{name}.bias"), &[out])?),
-            })
-        };
-        let scale = |name: &Option<String>| -> Result<Option<Tensor>, WeightError> {
-            name.as_ref().map(|n| self.get(n, &[d])).transpose()
-        };
-        Ok(Block {
-            norm1: ln(&names.norm1)?,
-            attention: SelfAttention {
-                qkv: self.qkv(&names.qkv, d)?,
-                output: lin(&names.output, d, d)?,
-                heads: cfg.heads,
-                logit_cap: cfg.logit_cap,
-            },
-            scale1: scale(&names.scale1)?,
-            norm2: ln(&names.norm2)?,
-            mlp: Mlp {
-                fc1: lin(&names.fc1, d, cfg.mlp_hidden)?,
-                fc2: lin(&names.fc2, cfg.mlp_hidden, d)?,
-            },
-            scale2: scale(&names.scale2)?,
-        })
-    }
-
-    /// The query, key and value projections of width `d` as one fused
-    /// `[3d, d]` linear layer (one matrix product per block), whatever the
-    /// layout they are stored in; a missing bias part is zero, as the
-    /// references add no bias there.
-    fn qkv(&self, names: &QkvNames, d: i64) -> Result<Linear, WeightError> {
-        let zeros = || Tensor::zeros([d], (Kind::Float, self.device));
-        let (weight, bias) = match names {
-            QkvNames::Separate {
-                query,
-                key,
-                value,
-                bias,
-            } => {
-                let parts = [query, key, value];
-                let weights = parts
-                    .iter()
-                    .map(|n| self.get(&format!("{n}.weight"), &[d, d]))
-                    .collect::<Result<Vec<_>, _>>()?;
-                let bias = bias
-                    .then(|| {
-                        parts
-                            .iter()
-                            .map(|n| self.get(&format!("{n}.bias"), &[d]))
-                            .collect::<Result<Vec<_>, _>>()
-                    })
-                    .transpose()?;
-                (Tensor::cat(&weights, 0), bias.map(|b| Tensor::cat(&b, 0)))
-            }
-            QkvNames::Fused { qkv, bias } => {
-                let weight = self.get(&format!("{qkv}.weight"), &[3 * d, d])?;
-                let bias = match bias {
-                    FusedBias::None => None,
-                    FusedBias::Whole => Some(self.get(&format!("{qkv}.bias"), &[3 * d])?),
-                    FusedBias::QueryValue { query, value } => Some(Tensor::cat(
-                        &[self.get(query, &[d])?, zeros(), self.get(value, &[d])?],
-                        0,
-                    )),
-                };
-                (weight, bias)
-            }
-        };
-        Ok(Linear { weight, bias })
-    }
-
-    /// A layer norm of width `dim` named `name` (`name.weight`, `name.bias`).
-    pub(crate) fn layer_norm(
-        &self,
-        name: &str,
-        dim: i64,
-        eps: f64,
-    ) -> Result<LayerNorm, WeightError> {
-        self.layer_norm_offset(name, dim, eps, 0.0)
-    }
-
-    /// A layer norm whose scale is the stored weight plus `offset` (1 for
-    /// VideoPrism, whose Flax layer norms store `scale - 1`).
-    pub(crate) fn layer_norm_offset(
-        &self,
-        name: &str,
-        dim: i64,
-        eps: f64,
-        offset: f64,
-    ) -> Result<LayerNorm, WeightError> {
-        let weight = self.get(&format!("{name}.weight"), &[dim])?;
-        Ok(LayerNorm {
-            weight: if offset == 0.0 {
-                weight
-            } else {
-                weight + offset
-            },
-            bias: self.get(&format!("{name}.bias"), &[dim])?,
-            eps,
-        })
-    }
-
-    /// A patch embedding: a Conv3d of `channels -> dim` with kernel and
-    /// stride `[tubelet, patch, patch]`, named `name` (`name.weight`, `name.bias`).
-    pub(crate) fn patch_embed(
-        &self,
-        name: &str,
-        channels: i64,
-        dim: i64,
-        tubelet: i64,
-        patch: i64,
-    ) -> Result<PatchEmbed, WeightError> {
-        Ok(PatchEmbed {
-            weight: self.get(
-                &format!("{name}.weight"),
-                &[dim, channels, tubelet, patch, patch],
-            )?,
-            bias: self.get(&format!("{name}.bias"), &[dim])?,
-            tubelet,
-            patch,
-        })
-    }
-}
-
-/// How a block stores its query, key and value projections.
-pub(crate) enum QkvNames {
-    /// Three linear layers of these names (Hugging Face layouts), each with
-    /// a bias when `bias` is set.
-    Separate {
-        query: String,
-        key: String,
-        value: String,
-        bias: bool,
-    },
-    /// One `[3D, D]` linear layer `qkv.weight` (query, key, value rows in
-    /// that order), as the original ViT code bases store it.
-    Fused {
-        /// The layer's name, without `.weight`.
-        qkv: String,
-        /// Its bias.
-        bias: FusedBias,
-    },
-}
-
-/// The bias of a fused query/key/value projection.
-pub(crate) enum FusedBias {
-    /// No bias.
-    None,
-    /// `qkv.bias`, `[3D]`.
-    Whole,
-    /// Separate query and value biases (full tensor names) and none for the
-    /// key, as VideoMAEv2 (`attn.q_bias`, `attn.v_bias`).
-    QueryValue { query: String, value: String },
-}
-
-/// The tensor names (without `.weight`/`.bias`) of one transformer block.
-pub(crate) struct BlockNames {
-    pub(crate) norm1: String,
-    pub(crate) qkv: QkvNames,
-    pub(crate) output: String,
-    /// The layer scale after attention, if the model has one (the full tensor name).
-    pub(crate) scale1: Option<String>,
-    pub(crate) norm2: String,
-    pub(crate) fc1: String,
-    pub(crate) fc2: String,
-    /// The layer scale after the MLP, if the model has one (the full tensor name).
-    pub(crate) scale2: Option<String>,
 }
 
 /// The settings of one transformer block (made by [`HfFolder::block_config`]).
 pub(crate) struct BlockConfig {
-    hidden: i64,
+    /// The token width `D`.
+    pub(crate) hidden: i64,
     heads: i64,
     /// The MLP's hidden width (`int(hidden * mlp_ratio)` in the references).
     mlp_hidden: i64,
     eps: f64,
     /// `c`: attention logits become `c * tanh(logits / c)` (VideoPrism's soft cap).
     pub(crate) logit_cap: Option<f64>,
-    /// Added to every stored layer-norm weight (see [`HfFolder::layer_norm_offset`]).
+    /// Added to every stored layer-norm weight: 1 for VideoPrism, whose
+    /// Flax layer norms store `scale - 1`.
     pub(crate) norm_weight_offset: f64,
 }
 
 /// `y = x W^T + b`.
-struct Linear {
+pub(crate) struct Linear {
     weight: Tensor,
     bias: Option<Tensor>,
 }
 
 impl Linear {
+    /// The layer of `weight` `[out, inp]` and `bias` `[out]`.
+    pub(crate) fn new(weight: Tensor, bias: Option<Tensor>) -> Linear {
+        Linear { weight, bias }
+    }
+
+    /// `vb`'s `weight` `[out, inp]` and, if `bias`, its `bias` `[out]`.
+    pub(crate) fn load(
+        vb: &WeightsView,
+        inp: i64,
+        out: i64,
+        bias: bool,
+    ) -> Result<Linear, WeightError> {
+        Ok(Linear {
+            weight: vb.get("weight", &[out, inp])?,
+            bias: bias.then(|| vb.get("bias", &[out])).transpose()?,
+        })
+    }
+
+    /// Query, key and value projections of width `d` stored as three
+    /// `[d, d]` layers `vb.pp(names[i])` (with biases if `bias`), fused into
+    /// one `[3d, d]` layer: one matrix product per block.
+    pub(crate) fn load_qkv(
+        vb: &WeightsView,
+        names: [&str; 3],
+        d: i64,
+        bias: bool,
+    ) -> Result<Linear, WeightError> {
+        let parts = names
+            .iter()
+            .map(|name| Linear::load(&vb.pp(name), d, d, bias))
+            .collect::<Result<Vec<_>, _>>()?;
+        let weights: Vec<&Tensor> = parts.iter().map(|p| &p.weight).collect();
+        let biases: Option<Vec<&Tensor>> = parts.iter().map(|p| p.bias.as_ref()).collect();
+        Ok(Linear {
+            weight: Tensor::cat(&weights, 0),
+            bias: biases.map(|b| Tensor::cat(&b, 0)),
+        })
+    }
+
     fn forward(&self, x: &Tensor) -> Tensor {
         x.linear(&self.weight, self.bias.as_ref())
     }
@@ -349,6 +215,21 @@ pub(crate) struct LayerNorm {
 }
 
 impl LayerNorm {
+    /// `vb`'s `weight` and `bias` of the blocks' width, with the blocks'
+    /// epsilon and weight offset.
+    pub(crate) fn load(vb: &WeightsView, cfg: &BlockConfig) -> Result<LayerNorm, WeightError> {
+        let weight = vb.get("weight", &[cfg.hidden])?;
+        Ok(LayerNorm {
+            weight: if cfg.norm_weight_offset == 0.0 {
+                weight
+            } else {
+                weight + cfg.norm_weight_offset
+            },
+            bias: vb.get("bias", &[cfg.hidden])?,
+            eps: cfg.eps,
+        })
+    }
+
     /// Normalises `x` over its last dimension.
     pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
         x.layer_norm(
@@ -361,32 +242,53 @@ impl LayerNorm {
     }
 }
 
-/// A Conv3d patch (tubelet) embedding of videos.
-pub(crate) struct PatchEmbed {
+/// A patch embedding: a convolution whose stride is its kernel, over the
+/// last `N` dimensions; `PatchEmbed<2>` takes images `[B, C, H, W]`
+/// (`kernel = [patch_h, patch_w]`), `PatchEmbed<3>` videos `[B, C, T, H, W]`
+/// (`kernel = [tubelet, patch, patch]`).
+pub(crate) struct PatchEmbed<const N: usize> {
     weight: Tensor,
     bias: Tensor,
-    tubelet: i64,
-    patch: i64,
+    kernel: [i64; N],
 }
 
-impl PatchEmbed {
-    /// `[B, C, T, H, W]` videos to `[B, N, D]` tokens in (tubelet, row,
-    /// column) order; a remainder of frames or pixels is dropped, as the
-    /// strided convolution drops it.
-    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
-        let stride = [self.tubelet, self.patch, self.patch];
-        x.conv3d(&self.weight, Some(&self.bias), stride, 0, 1, 1)
-            .flatten(2, -1)
-            .transpose(1, 2)
+impl<const N: usize> PatchEmbed<N> {
+    /// `vb`'s `weight` `[dim, channels, kernel...]` and `bias` `[dim]`.
+    pub(crate) fn load(
+        vb: &WeightsView,
+        channels: i64,
+        dim: i64,
+        kernel: [i64; N],
+    ) -> Result<PatchEmbed<N>, WeightError> {
+        let shape: Vec<i64> = [dim, channels].into_iter().chain(kernel).collect();
+        Ok(PatchEmbed {
+            weight: vb.get("weight", &shape)?,
+            bias: vb.get("bias", &[dim])?,
+            kernel,
+        })
     }
 
-    /// The tokens' grid `[T, H, W]` for a `[.., T, H, W]` input of these sizes.
-    pub(crate) fn grid(&self, frames: i64, height: i64, width: i64) -> [i64; 3] {
-        [
-            frames / self.tubelet,
-            height / self.patch,
-            width / self.patch,
-        ]
+    /// The input's patches as `[B, L, D]` tokens, in row-major order of the
+    /// patch grid (tubelet, row, column for videos); a remainder of frames
+    /// or pixels is dropped, as the strided convolution drops it.
+    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
+        x.convolution(
+            &self.weight,
+            Some(&self.bias),
+            self.kernel,
+            [0; N],
+            [1; N],
+            false,
+            [0; N],
+            1,
+        )
+        .flatten(2, -1)
+        .transpose(1, 2)
+    }
+
+    /// The tokens' grid for an input of these sizes of its last `N` dimensions.
+    pub(crate) fn grid(&self, sizes: [i64; N]) -> [i64; N] {
+        std::array::from_fn(|i| sizes[i] / self.kernel[i])
     }
 }
 
@@ -397,6 +299,14 @@ struct Mlp {
 }
 
 impl Mlp {
+    /// `vb`'s `fc1` (blocks' width to the MLP width) and `fc2` (back).
+    fn load(vb: &WeightsView, cfg: &BlockConfig) -> Result<Mlp, WeightError> {
+        Ok(Mlp {
+            fc1: Linear::load(&vb.pp("fc1"), cfg.hidden, cfg.mlp_hidden, true)?,
+            fc2: Linear::load(&vb.pp("fc2"), cfg.mlp_hidden, cfg.hidden, true)?,
+        })
+    }
+
     fn forward(&self, x: &Tensor) -> Tensor {
         self.fc2.forward(&self.fc1.forward(x).gelu("none"))
     }
@@ -404,7 +314,7 @@ impl Mlp {
 
 /// Multi-head self-attention without masking, scaled by `1/sqrt(head_dim)`,
 /// with an optional tanh soft cap on the logits.
-struct SelfAttention {
+pub(crate) struct SelfAttention {
     /// Query, key and value projections fused: `[3D, D]`.
     qkv: Linear,
     output: Linear,
@@ -413,6 +323,22 @@ struct SelfAttention {
 }
 
 impl SelfAttention {
+    /// The attention of the fused projection `qkv` (`[3D, D]`, query, key
+    /// and value rows in that order) and the output projection `output`
+    /// (`[D, D]` with a bias), with the blocks' heads and logit cap.
+    pub(crate) fn load(
+        qkv: Linear,
+        output: &WeightsView,
+        cfg: &BlockConfig,
+    ) -> Result<SelfAttention, WeightError> {
+        Ok(SelfAttention {
+            qkv,
+            output: Linear::load(output, cfg.hidden, cfg.hidden, true)?,
+            heads: cfg.heads,
+            logit_cap: cfg.logit_cap,
+        })
+    }
+
     /// `x`: `[B, N, D]`. `rotate`, if given, is applied to the queries and
     /// keys laid out as `[B, heads, N, head_dim]` (rotary position embeddings).
     fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
@@ -462,6 +388,34 @@ pub(crate) struct Block {
 }
 
 impl Block {
+    /// The block of `attention` between the layer norms `vb.pp(norm1)` and
+    /// `vb.pp(norm2)`, with the MLP `vb.pp("mlp")`; no layer scales.
+    pub(crate) fn load(
+        vb: &WeightsView,
+        [norm1, norm2]: [&str; 2],
+        attention: SelfAttention,
+        cfg: &BlockConfig,
+    ) -> Result<Block, WeightError> {
+        Ok(Block {
+            norm1: LayerNorm::load(&vb.pp(norm1), cfg)?,
+            attention,
+            scale1: None,
+            norm2: LayerNorm::load(&vb.pp(norm2), cfg)?,
+            mlp: Mlp::load(&vb.pp("mlp"), cfg)?,
+            scale2: None,
+        })
+    }
+
+    /// The block with the per-channel layer scales `s1` (after the
+    /// attention) and `s2` (after the MLP).
+    pub(crate) fn with_layer_scales(self, s1: Tensor, s2: Tensor) -> Block {
+        Block {
+            scale1: Some(s1),
+            scale2: Some(s2),
+            ..self
+        }
+    }
+
     /// Applies the block to `x: [B, N, D]`; `rotate` as in the attention.
     pub(crate) fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
         let scaled = |h: Tensor, s: &Option<Tensor>| match s {

@@ -16,8 +16,10 @@
 use crate::preprocess::EvalTransform;
 use crate::rope::{grid_positions, Rope, RopeLayout};
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, HfFolder, LayerNorm, LoadError, PatchEmbed, QkvNames,
+    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
+    SelfAttention,
 };
+use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder};
 use serde::Deserialize;
 use std::path::Path;
@@ -70,7 +72,7 @@ pub struct Vjepa2 {
     tubelet: i64,
     /// `crop_size / patch_size`: the grid RoPE positions are computed on.
     grid: i64,
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     blocks: Vec<Block>,
     layernorm: LayerNorm,
 }
@@ -84,21 +86,22 @@ impl Vjepa2 {
         let c = &folder.config;
         folder.require_gelu(&c.hidden_act)?;
         let d = c.hidden_size;
-        let blocks_cfg = folder.block_config(
+        let cfg = folder.block_config(
             d,
             c.num_attention_heads,
             (d as f64 * c.mlp_ratio) as i64,
             c.layer_norm_eps,
         )?;
-        let patch_embed = folder.patch_embed(
-            "encoder.embeddings.patch_embeddings.proj",
+        let encoder = folder.weights().pp("encoder");
+        let patch_embed = PatchEmbed::load(
+            &encoder.pp("embeddings.patch_embeddings.proj"),
             c.in_chans,
             d,
-            c.tubelet_size,
-            c.patch_size,
+            [c.tubelet_size, c.patch_size, c.patch_size],
         )?;
+        let layers = encoder.pp("layer");
         let blocks = (0..c.num_hidden_layers)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+            .map(|i| block(&layers.pp(i), &cfg, c.qkv_bias))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Vjepa2 {
             name: format!(
@@ -116,7 +119,7 @@ impl Vjepa2 {
             grid: c.crop_size / c.patch_size,
             patch_embed,
             blocks,
-            layernorm: folder.layer_norm("encoder.layernorm", d, c.layer_norm_eps)?,
+            layernorm: LayerNorm::load(&encoder.pp("layernorm"), &cfg)?,
         })
     }
 
@@ -147,24 +150,12 @@ impl Vjepa2 {
     }
 }
 
-/// The tensor names of encoder block `i` in the Hugging Face V-JEPA 2 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("encoder.layer.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Separate {
-            query: format!("{p}.attention.query"),
-            key: format!("{p}.attention.key"),
-            value: format!("{p}.attention.value"),
-            bias: qkv_bias,
-        },
-        output: format!("{p}.attention.proj"),
-        scale1: None,
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
-    }
+/// Encoder block `vb` (`encoder.layer.{i}`) in the Hugging Face V-JEPA 2 layout.
+fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, WeightError> {
+    let attention = vb.pp("attention");
+    let qkv = Linear::load_qkv(&attention, ["query", "key", "value"], cfg.hidden, qkv_bias)?;
+    let attention = SelfAttention::load(qkv, &attention.pp("proj"), cfg)?;
+    Block::load(vb, ["norm1", "norm2"], attention, cfg)
 }
 
 impl Encoder for Vjepa2 {

@@ -40,9 +40,9 @@
 use crate::preprocess::EvalTransform;
 use crate::rope::{grid_positions, Rope, RopeLayout};
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, FusedBias, HfFolder, LayerNorm, LoadError, PatchEmbed,
-    QkvNames,
+    run_blocks, vit_tag, Block, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed, SelfAttention,
 };
+use crate::weights::WeightError;
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder, HISTORY_FRAMES};
 use serde::Deserialize;
 use std::path::Path;
@@ -95,7 +95,7 @@ const MODEL_TYPE: &str = "vjepa2_1";
 
 /// The patch embedding of one modality and the embedding added after it.
 struct Modality {
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     /// `[1, 1, D]`, if the model has modality embeddings.
     embedding: Option<Tensor>,
 }
@@ -141,42 +141,38 @@ impl Vjepa21 {
         if c.num_output_norms < 1 {
             return Err(folder.unsupported(format!("num_output_norms {}", c.num_output_norms)));
         }
-        let blocks_cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
-        let embedding = |name: &str| {
-            c.modality_embedding
-                .then(|| folder.get(name, &[1, 1, d]))
-                .transpose()
-        };
-        let video = Modality {
-            patch_embed: folder.patch_embed(
-                "patch_embed.proj",
-                c.in_chans,
-                d,
-                c.tubelet_size,
-                c.patch_size,
-            )?,
-            embedding: embedding("video_mod_embed")?,
-        };
-        let image = match c.img_temporal_dim_size {
-            None => None,
-            Some(frames) => Some((
-                frames,
-                Modality {
-                    patch_embed: folder.patch_embed(
-                        "patch_embed_img.proj",
+        let cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
+        let vb = folder.weights();
+        let modality =
+            |patch_embed: &str, tubelet: i64, embedding: &str| -> Result<_, WeightError> {
+                Ok(Modality {
+                    patch_embed: PatchEmbed::load(
+                        &vb.pp(patch_embed).pp("proj"),
                         c.in_chans,
                         d,
-                        1,
-                        c.patch_size,
+                        [tubelet, c.patch_size, c.patch_size],
                     )?,
-                    embedding: embedding("img_mod_embed")?,
-                },
-            )),
+                    embedding: c
+                        .modality_embedding
+                        .then(|| vb.get(embedding, &[1, 1, d]))
+                        .transpose()?,
+                })
+            };
+        let video = modality("patch_embed", c.tubelet_size, "video_mod_embed")?;
+        let image = match c.img_temporal_dim_size {
+            None => None,
+            Some(frames) => Some((frames, modality("patch_embed_img", 1, "img_mod_embed")?)),
         };
         let blocks = (0..c.depth)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+            .map(|i| {
+                let block = vb.pp("blocks").pp(i);
+                let attn = block.pp("attn");
+                let qkv = Linear::load(&attn.pp("qkv"), d, 3 * d, c.qkv_bias)?;
+                let attention = SelfAttention::load(qkv, &attn.pp("proj"), &cfg)?;
+                Block::load(&block, ["norm1", "norm2"], attention, &cfg)
+            })
             .collect::<Result<Vec<_>, _>>()?;
-        let last_norm = format!("norms_block.{}", c.num_output_norms - 1);
+        let last_norm = vb.pp("norms_block").pp(c.num_output_norms - 1);
         Ok(Vjepa21 {
             name: format!(
                 "vjepa2.1-{}-{}",
@@ -195,7 +191,7 @@ impl Vjepa21 {
             rope_grid,
             rope_layout: RopeLayout::Interleaved,
             blocks,
-            norm: folder.layer_norm(&last_norm, d, c.layer_norm_eps)?,
+            norm: LayerNorm::load(&last_norm, &cfg)?,
         })
     }
 
@@ -250,28 +246,6 @@ impl Vjepa21 {
                 [depth, scale(height, hp), scale(width, wp)]
             }
         }
-    }
-}
-
-/// The tensor names of block `i` in the official V-JEPA 2.1 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("blocks.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Fused {
-            qkv: format!("{p}.attn.qkv"),
-            bias: if qkv_bias {
-                FusedBias::Whole
-            } else {
-                FusedBias::None
-            },
-        },
-        output: format!("{p}.attn.proj"),
-        scale1: None,
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
     }
 }
 
