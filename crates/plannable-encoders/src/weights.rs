@@ -45,9 +45,7 @@ pub enum WeightError {
         found: Vec<i64>,
     },
     /// A tensor has a dtype the encoder does not take.
-    #[error(
-        "{path}: tensor `{name}` is {found}, expected a floating-point tensor (f32, f16 or bf16)"
-    )]
+    #[error("{path}: tensor `{name}` is {found}, expected a floating-point tensor (f64, f32, f16 or bf16)")]
     Dtype {
         /// The file.
         path: PathBuf,
@@ -198,5 +196,26 @@ mod tests {
         assert!(msg.contains("model.safetensors"), "{msg}");
         let msg = view.get("b", &[3]).unwrap_err().to_string();
         assert!(msg.contains("`a.b` has shape [2], expected [3]"), "{msg}");
+    }
+
+    #[test]
+    fn floating_point_tensors_of_any_width_load_as_float32_and_others_are_refused() {
+        let ones = |kind| Tensor::ones([2], (kind, Device::Cpu));
+        let (_dir, weights) = store(&[
+            ("f64", ones(Kind::Double)),
+            ("f16", ones(Kind::Half)),
+            ("bf16", ones(Kind::BFloat16)),
+            ("i64", ones(Kind::Int64)),
+        ]);
+        for name in ["f64", "f16", "bf16"] {
+            let t = weights.view().get(name, &[2]).unwrap();
+            assert_eq!(t.kind(), Kind::Float, "{name}");
+        }
+        let err = weights.view().get("i64", &[2]).unwrap_err();
+        assert!(
+            matches!(&err, WeightError::Dtype { name, .. } if name == "i64"),
+            "{err}"
+        );
+        assert!(err.to_string().contains("(f64, f32, f16 or bf16)"), "{err}");
     }
 }
