@@ -24,8 +24,8 @@
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
-    SelfAttention,
+    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, OfficialVit,
+    PatchEmbed, SelfAttention,
 };
 use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder, HISTORY_FRAMES};
@@ -39,16 +39,9 @@ use tch::{Device, Kind, Tensor};
 #[serde(default)]
 struct Config {
     img_size: i64,
-    patch_size: i64,
     num_frames: i64,
-    tubelet_size: i64,
-    in_chans: i64,
-    embed_dim: i64,
-    depth: i64,
-    num_heads: i64,
-    mlp_hidden_dim: i64,
-    qkv_bias: bool,
-    layer_norm_eps: f64,
+    #[serde(flatten)]
+    vit: OfficialVit,
     use_mean_pooling: bool,
 }
 
@@ -56,16 +49,8 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             img_size: 224,
-            patch_size: 16,
             num_frames: 16,
-            tubelet_size: 2,
-            in_chans: 3,
-            embed_dim: 1024,
-            depth: 24,
-            num_heads: 16,
-            mlp_hidden_dim: 4096,
-            qkv_bias: true,
-            layer_norm_eps: 1e-6,
+            vit: OfficialVit::default(),
             use_mean_pooling: true,
         }
     }
@@ -98,24 +83,25 @@ impl VideoMaeV2 {
     pub fn load(dir: &Path, device: Device) -> Result<VideoMaeV2, LoadError> {
         let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
         let c = &folder.config;
-        let d = c.embed_dim;
-        let whole = c.img_size % c.patch_size == 0 && c.num_frames % c.tubelet_size == 0;
+        let v = &c.vit;
+        let d = v.embed_dim;
+        let whole = c.img_size % v.patch_size == 0 && c.num_frames % v.tubelet_size == 0;
         if !whole || !(1..=HISTORY_FRAMES as i64).contains(&c.num_frames) {
             return Err(folder.unsupported(format!(
                 "img_size {} with patch_size {}, num_frames {} with tubelet_size {} (whole patches and tubelets of at most {HISTORY_FRAMES} frames)",
-                c.img_size, c.patch_size, c.num_frames, c.tubelet_size
+                c.img_size, v.patch_size, c.num_frames, v.tubelet_size
             )));
         }
-        let cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
+        let cfg = v.block_config(&folder)?;
         let vb = folder.weights();
         let patch_embed = PatchEmbed::load(
             &vb.pp("patch_embed.proj"),
-            c.in_chans,
+            v.in_chans,
             d,
-            [c.tubelet_size, c.patch_size, c.patch_size],
+            [v.tubelet_size, v.patch_size, v.patch_size],
         )?;
-        let blocks = (0..c.depth)
-            .map(|i| block(&vb.pp("blocks").pp(i), &cfg, c.qkv_bias))
+        let blocks = (0..v.depth)
+            .map(|i| block(&vb.pp("blocks").pp(i), &cfg, v.qkv_bias))
             .collect::<Result<Vec<_>, _>>()?;
         let norm = (!c.use_mean_pooling)
             .then(|| LayerNorm::load(&vb.pp("norm"), &cfg))
@@ -124,13 +110,13 @@ impl VideoMaeV2 {
         Ok(VideoMaeV2 {
             name: format!(
                 "videomaev2-{}-{}",
-                vit_tag(d, c.depth, c.patch_size),
+                vit_tag(d, v.depth, v.patch_size),
                 c.img_size
             ),
             device,
             transform: EvalTransform::videomaev2(c.img_size),
             hidden: d,
-            channels: c.in_chans,
+            channels: v.in_chans,
             frames: c.num_frames,
             image: c.img_size,
             patch_embed,
@@ -234,6 +220,20 @@ impl Encoder for VideoMaeV2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fields_missing_from_config_json_take_the_released_vit_l_values() {
+        let c: Config = serde_json::from_value(serde_json::json!({
+            "model_type": "videomaev2", "img_size": 160, "embed_dim": 16, "qkv_bias": false
+        }))
+        .unwrap();
+        assert_eq!((c.img_size, c.num_frames, c.vit.embed_dim), (160, 16, 16));
+        assert_eq!(
+            (c.vit.patch_size, c.vit.depth, c.vit.mlp_hidden_dim),
+            (16, 24, 4096)
+        );
+        assert!(c.use_mean_pooling && !c.vit.qkv_bias);
+    }
 
     #[test]
     fn the_sinusoid_table_alternates_sine_and_cosine() {

@@ -11,6 +11,7 @@
 
 use crate::weights::{WeightError, Weights, WeightsView};
 use serde::de::DeserializeOwned;
+use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
@@ -138,6 +139,55 @@ impl<C: DeserializeOwned> HfFolder<C> {
             logit_cap: None,
             norm_weight_offset: 0.0,
         })
+    }
+}
+
+/// The transformer sizes of the `config.json` that convert-weights writes
+/// for the official (non-Hugging Face) code bases, VideoMAEv2 and V-JEPA
+/// 2.1, flattened into each model's config; defaults are the released
+/// ViT-L/16's.
+#[derive(Deserialize)]
+#[serde(default)]
+pub(crate) struct OfficialVit {
+    pub(crate) patch_size: i64,
+    pub(crate) tubelet_size: i64,
+    pub(crate) in_chans: i64,
+    pub(crate) embed_dim: i64,
+    pub(crate) depth: i64,
+    pub(crate) num_heads: i64,
+    pub(crate) mlp_hidden_dim: i64,
+    pub(crate) qkv_bias: bool,
+    pub(crate) layer_norm_eps: f64,
+}
+
+impl Default for OfficialVit {
+    fn default() -> Self {
+        OfficialVit {
+            patch_size: 16,
+            tubelet_size: 2,
+            in_chans: 3,
+            embed_dim: 1024,
+            depth: 24,
+            num_heads: 16,
+            mlp_hidden_dim: 4096,
+            qkv_bias: true,
+            layer_norm_eps: 1e-6,
+        }
+    }
+}
+
+impl OfficialVit {
+    /// The settings of the blocks (see [`HfFolder::block_config`]).
+    pub(crate) fn block_config<C: DeserializeOwned>(
+        &self,
+        folder: &HfFolder<C>,
+    ) -> Result<BlockConfig, LoadError> {
+        folder.block_config(
+            self.embed_dim,
+            self.num_heads,
+            self.mlp_hidden_dim,
+            self.layer_norm_eps,
+        )
     }
 }
 

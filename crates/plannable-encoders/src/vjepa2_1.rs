@@ -40,7 +40,8 @@
 use crate::preprocess::EvalTransform;
 use crate::rope::{grid_positions, Rope, RopeLayout};
 use crate::vit::{
-    run_blocks, vit_tag, Block, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed, SelfAttention,
+    run_blocks, vit_tag, Block, HfFolder, LayerNorm, Linear, LoadError, OfficialVit, PatchEmbed,
+    SelfAttention,
 };
 use crate::weights::WeightError;
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder, HISTORY_FRAMES};
@@ -54,15 +55,8 @@ use tch::{Device, Kind, Tensor};
 #[serde(default)]
 struct Config {
     img_size: i64,
-    patch_size: i64,
-    tubelet_size: i64,
-    in_chans: i64,
-    embed_dim: i64,
-    depth: i64,
-    num_heads: i64,
-    mlp_hidden_dim: i64,
-    qkv_bias: bool,
-    layer_norm_eps: f64,
+    #[serde(flatten)]
+    vit: OfficialVit,
     interpolate_rope: bool,
     modality_embedding: bool,
     img_temporal_dim_size: Option<i64>,
@@ -73,15 +67,7 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             img_size: 384,
-            patch_size: 16,
-            tubelet_size: 2,
-            in_chans: 3,
-            embed_dim: 1024,
-            depth: 24,
-            num_heads: 16,
-            mlp_hidden_dim: 4096,
-            qkv_bias: true,
-            layer_norm_eps: 1e-6,
+            vit: OfficialVit::default(),
             interpolate_rope: true,
             modality_embedding: true,
             img_temporal_dim_size: Some(1),
@@ -127,8 +113,9 @@ impl Vjepa21 {
     pub fn load(dir: &Path, device: Device) -> Result<Vjepa21, LoadError> {
         let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
         let c = &folder.config;
-        let d = c.embed_dim;
-        let rope_grid = match (c.interpolate_rope, c.patch_size) {
+        let v = &c.vit;
+        let d = v.embed_dim;
+        let rope_grid = match (c.interpolate_rope, v.patch_size) {
             (false, _) => None,
             (true, 16) => Some(256 / 16),
             (true, 14) => Some(252 / 14),
@@ -141,16 +128,16 @@ impl Vjepa21 {
         if c.num_output_norms < 1 {
             return Err(folder.unsupported(format!("num_output_norms {}", c.num_output_norms)));
         }
-        let cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
+        let cfg = v.block_config(&folder)?;
         let vb = folder.weights();
         let modality =
             |patch_embed: &str, tubelet: i64, embedding: &str| -> Result<_, WeightError> {
                 Ok(Modality {
                     patch_embed: PatchEmbed::load(
                         &vb.pp(patch_embed).pp("proj"),
-                        c.in_chans,
+                        v.in_chans,
                         d,
-                        [tubelet, c.patch_size, c.patch_size],
+                        [tubelet, v.patch_size, v.patch_size],
                     )?,
                     embedding: c
                         .modality_embedding
@@ -158,16 +145,16 @@ impl Vjepa21 {
                         .transpose()?,
                 })
             };
-        let video = modality("patch_embed", c.tubelet_size, "video_mod_embed")?;
+        let video = modality("patch_embed", v.tubelet_size, "video_mod_embed")?;
         let image = match c.img_temporal_dim_size {
             None => None,
             Some(frames) => Some((frames, modality("patch_embed_img", 1, "img_mod_embed")?)),
         };
-        let blocks = (0..c.depth)
+        let blocks = (0..v.depth)
             .map(|i| {
                 let block = vb.pp("blocks").pp(i);
                 let attn = block.pp("attn");
-                let qkv = Linear::load(&attn.pp("qkv"), d, 3 * d, c.qkv_bias)?;
+                let qkv = Linear::load(&attn.pp("qkv"), d, 3 * d, v.qkv_bias)?;
                 let attention = SelfAttention::load(qkv, &attn.pp("proj"), &cfg)?;
                 Block::load(&block, ["norm1", "norm2"], attention, &cfg)
             })
@@ -176,16 +163,16 @@ impl Vjepa21 {
         Ok(Vjepa21 {
             name: format!(
                 "vjepa2.1-{}-{}",
-                vit_tag(d, c.depth, c.patch_size),
+                vit_tag(d, v.depth, v.patch_size),
                 c.img_size
             ),
             device,
             transform: EvalTransform::vjepa2(c.img_size),
             hidden: d,
-            heads: c.num_heads,
-            channels: c.in_chans,
-            patch: c.patch_size,
-            tubelet: c.tubelet_size,
+            heads: v.num_heads,
+            channels: v.in_chans,
+            patch: v.patch_size,
+            tubelet: v.tubelet_size,
             video,
             image,
             rope_grid,
