@@ -18,8 +18,8 @@
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
-    SelfAttention,
+    run_blocks, token_grid, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError,
+    PatchEmbed, SelfAttention,
 };
 use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder};
@@ -275,11 +275,9 @@ impl Encoder for Dinov2 {
         check_histories(histories)?;
         let last = histories.select(1, histories.size()[1] - 1);
         let tokens = self.forward_pixels(&self.transform.apply(&last, self.device))?;
-        let ([_, gh, gw], d) = self.output_shape();
+        let ([_, gh, gw], _) = self.output_shape();
         let skip = 1 + self.register_tokens.as_ref().map_or(0, |r| r.size()[1]);
-        let b = histories.size()[0];
-        Ok(tokens
-            .narrow(1, skip, (gh * gw) as i64)
-            .reshape([b, 1, gh as i64, gw as i64, d as i64]))
+        let patches = tokens.narrow(1, skip, (gh * gw) as i64);
+        Ok(token_grid(&patches, self.output_shape()))
     }
 }

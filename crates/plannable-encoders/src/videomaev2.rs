@@ -24,8 +24,8 @@
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, OfficialVit,
-    PatchEmbed, SelfAttention,
+    run_blocks, token_grid, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError,
+    OfficialVit, PatchEmbed, SelfAttention,
 };
 use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder, HISTORY_FRAMES};
@@ -206,14 +206,8 @@ impl Encoder for VideoMaeV2 {
         check_histories(histories)?;
         let frames = crate::preprocess::evenly_spaced(self.frames, HISTORY_FRAMES as i64);
         let videos = self.transform.apply_clips(histories, &frames, self.device);
-        let ([t, h, w], d) = self.output_shape();
-        Ok(self.forward_pixels(&videos)?.reshape([
-            histories.size()[0],
-            t as i64,
-            h as i64,
-            w as i64,
-            d as i64,
-        ]))
+        let tokens = self.forward_pixels(&videos)?;
+        Ok(token_grid(&tokens, self.output_shape()))
     }
 }
 

@@ -488,6 +488,13 @@ pub(crate) fn run_blocks(
     blocks.iter().fold(x, |x, block| block.forward(&x, rotate))
 }
 
+/// Tokens `[B, T*H*W, D]` as the `[B, T, H, W, D]` grid of an
+/// [`Encoder::output_shape`](crate::Encoder::output_shape).
+pub(crate) fn token_grid(tokens: &Tensor, (grid, d): ([usize; 3], usize)) -> Tensor {
+    let [t, h, w] = grid.map(|g| g as i64);
+    tokens.reshape([tokens.size()[0], t, h, w, d as i64])
+}
+
 /// The conventional name of a ViT's size and patch (`vitl14`, `vitb16`; sizes
 /// `s`, `b`, `l`, `h`, `g`), or `vit-w{width}-d{depth}-p{patch}` for any
 /// other shape; used in encoder names.

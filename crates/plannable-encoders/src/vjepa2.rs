@@ -16,8 +16,8 @@
 use crate::preprocess::EvalTransform;
 use crate::rope::{grid_positions, Rope, RopeLayout};
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError, PatchEmbed,
-    SelfAttention,
+    run_blocks, token_grid, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError,
+    PatchEmbed, SelfAttention,
 };
 use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder};
@@ -175,13 +175,7 @@ impl Encoder for Vjepa2 {
         check_histories(histories)?;
         let frames: Vec<i64> = (0..crate::HISTORY_FRAMES as i64).collect();
         let videos = self.transform.apply_clips(histories, &frames, self.device);
-        let ([t, gh, gw], d) = self.output_shape();
-        Ok(self.forward_pixels(&videos)?.reshape([
-            histories.size()[0],
-            t as i64,
-            gh as i64,
-            gw as i64,
-            d as i64,
-        ]))
+        let tokens = self.forward_pixels(&videos)?;
+        Ok(token_grid(&tokens, self.output_shape()))
     }
 }
