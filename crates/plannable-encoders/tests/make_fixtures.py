@@ -108,13 +108,19 @@ def synthetic_histories(batch, seed=HISTORY_SEED, frames=16, size=256):
     return (h & np.uint64(0xFF)).astype(np.uint8).reshape(batch, frames, size, size, 3)
 
 
-def randomize(model, seed):
-    """Replaces every parameter with seeded random values of a sane scale.
+def seeded(seed):
+    """A random generator of its own, seeded with `seed`."""
+    return torch.Generator().manual_seed(seed)
+
+
+def random_model(model_cls, config, seed):
+    """`model_cls(config)` in eval mode, every parameter replaced with seeded random values of a sane scale.
 
     The default initialisation (zero biases, unit norms and layer scales, zero
     register tokens) would let a loader that mixes those tensors up pass.
     """
-    gen = torch.Generator().manual_seed(seed)
+    model = model_cls(config)
+    gen = seeded(seed)
     with torch.no_grad():
         for name, p in sorted(model.named_parameters()):
             noise = torch.randn(p.shape, generator=gen)
@@ -128,21 +134,25 @@ def randomize(model, seed):
                 p.copy_(0.5 * noise)
             else:
                 p.copy_(noise / math.sqrt(p[0].numel()))
-    model.eval()
+    return model.eval()
+
+
+def save_tensors(tensors, path):
+    save_file({k: v.contiguous() for k, v in tensors.items()}, path)
 
 
 def save_folder(model, name, tensors):
     folder = FIXTURES / name
     model.save_pretrained(folder, safe_serialization=True)
-    save_file({k: v.contiguous() for k, v in tensors.items()}, folder / "reference.safetensors")
-    return folder
+    save_tensors(tensors, folder / "reference.safetensors")
 
 
-def dinov2_processor():
-    """The processor of facebook/dinov2-large's preprocessor_config.json (the same for the registers model)."""
+def dinov2_processor(shortest_edge=256, crop=224):
+    """The processor of facebook/dinov2-large's preprocessor_config.json (the same for the registers model),
+    at its sizes unless others are given."""
     return BitImageProcessor(
-        size={"shortest_edge": 256},
-        crop_size={"height": 224, "width": 224},
+        size={"shortest_edge": shortest_edge},
+        crop_size={"height": crop, "width": crop},
         resample=PILImageResampling.BICUBIC,
         image_mean=IMAGENET_DEFAULT_MEAN,
         image_std=IMAGENET_DEFAULT_STD,
@@ -150,8 +160,7 @@ def dinov2_processor():
 
 
 def make_dinov2(name, model_cls, config, seed):
-    model = model_cls(config)
-    randomize(model, seed)
+    model = random_model(model_cls, config, seed)
     histories = synthetic_histories(2)
     pixels = dinov2_processor()(images=list(histories[:, -1]), return_tensors="pt")["pixel_values"]
     skip = 1 + getattr(config, "num_register_tokens", 0)
@@ -159,7 +168,7 @@ def make_dinov2(name, model_cls, config, seed):
         hidden = model(pixel_values=pixels).last_hidden_state
         encode = hidden[:, skip:].reshape(2, 1, 16, 16, config.hidden_size)
         # a non-square input whose grid (3 x 5) differs from the config's (37 x 37)
-        pixels_in = torch.randn(2, 3, 42, 70, generator=torch.Generator().manual_seed(seed + 1))
+        pixels_in = torch.randn(2, 3, 42, 70, generator=seeded(seed + 1))
         pixels_out = model(pixel_values=pixels_in).last_hidden_state
     save_folder(model, name, {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
 
@@ -180,8 +189,7 @@ def make_vjepa2():
         pred_num_mask_tokens=2,
         attn_implementation="eager",
     )
-    model = VJEPA2Model(config)
-    randomize(model, 2)
+    model = random_model(VJEPA2Model, config, 2)
     histories = synthetic_histories(1)
     processor = VJEPA2VideoProcessor(crop_size=256)
     pixels = processor(videos=list(histories), return_tensors="pt")["pixel_values_videos"]
@@ -189,10 +197,10 @@ def make_vjepa2():
         hidden = model(pixel_values_videos=pixels, skip_predictor=True).last_hidden_state
         encode = hidden.reshape(1, 8, 16, 16, config.hidden_size)
         # 3 frames (odd: the conv drops the last), 64 x 48 pixels
-        pixels_in = torch.randn(2, 3, 3, 64, 48, generator=torch.Generator().manual_seed(3))
+        pixels_in = torch.randn(2, 3, 3, 64, 48, generator=seeded(3))
         pixels_out = model(pixel_values_videos=pixels_in, skip_predictor=True).last_hidden_state
         # one frame: shorter than a tubelet, so the reference repeats it
-        single_in = torch.randn(1, 1, 3, 32, 32, generator=torch.Generator().manual_seed(4))
+        single_in = torch.randn(1, 1, 3, 32, 32, generator=seeded(4))
         single_out = model(pixel_values_videos=single_in, skip_predictor=True).last_hidden_state
     tensors = {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out}
     save_folder(model, "vjepa2", dict(tensors, single_in=single_in, single_out=single_out))
@@ -231,8 +239,7 @@ def make_videomaev2():
         use_mean_pooling=False,  # keeps the final layer norm, the `norm` of a checkpoint without fc_norm
         attn_implementation="eager",
     )
-    model = VideoMAEModel(config)
-    randomize(model, 5)
+    model = random_model(VideoMAEModel, config, 5)
     official = hf_videomae_to_official(model.state_dict(), config.num_hidden_layers)
     with tempfile.TemporaryDirectory() as tmp:
         # shaped like a released file: the state dict under "model", with a prefix and a classifier head
@@ -248,7 +255,7 @@ def make_videomaev2():
     unnormed = out.hidden_states[-1]
     assert torch.allclose(model.layernorm(unnormed), out.last_hidden_state)
     tensors = {"encode": out.last_hidden_state.reshape(grid), "encode_unnormed": unnormed.reshape(grid)}
-    save_file({k: v.contiguous() for k, v in tensors.items()}, FIXTURES / "videomaev2" / "reference.safetensors")
+    save_tensors(tensors, FIXTURES / "videomaev2" / "reference.safetensors")
 
 
 def make_videoprism():
@@ -266,8 +273,7 @@ def make_videoprism():
         attn_logit_softcapping=2.0,
         attn_implementation="eager",
     )
-    model = VideoPrismVisionModel(config)
-    randomize(model, 6)
+    model = random_model(VideoPrismVisionModel, config, 6)
     # transformers' VideoPrism processor: LlavaOnevisionVideoProcessor at 288 x 288, rescaled, not normalised
     processor = LlavaOnevisionVideoProcessor(size={"height": 288, "width": 288}, do_normalize=False, do_sample_frames=False)
     frames = synthetic_histories(1)[0][1::2]  # history frames 1, 3, ..., 15
@@ -275,7 +281,7 @@ def make_videoprism():
     with torch.no_grad():
         encode = model(pixel_values_videos=pixels).last_hidden_state.reshape(1, 8, 16, 16, config.hidden_size)
         # 3 frames of 36 x 54 pixels: both position tables interpolated (to 3 frames, 2 x 3 patches)
-        pixels_in = torch.rand(1, 3, 3, 36, 54, generator=torch.Generator().manual_seed(7))
+        pixels_in = torch.rand(1, 3, 3, 36, 54, generator=seeded(7))
         pixels_out = model(pixel_values_videos=pixels_in, interpolate_pos_encoding=True).last_hidden_state
     save_folder(model, "videoprism", {"encode": encode, "pixels_in": pixels_in, "pixels_out": pixels_out})
 
@@ -285,20 +291,13 @@ def make_preprocess():
     frames = synthetic_histories(1)[0]
     small_image = synthetic_histories(1, seed=11, frames=2, size=48)[0][:, 3:40, :45]  # 2 x 37 x 45
     small_video = synthetic_histories(1, seed=12, frames=3, size=32)[0][:, :30, :26]  # 3 x 30 x 26
-    small_image_processor = BitImageProcessor(
-        size={"shortest_edge": 32},
-        crop_size={"height": 28, "width": 28},
-        resample=PILImageResampling.BICUBIC,
-        image_mean=IMAGENET_DEFAULT_MEAN,
-        image_std=IMAGENET_DEFAULT_STD,
-    )
     out = {
         "dinov2": dinov2_processor()(images=[frames[-1]], return_tensors="pt")["pixel_values"],
         "vjepa2": VJEPA2VideoProcessor(crop_size=256)(videos=[frames[-2:]], return_tensors="pt")[
             "pixel_values_videos"
         ][0],
         "small_image_in": torch.from_numpy(np.ascontiguousarray(small_image)),
-        "small_image": small_image_processor(images=list(small_image), return_tensors="pt")["pixel_values"],
+        "small_image": dinov2_processor(32, 28)(images=list(small_image), return_tensors="pt")["pixel_values"],
         "small_video_in": torch.from_numpy(np.ascontiguousarray(small_video)),
         "small_video": VJEPA2VideoProcessor(crop_size=20)(videos=[small_video], return_tensors="pt")[
             "pixel_values_videos"
@@ -308,7 +307,7 @@ def make_preprocess():
         "videomaev2_resized": torch.from_numpy(cv2.resize(frames[-1], (224, 224), interpolation=cv2.INTER_LINEAR)),
         "videomaev2_small": videomaev2_transform(small_video, size=22),
     }
-    save_file({k: v.contiguous() for k, v in out.items()}, FIXTURES / "preprocess.safetensors")
+    save_tensors(out, FIXTURES / "preprocess.safetensors")
 
 
 def main():
