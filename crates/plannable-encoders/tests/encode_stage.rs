@@ -4,11 +4,13 @@
 //! split; reruns resume; unusable datasets and grids are refused.
 
 use plannable_data::collect::{ACTION_KEY, IMAGE_KEY, STATE_KEY};
-use plannable_data::latents::{LatentDtype, Split};
+use plannable_data::latents::{LatentCache, LatentDtype, Split};
 use plannable_data::lerobot::{
     encode_png_rgb, DatasetInfo, Dtype, EpisodeBuffer, FeatureSpec, LeRobotWriter,
 };
-use plannable_encoders::stage::{encode_dataset, history_indices, EncodeConfig, EncodeStageError};
+use plannable_encoders::stage::{
+    encode_dataset, history_indices, EncodeConfig, EncodeReport, EncodeStageError,
+};
 use plannable_encoders::{Encoder, Pixels, TokenSpec};
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
@@ -52,15 +54,22 @@ fn write_dataset(dir: &Path, episodes: u64, frames: usize, with_images: bool) {
     }
 }
 
-fn config(tokens: TokenSpec) -> EncodeConfig {
-    EncodeConfig {
+/// `encode_dataset` of the dataset `ds` into `out` by the pixel encoder
+/// with `tokens`, in float32 batches of 3, ignoring progress.
+fn encode_pixels(
+    ds: &Path,
+    out: &Path,
+    tokens: TokenSpec,
+) -> Result<(LatentCache, EncodeReport), EncodeStageError> {
+    let cfg = EncodeConfig {
         tokens,
         dtype: LatentDtype::F32,
         batch: 3,
         device: Device::Cpu,
         weights_sha256: None,
         preprocessing: "test".into(),
-    }
+    };
+    encode_dataset(&Pixels, ds, out, &cfg, |_, _, _| {})
 }
 
 #[test]
@@ -70,14 +79,7 @@ fn the_cache_holds_each_states_encoding_blocks_and_split_and_resumes() {
     let cache_dir = dir.path().join("cache");
     // 10 frames = 9 env actions: states at frames 0, 2, 4, 6, 8.
     write_dataset(&ds, 5, 10, true);
-    let (cache, report) = encode_dataset(
-        &Pixels,
-        &ds,
-        &cache_dir,
-        &config(TokenSpec::Grid([2, 4, 4])),
-        |_, _, _| {},
-    )
-    .unwrap();
+    let (cache, report) = encode_pixels(&ds, &cache_dir, TokenSpec::Grid([2, 4, 4])).unwrap();
     assert_eq!((report.episodes, report.skipped, report.states), (5, 0, 25));
     assert_eq!(cache.manifest.tokens_per_state, 32);
     let splits: Vec<Split> = cache.index.iter().map(|e| e.split).collect();
@@ -130,14 +132,7 @@ fn the_cache_holds_each_states_encoding_blocks_and_split_and_resumes() {
     assert_eq!(cache.mean.len(), width);
 
     let stats_before = std::fs::read(cache_dir.join("stats.safetensors")).unwrap();
-    let (_, again) = encode_dataset(
-        &Pixels,
-        &ds,
-        &cache_dir,
-        &config(TokenSpec::Grid([2, 4, 4])),
-        |_, _, _| {},
-    )
-    .unwrap();
+    let (_, again) = encode_pixels(&ds, &cache_dir, TokenSpec::Grid([2, 4, 4])).unwrap();
     assert_eq!((again.skipped, again.states), (5, 0));
     assert_eq!(
         std::fs::read(cache_dir.join("stats.safetensors")).unwrap(),
@@ -150,28 +145,14 @@ fn datasets_without_frames_and_grids_that_do_not_divide_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("no-images");
     write_dataset(&ds, 1, 4, false);
-    let err = encode_dataset(
-        &Pixels,
-        &ds,
-        &dir.path().join("c"),
-        &config(TokenSpec::Pooled),
-        |_, _, _| {},
-    )
-    .unwrap_err();
+    let err = encode_pixels(&ds, &dir.path().join("c"), TokenSpec::Pooled).unwrap_err();
     assert!(matches!(err, EncodeStageError::Unusable { .. }), "{err}");
     assert!(err.to_string().contains("no image feature"), "{err}");
     assert!(err.is_input_error());
 
     let ds = dir.path().join("ok");
     write_dataset(&ds, 1, 4, true);
-    let err = encode_dataset(
-        &Pixels,
-        &ds,
-        &dir.path().join("c2"),
-        &config(TokenSpec::Grid([3, 3, 3])),
-        |_, _, _| {},
-    )
-    .unwrap_err();
+    let err = encode_pixels(&ds, &dir.path().join("c2"), TokenSpec::Grid([3, 3, 3])).unwrap_err();
     assert!(err.to_string().contains("3x3x3 does not divide"), "{err}");
     assert!(
         !dir.path().join("c2").exists(),

@@ -89,19 +89,14 @@ fn the_dinov2_loader_refuses_a_vjepa2_folder() {
 
 #[test]
 fn unsupported_settings_are_named() {
-    let swiglu = edited_copy(
-        "dinov2",
-        |_| {},
-        |c| c.replace("\"use_swiglu_ffn\": false", "\"use_swiglu_ffn\": true"),
-    );
-    let msg = dinov2_err(swiglu.path()).to_string();
+    // The DINOv2 fixture's error message with `from` replaced by `to` in its config.json.
+    let refusal = |from: &str, to: &str| {
+        let dir = edited_copy("dinov2", |_| {}, |c| c.replace(from, to));
+        dinov2_err(dir.path()).to_string()
+    };
+    let msg = refusal("\"use_swiglu_ffn\": false", "\"use_swiglu_ffn\": true");
     assert!(msg.contains("use_swiglu_ffn"), "{msg}");
-    let tanh = edited_copy(
-        "dinov2",
-        |_| {},
-        |c| c.replace("\"hidden_act\": \"gelu\"", "\"hidden_act\": \"gelu_new\""),
-    );
-    let msg = dinov2_err(tanh.path()).to_string();
+    let msg = refusal("\"hidden_act\": \"gelu\"", "\"hidden_act\": \"gelu_new\"");
     assert!(msg.contains("hidden_act `gelu_new`"), "{msg}");
 }
 

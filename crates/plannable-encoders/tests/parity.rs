@@ -5,8 +5,10 @@
 mod common;
 
 use common::{edited_copy, fixture, max_abs, synthetic_histories, tensors, HISTORY_SEED};
-use plannable_encoders::{Dinov2, Encoder, VideoMaeV2, VideoPrism, Vjepa2};
-use tch::Device;
+use plannable_encoders::{Dinov2, Encoder, LoadError, VideoMaeV2, VideoPrism, Vjepa2};
+use std::collections::HashMap;
+use std::path::Path;
+use tch::{Device, Tensor};
 
 /// The tolerance of every model-output comparison.
 const TOL: f64 = 1e-4;
@@ -17,18 +19,34 @@ fn check(what: &str, got: &tch::Tensor, want: &tch::Tensor) {
     assert!(err < TOL, "{what}: max abs error {err:e} exceeds {TOL:e}");
 }
 
-fn check_dinov2(folder: &str, name: &str) {
-    let model = Dinov2::load(&fixture(folder), Device::Cpu).unwrap();
+/// Loads fixture `folder` with `load`, checks the encoder's name and
+/// output shape, and its tokens for `batch` synthetic histories against the
+/// reference's `encode`; returns the encoder and the reference tensors.
+fn check_encode<E: Encoder>(
+    folder: &str,
+    load: impl FnOnce(&Path, Device) -> Result<E, LoadError>,
+    name: &str,
+    shape: ([usize; 3], usize),
+    batch: i64,
+) -> (E, HashMap<String, Tensor>) {
+    let model = load(&fixture(folder), Device::Cpu).unwrap();
     let reference = tensors(&format!("{folder}/reference.safetensors"));
     assert_eq!(model.name(), name);
-    assert_eq!(model.output_shape(), ([1, 16, 16], 32));
-
+    assert_eq!(model.output_shape(), shape);
     let tokens = model
-        .encode(&synthetic_histories(2, HISTORY_SEED, 16, 256))
+        .encode(&synthetic_histories(batch, HISTORY_SEED, 16, 256))
         .unwrap();
-    assert_eq!(tokens.size(), [2, 1, 16, 16, 32]);
+    let ([t, h, w], d) = shape;
+    assert_eq!(
+        tokens.size(),
+        [batch, t as i64, h as i64, w as i64, d as i64]
+    );
     check(&format!("{folder} encode"), &tokens, &reference["encode"]);
+    (model, reference)
+}
 
+fn check_dinov2(folder: &str, name: &str) {
+    let (model, reference) = check_encode(folder, Dinov2::load, name, ([1, 16, 16], 32), 2);
     let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
     check(
         &format!("{folder} forward_pixels 42x70"),
@@ -49,17 +67,13 @@ fn dinov2_with_registers_matches_the_reference() {
 
 #[test]
 fn vjepa2_matches_the_reference() {
-    let model = Vjepa2::load(&fixture("vjepa2"), Device::Cpu).unwrap();
-    let reference = tensors("vjepa2/reference.safetensors");
-    assert_eq!(model.name(), "vjepa2-vit-w64-d2-p16-256");
-    assert_eq!(model.output_shape(), ([8, 16, 16], 64));
-
-    let tokens = model
-        .encode(&synthetic_histories(1, HISTORY_SEED, 16, 256))
-        .unwrap();
-    assert_eq!(tokens.size(), [1, 8, 16, 16, 64]);
-    check("vjepa2 encode", &tokens, &reference["encode"]);
-
+    let (model, reference) = check_encode(
+        "vjepa2",
+        Vjepa2::load,
+        "vjepa2-vit-w64-d2-p16-256",
+        ([8, 16, 16], 64),
+        1,
+    );
     let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
     check(
         "vjepa2 forward_pixels 3x64x48",
@@ -80,14 +94,14 @@ fn vjepa2_matches_the_reference() {
 /// VideoMAEv2's own transform (OpenCV resize).
 #[test]
 fn videomaev2_matches_the_reference() {
-    let model = VideoMaeV2::load(&fixture("videomaev2"), Device::Cpu).unwrap();
-    let reference = tensors("videomaev2/reference.safetensors");
-    assert_eq!(model.name(), "videomaev2-vit-w16-d2-p16-224");
-    assert_eq!(model.output_shape(), ([8, 14, 14], 16));
+    let (_, reference) = check_encode(
+        "videomaev2",
+        VideoMaeV2::load,
+        "videomaev2-vit-w16-d2-p16-224",
+        ([8, 14, 14], 16),
+        1,
+    );
     let histories = synthetic_histories(1, HISTORY_SEED, 16, 256);
-    let tokens = model.encode(&histories).unwrap();
-    assert_eq!(tokens.size(), [1, 8, 14, 14, 16]);
-    check("videomaev2 encode", &tokens, &reference["encode"]);
 
     // A mean-pooling checkpoint (fc_norm, no final norm) outputs the tokens before that norm.
     let pooling = edited_copy(
@@ -116,15 +130,13 @@ fn videomaev2_matches_the_reference() {
 /// released 50).
 #[test]
 fn videoprism_matches_the_reference() {
-    let model = VideoPrism::load(&fixture("videoprism"), Device::Cpu).unwrap();
-    let reference = tensors("videoprism/reference.safetensors");
-    assert_eq!(model.name(), "videoprism-vit-w16-d2-p18-288");
-    assert_eq!(model.output_shape(), ([8, 16, 16], 16));
-    let tokens = model
-        .encode(&synthetic_histories(1, HISTORY_SEED, 16, 256))
-        .unwrap();
-    assert_eq!(tokens.size(), [1, 8, 16, 16, 16]);
-    check("videoprism encode", &tokens, &reference["encode"]);
+    let (model, reference) = check_encode(
+        "videoprism",
+        VideoPrism::load,
+        "videoprism-vit-w16-d2-p18-288",
+        ([8, 16, 16], 16),
+        1,
+    );
     // 3 frames of 36 x 54 pixels: both position tables interpolated.
     let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
     check(
