@@ -17,7 +17,8 @@
 //! (`use_mean_pooling`: their `norm` is the identity and `fc_norm` is
 //! applied to the mean of the tokens only, `forward_features` returning
 //! `fc_norm(x.mean(1))`), and after the final `norm` for checkpoints without
-//! `fc_norm` (pre-training encoders). So `--tokens pooled` is the mean the
+//! `fc_norm` (pre-training encoders). So pooled tokens
+//! ([`TokenSpec::Pooled`](crate::TokenSpec::Pooled)) are the mean the
 //! reference feeds to `fc_norm`, before that layer norm; per-dimension
 //! standardisation of the cache then absorbs `fc_norm`'s affine part but not
 //! its per-state normalisation.

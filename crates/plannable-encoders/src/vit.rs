@@ -213,7 +213,7 @@ pub(crate) struct Linear {
 }
 
 impl Linear {
-    /// The layer of `weight` `[out, inp]` and `bias` `[out]`.
+    /// The layer of `weight` `[out, inp]` and, if any, `bias` `[out]`.
     pub(crate) fn new(weight: Tensor, bias: Option<Tensor>) -> Linear {
         Linear { weight, bias }
     }
