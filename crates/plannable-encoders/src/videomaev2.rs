@@ -17,16 +17,18 @@
 //! (`use_mean_pooling`: their `norm` is the identity and `fc_norm` is
 //! applied to the mean of the tokens only, `forward_features` returning
 //! `fc_norm(x.mean(1))`), and after the final `norm` for checkpoints without
-//! `fc_norm` (pre-training encoders). So `--tokens pooled` is the mean the
+//! `fc_norm` (pre-training encoders). So pooled tokens
+//! ([`TokenSpec::Pooled`](crate::TokenSpec::Pooled)) are the mean the
 //! reference feeds to `fc_norm`, before that layer norm; per-dimension
 //! standardisation of the cache then absorbs `fc_norm`'s affine part but not
 //! its per-state normalisation.
 
 use crate::preprocess::EvalTransform;
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, FusedBias, HfFolder, LayerNorm, LoadError, PatchEmbed,
-    QkvNames,
+    run_blocks, token_grid, vit_tag, Block, BlockConfig, HfFolder, LayerNorm, Linear, LoadError,
+    OfficialVit, PatchEmbed, SelfAttention,
 };
+use crate::weights::{WeightError, WeightsView};
 use crate::{check_histories, EncodeError, Encoder, HISTORY_FRAMES};
 use serde::Deserialize;
 use std::path::Path;
@@ -38,16 +40,9 @@ use tch::{Device, Kind, Tensor};
 #[serde(default)]
 struct Config {
     img_size: i64,
-    patch_size: i64,
     num_frames: i64,
-    tubelet_size: i64,
-    in_chans: i64,
-    embed_dim: i64,
-    depth: i64,
-    num_heads: i64,
-    mlp_hidden_dim: i64,
-    qkv_bias: bool,
-    layer_norm_eps: f64,
+    #[serde(flatten)]
+    vit: OfficialVit,
     use_mean_pooling: bool,
 }
 
@@ -55,16 +50,8 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             img_size: 224,
-            patch_size: 16,
             num_frames: 16,
-            tubelet_size: 2,
-            in_chans: 3,
-            embed_dim: 1024,
-            depth: 24,
-            num_heads: 16,
-            mlp_hidden_dim: 4096,
-            qkv_bias: true,
-            layer_norm_eps: 1e-6,
+            vit: OfficialVit::default(),
             use_mean_pooling: true,
         }
     }
@@ -82,7 +69,7 @@ pub struct VideoMaeV2 {
     channels: i64,
     frames: i64,
     image: i64,
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     /// `[1, N, D]`: the fixed sine-cosine position table.
     positions: Tensor,
     blocks: Vec<Block>,
@@ -97,39 +84,40 @@ impl VideoMaeV2 {
     pub fn load(dir: &Path, device: Device) -> Result<VideoMaeV2, LoadError> {
         let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
         let c = &folder.config;
-        let d = c.embed_dim;
-        let whole = c.img_size % c.patch_size == 0 && c.num_frames % c.tubelet_size == 0;
+        let v = &c.vit;
+        let d = v.embed_dim;
+        let whole = c.img_size % v.patch_size == 0 && c.num_frames % v.tubelet_size == 0;
         if !whole || !(1..=HISTORY_FRAMES as i64).contains(&c.num_frames) {
             return Err(folder.unsupported(format!(
                 "img_size {} with patch_size {}, num_frames {} with tubelet_size {} (whole patches and tubelets of at most {HISTORY_FRAMES} frames)",
-                c.img_size, c.patch_size, c.num_frames, c.tubelet_size
+                c.img_size, v.patch_size, c.num_frames, v.tubelet_size
             )));
         }
-        let blocks_cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
-        let patch_embed = folder.patch_embed(
-            "patch_embed.proj",
-            c.in_chans,
+        let cfg = v.block_config(&folder)?;
+        let vb = folder.weights();
+        let patch_embed = PatchEmbed::load(
+            &vb.pp("patch_embed.proj"),
+            v.in_chans,
             d,
-            c.tubelet_size,
-            c.patch_size,
+            [v.tubelet_size, v.patch_size, v.patch_size],
         )?;
-        let blocks = (0..c.depth)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+        let blocks = (0..v.depth)
+            .map(|i| block(&vb.pp("blocks").pp(i), &cfg, v.qkv_bias))
             .collect::<Result<Vec<_>, _>>()?;
         let norm = (!c.use_mean_pooling)
-            .then(|| folder.layer_norm("norm", d, c.layer_norm_eps))
+            .then(|| LayerNorm::load(&vb.pp("norm"), &cfg))
             .transpose()?;
-        let [t, h, w] = patch_embed.grid(c.num_frames, c.img_size, c.img_size);
+        let [t, h, w] = patch_embed.grid([c.num_frames, c.img_size, c.img_size]);
         Ok(VideoMaeV2 {
             name: format!(
                 "videomaev2-{}-{}",
-                vit_tag(d, c.depth, c.patch_size),
+                vit_tag(d, v.depth, v.patch_size),
                 c.img_size
             ),
             device,
             transform: EvalTransform::videomaev2(c.img_size),
             hidden: d,
-            channels: c.in_chans,
+            channels: v.in_chans,
             frames: c.num_frames,
             image: c.img_size,
             patch_embed,
@@ -168,29 +156,23 @@ impl VideoMaeV2 {
     }
 }
 
-/// The tensor names of block `i` in the official VideoMAEv2 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("blocks.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Fused {
-            qkv: format!("{p}.attn.qkv"),
-            bias: if qkv_bias {
-                FusedBias::QueryValue {
-                    query: format!("{p}.attn.q_bias"),
-                    value: format!("{p}.attn.v_bias"),
-                }
-            } else {
-                FusedBias::None
-            },
-        },
-        output: format!("{p}.attn.proj"),
-        scale1: None,
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
-    }
+/// Block `vb` (`blocks.{i}`) in the official VideoMAEv2 layout: a fused
+/// `attn.qkv` projection whose bias, if `qkv_bias`, is `attn.q_bias` for
+/// the query, zero for the key (the reference adds none) and `attn.v_bias`
+/// for the value.
+fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, WeightError> {
+    let attn = vb.pp("attn");
+    let d = cfg.hidden;
+    let bias = if qkv_bias {
+        let key = Tensor::zeros([d], (Kind::Float, vb.device()));
+        let parts = [attn.get("q_bias", &[d])?, key, attn.get("v_bias", &[d])?];
+        Some(Tensor::cat(&parts, 0))
+    } else {
+        None
+    };
+    let qkv = Linear::new(attn.pp("qkv").get("weight", &[3 * d, d])?, bias);
+    let attention = SelfAttention::load(qkv, &attn.pp("proj"), cfg)?;
+    Block::load(vb, ["norm1", "norm2"], attention, cfg)
 }
 
 /// `get_sinusoid_encoding_table(n, d)` of the reference, `[1, n, d]`:
@@ -215,7 +197,7 @@ impl Encoder for VideoMaeV2 {
     }
 
     fn output_shape(&self) -> ([usize; 3], usize) {
-        let [t, h, w] = self.patch_embed.grid(self.frames, self.image, self.image);
+        let [t, h, w] = self.patch_embed.grid([self.frames, self.image, self.image]);
         ([t as usize, h as usize, w as usize], self.hidden as usize)
     }
 
@@ -225,20 +207,28 @@ impl Encoder for VideoMaeV2 {
         check_histories(histories)?;
         let frames = crate::preprocess::evenly_spaced(self.frames, HISTORY_FRAMES as i64);
         let videos = self.transform.apply_clips(histories, &frames, self.device);
-        let ([t, h, w], d) = self.output_shape();
-        Ok(self.forward_pixels(&videos)?.reshape([
-            histories.size()[0],
-            t as i64,
-            h as i64,
-            w as i64,
-            d as i64,
-        ]))
+        let tokens = self.forward_pixels(&videos)?;
+        Ok(token_grid(&tokens, self.output_shape()))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fields_missing_from_config_json_take_the_released_vit_l_values() {
+        let c: Config = serde_json::from_value(serde_json::json!({
+            "model_type": "videomaev2", "img_size": 160, "embed_dim": 16, "qkv_bias": false
+        }))
+        .unwrap();
+        assert_eq!((c.img_size, c.num_frames, c.vit.embed_dim), (160, 16, 16));
+        assert_eq!(
+            (c.vit.patch_size, c.vit.depth, c.vit.mlp_hidden_dim),
+            (16, 24, 4096)
+        );
+        assert!(c.use_mean_pooling && !c.vit.qkv_bias);
+    }
 
     #[test]
     fn the_sinusoid_table_alternates_sine_and_cosine() {

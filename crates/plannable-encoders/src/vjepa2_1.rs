@@ -40,9 +40,10 @@
 use crate::preprocess::EvalTransform;
 use crate::rope::{grid_positions, Rope, RopeLayout};
 use crate::vit::{
-    run_blocks, vit_tag, Block, BlockNames, FusedBias, HfFolder, LayerNorm, LoadError, PatchEmbed,
-    QkvNames,
+    run_blocks, token_grid, vit_tag, Block, HfFolder, LayerNorm, Linear, LoadError, OfficialVit,
+    PatchEmbed, SelfAttention,
 };
+use crate::weights::WeightError;
 use crate::{check_histories, check_video_pixels, EncodeError, Encoder, HISTORY_FRAMES};
 use serde::Deserialize;
 use std::path::Path;
@@ -54,15 +55,8 @@ use tch::{Device, Kind, Tensor};
 #[serde(default)]
 struct Config {
     img_size: i64,
-    patch_size: i64,
-    tubelet_size: i64,
-    in_chans: i64,
-    embed_dim: i64,
-    depth: i64,
-    num_heads: i64,
-    mlp_hidden_dim: i64,
-    qkv_bias: bool,
-    layer_norm_eps: f64,
+    #[serde(flatten)]
+    vit: OfficialVit,
     interpolate_rope: bool,
     modality_embedding: bool,
     img_temporal_dim_size: Option<i64>,
@@ -73,15 +67,7 @@ impl Default for Config {
     fn default() -> Self {
         Config {
             img_size: 384,
-            patch_size: 16,
-            tubelet_size: 2,
-            in_chans: 3,
-            embed_dim: 1024,
-            depth: 24,
-            num_heads: 16,
-            mlp_hidden_dim: 4096,
-            qkv_bias: true,
-            layer_norm_eps: 1e-6,
+            vit: OfficialVit::default(),
             interpolate_rope: true,
             modality_embedding: true,
             img_temporal_dim_size: Some(1),
@@ -95,7 +81,7 @@ const MODEL_TYPE: &str = "vjepa2_1";
 
 /// The patch embedding of one modality and the embedding added after it.
 struct Modality {
-    patch_embed: PatchEmbed,
+    patch_embed: PatchEmbed<3>,
     /// `[1, 1, D]`, if the model has modality embeddings.
     embedding: Option<Tensor>,
 }
@@ -127,8 +113,9 @@ impl Vjepa21 {
     pub fn load(dir: &Path, device: Device) -> Result<Vjepa21, LoadError> {
         let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
         let c = &folder.config;
-        let d = c.embed_dim;
-        let rope_grid = match (c.interpolate_rope, c.patch_size) {
+        let v = &c.vit;
+        let d = v.embed_dim;
+        let rope_grid = match (c.interpolate_rope, v.patch_size) {
             (false, _) => None,
             (true, 16) => Some(256 / 16),
             (true, 14) => Some(252 / 14),
@@ -141,61 +128,57 @@ impl Vjepa21 {
         if c.num_output_norms < 1 {
             return Err(folder.unsupported(format!("num_output_norms {}", c.num_output_norms)));
         }
-        let blocks_cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
-        let embedding = |name: &str| {
-            c.modality_embedding
-                .then(|| folder.get(name, &[1, 1, d]))
-                .transpose()
-        };
-        let video = Modality {
-            patch_embed: folder.patch_embed(
-                "patch_embed.proj",
-                c.in_chans,
-                d,
-                c.tubelet_size,
-                c.patch_size,
-            )?,
-            embedding: embedding("video_mod_embed")?,
-        };
+        let cfg = v.block_config(&folder)?;
+        let vb = folder.weights();
+        let modality =
+            |patch_embed: &str, tubelet: i64, embedding: &str| -> Result<_, WeightError> {
+                Ok(Modality {
+                    patch_embed: PatchEmbed::load(
+                        &vb.pp(patch_embed).pp("proj"),
+                        v.in_chans,
+                        d,
+                        [tubelet, v.patch_size, v.patch_size],
+                    )?,
+                    embedding: c
+                        .modality_embedding
+                        .then(|| vb.get(embedding, &[1, 1, d]))
+                        .transpose()?,
+                })
+            };
+        let video = modality("patch_embed", v.tubelet_size, "video_mod_embed")?;
         let image = match c.img_temporal_dim_size {
             None => None,
-            Some(frames) => Some((
-                frames,
-                Modality {
-                    patch_embed: folder.patch_embed(
-                        "patch_embed_img.proj",
-                        c.in_chans,
-                        d,
-                        1,
-                        c.patch_size,
-                    )?,
-                    embedding: embedding("img_mod_embed")?,
-                },
-            )),
+            Some(frames) => Some((frames, modality("patch_embed_img", 1, "img_mod_embed")?)),
         };
-        let blocks = (0..c.depth)
-            .map(|i| folder.block(&block_names(i, c.qkv_bias), &blocks_cfg))
+        let blocks = (0..v.depth)
+            .map(|i| {
+                let block = vb.pp("blocks").pp(i);
+                let attn = block.pp("attn");
+                let qkv = Linear::load(&attn.pp("qkv"), d, 3 * d, v.qkv_bias)?;
+                let attention = SelfAttention::load(qkv, &attn.pp("proj"), &cfg)?;
+                Block::load(&block, ["norm1", "norm2"], attention, &cfg)
+            })
             .collect::<Result<Vec<_>, _>>()?;
-        let last_norm = format!("norms_block.{}", c.num_output_norms - 1);
+        let last_norm = vb.pp("norms_block").pp(c.num_output_norms - 1);
         Ok(Vjepa21 {
             name: format!(
                 "vjepa2.1-{}-{}",
-                vit_tag(d, c.depth, c.patch_size),
+                vit_tag(d, v.depth, v.patch_size),
                 c.img_size
             ),
             device,
             transform: EvalTransform::vjepa2(c.img_size),
             hidden: d,
-            heads: c.num_heads,
-            channels: c.in_chans,
-            patch: c.patch_size,
-            tubelet: c.tubelet_size,
+            heads: v.num_heads,
+            channels: v.in_chans,
+            patch: v.patch_size,
+            tubelet: v.tubelet_size,
             video,
             image,
             rope_grid,
             rope_layout: RopeLayout::Interleaved,
             blocks,
-            norm: folder.layer_norm(&last_norm, d, c.layer_norm_eps)?,
+            norm: LayerNorm::load(&last_norm, &cfg)?,
         })
     }
 
@@ -253,28 +236,6 @@ impl Vjepa21 {
     }
 }
 
-/// The tensor names of block `i` in the official V-JEPA 2.1 layout.
-fn block_names(i: i64, qkv_bias: bool) -> BlockNames {
-    let p = format!("blocks.{i}");
-    BlockNames {
-        norm1: format!("{p}.norm1"),
-        qkv: QkvNames::Fused {
-            qkv: format!("{p}.attn.qkv"),
-            bias: if qkv_bias {
-                FusedBias::Whole
-            } else {
-                FusedBias::None
-            },
-        },
-        output: format!("{p}.attn.proj"),
-        scale1: None,
-        norm2: format!("{p}.norm2"),
-        fc1: format!("{p}.mlp.fc1"),
-        fc2: format!("{p}.mlp.fc2"),
-        scale2: None,
-    }
-}
-
 impl Encoder for Vjepa21 {
     /// `vjepa2.1-vitl16-384` (other sizes likewise).
     fn name(&self) -> &str {
@@ -292,14 +253,8 @@ impl Encoder for Vjepa21 {
         check_histories(histories)?;
         let frames: Vec<i64> = (0..HISTORY_FRAMES as i64).collect();
         let videos = self.transform.apply_clips(histories, &frames, self.device);
-        let ([t, gh, gw], d) = self.output_shape();
-        Ok(self.forward_pixels(&videos)?.reshape([
-            histories.size()[0],
-            t as i64,
-            gh as i64,
-            gw as i64,
-            d as i64,
-        ]))
+        let tokens = self.forward_pixels(&videos)?;
+        Ok(token_grid(&tokens, self.output_shape()))
     }
 }
 
