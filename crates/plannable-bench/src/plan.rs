@@ -76,7 +76,7 @@ pub fn bench_plan(
                 let (mut obs, _) = env.reset(item.0.seed, false)?;
                 let t = Instant::now();
                 for _ in 0..decisions {
-                    let block = planner.decide(env, &obs)?;
+                    let block = planner.decide(env, &obs)?.block;
                     obs = *env
                         .step(&env_actions(&block), RenderWhen::Never)?
                         .obs

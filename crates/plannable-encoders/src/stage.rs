@@ -2,6 +2,7 @@
 //! at a time (memory bounded), batched over states, resumable.
 
 use crate::pooling::{TokenSpec, TokenSpecError};
+use crate::state::PrivilegedState;
 use crate::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_core::Classify;
@@ -76,7 +77,7 @@ pub struct EncodeReport {
     pub episodes: usize,
     /// Already in the cache.
     pub skipped: usize,
-    /// Frames decoded by this run.
+    /// Frames read by this run (decoded, for an encoder).
     pub frames: usize,
     /// States encoded by this run.
     pub states: usize,
@@ -124,10 +125,47 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
+/// What makes a state's latent.
+#[derive(Clone, Copy)]
+pub enum LatentSource<'a> {
+    /// A frozen encoder of the state's 16-frame history.
+    Encoder(&'a dyn Encoder),
+    /// The simulator's own state, read from the dataset's state columns
+    /// (the perfect-perception control; no frames are decoded).
+    State(PrivilegedState),
+}
+
+impl LatentSource<'_> {
+    /// The name written in the cache manifest.
+    pub fn name(&self) -> &str {
+        match self {
+            LatentSource::Encoder(e) => e.name(),
+            LatentSource::State(s) => s.manifest_name(),
+        }
+    }
+
+    /// The token grid `(T, H, W)` and width of one state's latent.
+    pub fn output_shape(&self) -> ([usize; 3], usize) {
+        match self {
+            LatentSource::Encoder(e) => e.output_shape(),
+            LatentSource::State(s) => ([1, 1, 1], s.dim()),
+        }
+    }
+
+    /// Whether the latents come from pretrained weights (neither the
+    /// weight-free `pixels` nor privileged state).
+    pub fn pretrained(&self) -> bool {
+        match self {
+            LatentSource::Encoder(e) => e.name() != "pixels",
+            LatentSource::State(_) => false,
+        }
+    }
+}
+
 /// Encodes every episode of `dataset_dir` into the cache `out_dir`;
 /// `on_episode(done, total, frames_per_second)` reports progress.
 pub fn encode_dataset(
-    encoder: &dyn Encoder,
+    source: LatentSource<'_>,
     dataset_dir: &Path,
     out_dir: &Path,
     cfg: &EncodeConfig,
@@ -144,18 +182,24 @@ pub fn encode_dataset(
         .features
         .iter()
         .find(|f| f.dtype == Dtype::Image)
-        .map(|f| f.name.clone())
-        .ok_or_else(|| {
+        .map(|f| f.name.clone());
+    let needed = match source {
+        LatentSource::Encoder(_) => image_key.ok_or_else(|| {
             unusable("the dataset has no image feature, so there are no frames to encode".into())
-        })?;
+        })?,
+        LatentSource::State(s) => s.column().to_string(),
+    };
+    if !ds.info().features.iter().any(|f| f.name == needed) {
+        return Err(unusable(format!("the dataset has no `{needed}` feature")));
+    }
     if ds.episodes().is_empty() {
         return Err(unusable("the dataset holds no episodes".into()));
     }
-    let (grid, dim) = encoder.output_shape();
+    let (grid, dim) = source.output_shape();
     cfg.tokens.check(grid)?;
     let manifest = CacheManifest {
-        encoder: encoder.name().to_string(),
-        pretrained: encoder.name() != "pixels",
+        encoder: source.name().to_string(),
+        pretrained: source.pretrained(),
         weights_sha256: cfg.weights_sha256.clone(),
         tokens: cfg.tokens.to_string(),
         tokens_per_state: cfg.tokens.tokens(),
@@ -200,24 +244,38 @@ pub fn encode_dataset(
             continue;
         }
         let data = ds.read_episode(meta.episode_index)?;
-        let images = data
-            .column(&image_key)
-            .and_then(|c| c.as_images())
-            .ok_or_else(|| {
-                unusable(format!(
-                    "episode {} has no `{image_key}` column",
-                    meta.episode_index
-                ))
-            })?;
-        if images.is_empty() {
+        let length = data.meta.length as usize;
+        if length == 0 {
             return Err(unusable(format!(
                 "episode {} has no frames",
                 meta.episode_index
             )));
         }
-        let frames = decode_frames(images, dataset_dir)?;
-        let states = (images.len() - 1) / ENV_STEPS_PER_BLOCK + 1;
-        let latents = encode_states(encoder, &frames, states, cfg)?;
+        let states = (length - 1) / ENV_STEPS_PER_BLOCK + 1;
+        let latents = match source {
+            LatentSource::Encoder(encoder) => {
+                let images = data
+                    .column(&needed)
+                    .and_then(|c| c.as_images())
+                    .ok_or_else(|| {
+                        unusable(format!(
+                            "episode {} has no `{needed}` column",
+                            meta.episode_index
+                        ))
+                    })?;
+                let frames = decode_frames(images, dataset_dir)?;
+                encode_states(encoder, &frames, states, cfg)?
+            }
+            LatentSource::State(s) => {
+                let values = column_f32(&data, s.column(), s.dim());
+                (0..states)
+                    .flat_map(|t| {
+                        let frame = t * ENV_STEPS_PER_BLOCK;
+                        values[frame * s.dim()..(frame + 1) * s.dim()].to_vec()
+                    })
+                    .collect()
+            }
+        };
         let actions = column_f32(&data, ACTION_KEY, 4);
         let state7 = column_f32(&data, STATE_KEY, 7);
         let blocks: Vec<f32> = (0..states - 1)
@@ -250,7 +308,7 @@ pub fn encode_dataset(
             actions: blocks,
             state,
         })?;
-        report.frames += images.len();
+        report.frames += length;
         report.states += states;
         on_episode(
             i + 1,

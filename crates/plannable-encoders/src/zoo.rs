@@ -4,7 +4,8 @@
 //! (`vjepa2.1-vitl16-384`), which is how a cache or checkpoint finds its
 //! encoder again.
 
-use crate::stage::sha256_file;
+use crate::stage::{sha256_file, LatentSource};
+use crate::state::PrivilegedState;
 use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, VideoPrism, Vjepa2, Vjepa21};
 use std::path::{Path, PathBuf};
 use tch::Device;
@@ -22,7 +23,7 @@ pub const AVAILABLE: [&str; 6] = [
 #[derive(Debug, thiserror::Error)]
 pub enum ZooError {
     /// Not a known encoder name.
-    #[error("the encoder `{name}` is not available (available: {})", AVAILABLE.join(", "))]
+    #[error("the encoder `{name}` is not available (available: {}; and the privileged state `state`, `state:obs`)", AVAILABLE.join(", "))]
     Unknown {
         /// The name given.
         name: String,
@@ -38,6 +39,14 @@ pub enum ZooError {
     /// `--weights` for the weight-free default.
     #[error("the weight-free `pixels` encoder takes no weights folder")]
     NoWeights,
+    /// Weights were given for privileged state.
+    #[error(
+        "`{name}` is the simulator's privileged state, not an encoder: it takes no weights folder"
+    )]
+    StateTakesNoWeights {
+        /// The name given.
+        name: String,
+    },
     /// The weights could not be loaded.
     #[error(transparent)]
     Load(#[from] LoadError),
@@ -67,6 +76,53 @@ pub struct Loaded {
     pub preprocessing: &'static str,
     /// SHA-256 of its weights file, if it has one.
     pub weights_sha256: Option<String>,
+}
+
+/// What `plannable encode --encoder NAME` selects: a frozen encoder, or the
+/// simulator's privileged state (`state`, `state:obs`).
+pub enum Source {
+    /// A frozen encoder of frame histories.
+    Encoder(Loaded),
+    /// The perfect-perception control.
+    State(PrivilegedState),
+}
+
+impl Source {
+    /// What makes the latents, for the encode stage.
+    pub fn latent_source(&self) -> LatentSource<'_> {
+        match self {
+            Source::Encoder(l) => LatentSource::Encoder(l.encoder.as_ref()),
+            Source::State(s) => LatentSource::State(*s),
+        }
+    }
+
+    /// SHA-256 of the encoder's weights, if it has any.
+    pub fn weights_sha256(&self) -> Option<String> {
+        match self {
+            Source::Encoder(l) => l.weights_sha256.clone(),
+            Source::State(_) => None,
+        }
+    }
+
+    /// How states become latents, in words (the cache manifest's `preprocessing`).
+    pub fn preprocessing(&self) -> &'static str {
+        match self {
+            Source::Encoder(l) => l.preprocessing,
+            Source::State(s) => s.description(),
+        }
+    }
+}
+
+/// The latent source `name` names: privileged state for `state` and
+/// `state:obs` (which take no weights), else the encoder [`load`] makes.
+pub fn load_source(name: &str, weights: Option<&Path>, device: Device) -> Result<Source, ZooError> {
+    match PrivilegedState::from_zoo_name(name) {
+        Some(_) if weights.is_some() => Err(ZooError::StateTakesNoWeights {
+            name: name.to_string(),
+        }),
+        Some(state) => Ok(Source::State(state)),
+        None => load(name, weights, device).map(Source::Encoder),
+    }
 }
 
 /// Loads the encoder `name` (weights from `weights` where it needs them) onto `device`.

@@ -10,7 +10,7 @@ use plannable_data::lerobot::{
     encode_png_rgb, DatasetInfo, Dtype, EpisodeBuffer, FeatureSpec, LeRobotWriter,
 };
 use plannable_encoders::stage::{
-    encode_dataset, history_indices, EncodeConfig, EncodeReport, EncodeStageError,
+    encode_dataset, history_indices, EncodeConfig, EncodeReport, EncodeStageError, LatentSource,
 };
 use plannable_encoders::{Encoder, Pixels, TokenSpec};
 use std::path::Path;
@@ -70,7 +70,7 @@ fn encode_pixels(
         weights_sha256: None,
         preprocessing: "test".into(),
     };
-    encode_dataset(&Pixels, ds, out, &cfg, |_, _, _| {})
+    encode_dataset(LatentSource::Encoder(&Pixels), ds, out, &cfg, |_, _, _| {})
 }
 
 #[test]

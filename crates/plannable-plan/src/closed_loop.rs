@@ -5,10 +5,11 @@
 //! planners differ only in their [`Controller`] (and through it their critic).
 
 use crate::cem::env_actions;
+use crate::targets::{euclidean, Located};
 use crate::targets::{GoalReset, TargetSpec};
 use plannable_collect::{run_episode, EpisodeSpec, Mode, RandomActions};
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
-use plannable_results::EpisodeOutcome;
+use plannable_results::{EpisodeOutcome, StepTrace};
 use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome, Task};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -140,6 +141,20 @@ pub fn record_demonstrations(
     Ok(Ok(Demonstrations { own, other }))
 }
 
+/// A controller's decision: the block to execute and what it aimed at, for
+/// the episode's trace.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Choice {
+    /// The block to execute.
+    pub block: [f32; BLOCK_DIM],
+    /// Where the target lay on its demonstration.
+    pub located: Located,
+    /// The 7-d state of the targeted demonstration point.
+    pub target_state: State7,
+    /// The chosen plan's predicted score (the lowest of the last CEM iteration).
+    pub score: f64,
+}
+
 /// Chooses the block to execute at each control step. The loop tells it
 /// what it observes: the first observation, then after every executed block
 /// (but the last) the observations and the frames it asked for.
@@ -159,9 +174,9 @@ pub trait Controller<E: Env> {
         Ok(())
     }
 
-    /// The block for the current state (`obs`) of `env`; `env` must be left
-    /// in that state.
-    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<[f32; BLOCK_DIM], Self::Error>;
+    /// The block for the current state (`obs`) of `env`, and what it aimed
+    /// at; `env` must be left in that state.
+    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<Choice, Self::Error>;
 
     /// The executed `block` and what its two env steps produced; not called
     /// after the episode's last block.
@@ -193,11 +208,21 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
     controller.start(&obs, frame)?;
     let mut plan_time = Duration::ZERO;
     let mut exec_time = Duration::ZERO;
+    let goal = *demo.states().last().expect("a demonstration point");
     while out.steps < cfg.max_steps {
         let t = Instant::now();
-        let block = controller.decide(env, &obs)?;
+        let choice = controller.decide(env, &obs)?;
         plan_time += t.elapsed();
         out.decisions += 1;
+        let state = obs.state7();
+        out.trace.push(StepTrace {
+            distance_to_goal: euclidean(&state, &goal),
+            distance_to_target: euclidean(&state, &choice.target_state),
+            localised: choice.located.nearest,
+            target: choice.located.target,
+            score: choice.score,
+        });
+        let block = choice.block;
         let n = ENV_STEPS_PER_BLOCK.min(cfg.max_steps - out.steps);
         let actions = env_actions(&block[..n * 4]);
         let t = Instant::now();
@@ -216,6 +241,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
             controller.observe(&block, step)?;
         }
     }
+    out.final_distance_to_goal = Some(euclidean(&obs.state7(), &goal));
     out.wall_s = start.elapsed().as_secs_f64();
     out.plan_s_per_decision = plan_time.as_secs_f64() / out.decisions.max(1) as f64;
     out.timing = controller

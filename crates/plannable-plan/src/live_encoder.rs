@@ -1,20 +1,32 @@
 //! Encoding live observations exactly as the training cache was encoded:
-//! the same encoder (and weights), the same token pooling, the cache's
-//! storage precision, then the checkpoint's standardisation with the
+//! the same encoder (and weights) and token pooling, or the same privileged
+//! state (the perfect-perception control, read from the observation), the
+//! cache's storage precision, then the checkpoint's standardisation with the
 //! training split's statistics.
 
+use crate::closed_loop::Demonstration;
 use crate::frame_history::{histories, MissingFrame};
 use plannable_data::latents::LatentDtype;
-use plannable_encoders::{EncodeError, Encoder, TokenSpec};
+use plannable_encoders::{EncodeError, Encoder, PrivilegedState, TokenSpec};
 use plannable_model::Standardiser;
-use plannable_sim::Frame;
+use plannable_sim::{Frame, Observation};
 use tch::{Device, Kind, Tensor};
 
-/// A frozen encoder with the token reduction, precision and statistics of
-/// the cache a predictor was trained on.
+/// What turns an observation into a latent state.
+enum Perception {
+    /// A frozen encoder of the 16-frame history, with its token reduction.
+    Frames {
+        encoder: Box<dyn Encoder>,
+        tokens: TokenSpec,
+    },
+    /// The simulator's own state: no frames needed.
+    State(PrivilegedState),
+}
+
+/// A frozen encoder (or privileged state) with the token reduction,
+/// precision and statistics of the cache a predictor was trained on.
 pub struct LiveEncoder {
-    encoder: Box<dyn Encoder>,
-    tokens: TokenSpec,
+    perception: Perception,
     dtype: LatentDtype,
     standardiser: Standardiser,
     device: Device,
@@ -34,8 +46,7 @@ impl LiveEncoder {
         batch: usize,
     ) -> LiveEncoder {
         LiveEncoder {
-            encoder,
-            tokens,
+            perception: Perception::Frames { encoder, tokens },
             dtype,
             standardiser,
             device,
@@ -43,9 +54,35 @@ impl LiveEncoder {
         }
     }
 
+    /// Privileged-state latents (one token of the state's values) with the
+    /// cache's precision and statistics.
+    pub fn state(
+        state: PrivilegedState,
+        dtype: LatentDtype,
+        standardiser: Standardiser,
+        device: Device,
+    ) -> LiveEncoder {
+        LiveEncoder {
+            perception: Perception::State(state),
+            dtype,
+            standardiser,
+            device,
+            batch: 1,
+        }
+    }
+
     /// The encoder's name, as cache manifests record it.
     pub fn name(&self) -> &str {
-        self.encoder.name()
+        match &self.perception {
+            Perception::Frames { encoder, .. } => encoder.name(),
+            Perception::State(s) => s.manifest_name(),
+        }
+    }
+
+    /// Whether latents are encoded from rendered frames (else they are read
+    /// from observations, and nothing needs rendering).
+    pub fn needs_frames(&self) -> bool {
+        matches!(self.perception, Perception::Frames { .. })
     }
 
     /// The device latents live on.
@@ -57,16 +94,46 @@ impl LiveEncoder {
     /// `uint8 [B, 16, 256, 256, 3]` observation histories, in one encoder
     /// call; returns when the device has finished (so timings are the
     /// encoder's).
+    ///
+    /// # Panics
+    ///
+    /// For privileged-state latents, which are not made from frames.
     pub fn encode(&self, histories: &Tensor) -> Result<Tensor, EncodeError> {
+        let Perception::Frames { encoder, tokens } = &self.perception else {
+            panic!("privileged-state latents are read from observations, not frames");
+        };
         let histories = histories.to_device(self.device);
-        let tokens = tch::no_grad(|| self.encoder.encode(&histories))?;
-        let reduced = self
-            .tokens
-            .reduce(&tokens)
+        let tokens_out = tch::no_grad(|| encoder.encode(&histories))?;
+        let reduced = tokens
+            .reduce(&tokens_out)
             .expect("the token reduction was checked against the encoder's grid");
-        let latents = self.standardiser.apply(&stored(&reduced, self.dtype));
+        Ok(self.finish(&reduced))
+    }
+
+    /// Standardised privileged-state latents `[B, 1, dim]` of observations.
+    ///
+    /// # Panics
+    ///
+    /// For an encoder of frames.
+    pub fn encode_observations(&self, observations: &[Observation]) -> Tensor {
+        let Perception::State(state) = self.perception else {
+            panic!("an encoder's latents are made from frames, not observations");
+        };
+        let values: Vec<f32> = observations
+            .iter()
+            .flat_map(|o| state.latent(&o.0))
+            .collect();
+        let raw =
+            Tensor::from_slice(&values).reshape([observations.len() as i64, 1, state.dim() as i64]);
+        self.finish(&raw.to_device(self.device))
+    }
+
+    /// Rounds `latents` `[B, tokens, dim]` to the cache's precision and
+    /// standardises them; returns when the device has finished.
+    fn finish(&self, latents: &Tensor) -> Tensor {
+        let latents = self.standardiser.apply(&stored(latents, self.dtype));
         synchronize(self.device);
-        Ok(latents)
+        latents
     }
 
     /// The standardised latent states `[ends.len(), tokens, dim]` of the
@@ -82,6 +149,24 @@ impl LiveEncoder {
             parts.push(self.encode(&histories(frame, chunk)?)?);
         }
         Ok(Tensor::cat(&parts, 0))
+    }
+
+    /// The standardised latent states `[points.len(), tokens, dim]` of the
+    /// demonstration points `points` (indices into `demo.points`): encoded
+    /// from the demonstration's frames, or read from its observations.
+    pub fn encode_demo_points(
+        &self,
+        demo: &Demonstration,
+        points: &[usize],
+    ) -> Result<Tensor, LiveEncodeError> {
+        if self.needs_frames() {
+            let steps = demo.point_steps();
+            let ends: Vec<usize> = points.iter().map(|&i| steps[i]).collect();
+            self.encode_steps(|s| demo.frames.get(s), &ends)
+        } else {
+            let observations: Vec<Observation> = points.iter().map(|&i| demo.points[i]).collect();
+            Ok(self.encode_observations(&observations))
+        }
     }
 }
 

@@ -18,7 +18,7 @@
 
 use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
-    record_demonstrations, run_closed_loop, Controller, Demonstration, Demonstrations, LoopConfig,
+    record_demonstrations, run_closed_loop, Choice, Controller, Demonstrations, LoopConfig,
     PlanEpisode,
 };
 use crate::frame_history::{FrameHistory, MissingFrame};
@@ -26,14 +26,14 @@ use crate::latent_history::LatentHistory;
 use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::sim_planner::cem_rng;
-use crate::targets::{target_index_by_similarity, TargetSpec};
+use crate::targets::{locate_by_similarity, Located, TargetSpec};
 use crate::world_model::LiveWorldModel;
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_core::InvalidSetting;
 use plannable_encoders::{EncodeError, HISTORY_FRAMES};
 use plannable_model::{step_distances, Distance};
 use plannable_results::EpisodeOutcome;
-use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, StepOutcome};
+use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
@@ -135,6 +135,8 @@ struct LatentTargets {
     demo: Option<Tensor>,
     /// The final state of the goal's demonstration, `[tokens, dim]`.
     goal: Tensor,
+    /// The 7-d states of the target's demonstration (for the trace).
+    states: Vec<State7>,
 }
 
 impl LatentTargets {
@@ -145,23 +147,25 @@ impl LatentTargets {
         demos: &Demonstrations,
         target: &TargetSpec,
     ) -> Result<LatentTargets, ModelPlanError> {
-        let encode = |demo: &Demonstration, steps: &[usize]| {
-            model.encoder.encode_steps(|s| demo.frames.get(s), steps)
-        };
+        let encoder = &model.encoder;
         Ok(match target {
             TargetSpec::Subgoal { .. } => {
-                let demo = encode(&demos.own, &demos.own.point_steps())?;
+                let all: Vec<usize> = (0..demos.own.points.len()).collect();
+                let demo = encoder.encode_demo_points(&demos.own, &all)?;
                 let last = demo.size()[0] - 1;
                 LatentTargets {
                     goal: demo.get(last),
                     demo: Some(demo),
+                    states: demos.own.states(),
                 }
             }
             TargetSpec::Goal { .. } => {
                 let goal_demo = demos.other.as_ref().unwrap_or(&demos.own);
+                let last = goal_demo.points.len() - 1;
                 LatentTargets {
-                    goal: encode(goal_demo, &[goal_demo.steps])?.get(0),
+                    goal: encoder.encode_demo_points(goal_demo, &[last])?.get(0),
                     demo: None,
+                    states: goal_demo.states(),
                 }
             }
         })
@@ -189,6 +193,8 @@ pub struct ModelPlanner<'m> {
     target: TargetSpec,
     targets: LatentTargets,
     frames: FrameHistory,
+    /// The latest real observation (privileged-state latents read it).
+    observation: Option<Observation>,
     history: Option<LatentHistory>,
     control_step: usize,
     timers: Timers,
@@ -216,6 +222,7 @@ impl<'m> ModelPlanner<'m> {
             target,
             targets,
             frames: FrameHistory::new(),
+            observation: None,
             history: None,
             control_step: 0,
             timers: Timers {
@@ -225,21 +232,33 @@ impl<'m> ModelPlanner<'m> {
         })
     }
 
-    /// Encodes the real observation of the current control step.
+    /// Encodes the real observation of the current control step (its frame
+    /// history, or the observation itself for privileged-state latents).
     fn encode_current(&mut self) -> Result<Tensor, ModelPlanError> {
         let start = Instant::now();
-        let history = self
-            .frames
-            .history(self.control_step * ENV_STEPS_PER_BLOCK)?;
-        let z = self.model.encoder.encode(&history)?.get(0);
+        let encoder = &self.model.encoder;
+        let z = if encoder.needs_frames() {
+            let history = self
+                .frames
+                .history(self.control_step * ENV_STEPS_PER_BLOCK)?;
+            encoder.encode(&history)?.get(0)
+        } else {
+            let obs = self.observation.expect(NOT_STARTED);
+            encoder.encode_observations(&[obs]).get(0)
+        };
         self.timers.encode += start.elapsed();
         Ok(z)
     }
 
-    /// The target latent for the current state.
-    fn target_latent(&mut self, current: &Tensor) -> Result<Tensor, ModelPlanError> {
+    /// The target latent for the current state and where it lies on its
+    /// demonstration.
+    fn target_latent(&mut self, current: &Tensor) -> Result<(Tensor, Located), ModelPlanError> {
         let Some(demo) = &self.targets.demo else {
-            return Ok(self.targets.goal.shallow_clone());
+            let located = Located {
+                nearest: None,
+                target: self.targets.states.len() - 1,
+            };
+            return Ok((self.targets.goal.shallow_clone(), located));
         };
         let start = Instant::now();
         let cosine: Tensor =
@@ -249,9 +268,9 @@ impl<'m> ModelPlanner<'m> {
                 .into_iter()
                 .map(f64::from)
                 .collect();
-        let i = target_index_by_similarity(&self.target, &similarities);
+        let located = locate_by_similarity(&self.target, &similarities);
         self.timers.localise += start.elapsed();
-        Ok(demo.get(i as i64))
+        Ok((demo.get(located.target as i64), located))
     }
 
     fn history(&self) -> &LatentHistory {
@@ -263,35 +282,41 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
     type Error = ModelPlanError;
 
     fn frames_wanted(&self) -> RenderWhen {
-        if self.history.is_none() || self.cfg.renders_after(self.control_step) {
+        if !self.model.encoder.needs_frames() {
+            RenderWhen::Never
+        } else if self.history.is_none() || self.cfg.renders_after(self.control_step) {
             RenderWhen::Every
         } else {
             RenderWhen::Never
         }
     }
 
-    fn start(&mut self, _obs: &Observation, frame: Option<Frame>) -> Result<(), ModelPlanError> {
-        self.frames
-            .push(0, frame.ok_or(MissingFrame { end: 0, missing: 0 })?);
+    fn start(&mut self, obs: &Observation, frame: Option<Frame>) -> Result<(), ModelPlanError> {
+        self.observation = Some(*obs);
+        if self.model.encoder.needs_frames() {
+            self.frames
+                .push(0, frame.ok_or(MissingFrame { end: 0, missing: 0 })?);
+        }
         let z = self.encode_current()?;
         let len = self.model.checkpoint.predictor.config().history;
         self.history = Some(LatentHistory::new(&z, len));
         Ok(())
     }
 
-    fn decide(
-        &mut self,
-        _env: &mut E,
-        _obs: &Observation,
-    ) -> Result<[f32; BLOCK_DIM], ModelPlanError> {
+    fn decide(&mut self, _env: &mut E, _obs: &Observation) -> Result<Choice, ModelPlanError> {
         let current = self.history().latest();
-        let target = self.target_latent(&current)?;
+        let (target, located) = self.target_latent(&current)?;
         let history = self.history.as_ref().expect(NOT_STARTED);
         let predictor = &self.model.checkpoint.predictor;
         let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance);
         let decision = self.cem.decide(&mut critic, &mut self.rng)?;
         self.timers.predict += critic.elapsed;
-        Ok(decision.block)
+        Ok(Choice {
+            block: decision.block,
+            located,
+            target_state: self.targets.states[located.target],
+            score: decision.best_score,
+        })
     }
 
     fn observe(
@@ -299,6 +324,7 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         block: &[f32; BLOCK_DIM],
         step: StepOutcome,
     ) -> Result<(), ModelPlanError> {
+        self.observation = step.obs.last().copied().or(self.observation);
         let first_frame = self.control_step * ENV_STEPS_PER_BLOCK + 1;
         for (i, frame) in step.frames.into_iter().enumerate() {
             self.frames.push(first_frame + i, frame);
@@ -343,7 +369,8 @@ pub fn run_model_episode<E: Env>(
     cfg: &ModelLoopConfig,
     loop_cfg: &LoopConfig,
 ) -> Result<EpisodeOutcome, ModelPlanError> {
-    let demos = match record_demonstrations(env, ep, target, loop_cfg.max_steps, true)? {
+    let render = model.encoder.needs_frames();
+    let demos = match record_demonstrations(env, ep, target, loop_cfg.max_steps, render)? {
         Ok(demos) => demos,
         Err(omitted) => return Ok(omitted),
     };

@@ -126,7 +126,7 @@ pub fn run_model_condition(
     let plan = &condition.plan;
     run_condition(
         python,
-        Some(RenderSettings::default()),
+        (!condition.world_model.is_privileged_state()).then(RenderSettings::default),
         scope.jobs,
         scope.episodes(plan.seed_base),
         Condition::of(condition),

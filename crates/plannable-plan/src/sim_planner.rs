@@ -5,11 +5,11 @@
 
 use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
-    record_demonstrations, run_closed_loop, Controller, Demonstrations, LoopConfig, PlanEpisode,
+    record_demonstrations, run_closed_loop, Choice, Controller, Demonstrations, LoopConfig,
+    PlanEpisode,
 };
 use crate::sim_critic::SimCritic;
-use crate::targets::{neg_euclidean, target_index, TargetSpec};
-use plannable_core::protocol::BLOCK_DIM;
+use crate::targets::{locate, neg_euclidean, Located, TargetSpec};
 use plannable_core::seeding::rng_for;
 use plannable_results::EpisodeOutcome;
 use plannable_sim::{Env, Observation, SimError, State7};
@@ -23,6 +23,8 @@ pub struct SimPlanner {
     target: TargetSpec,
     demo_states: Vec<State7>,
     goal: State7,
+    /// The goal's index on its demonstration.
+    goal_index: usize,
     rng: ChaCha8Rng,
     simulate: Duration,
     branch: Duration,
@@ -49,12 +51,14 @@ impl SimPlanner {
     ) -> SimPlanner {
         let demo_states = demos.own.states();
         let goal_demo = demos.other.as_ref().unwrap_or(&demos.own);
-        let goal = *goal_demo.states().last().expect("a demonstration point");
+        let goal_states = goal_demo.states();
+        let goal = *goal_states.last().expect("a demonstration point");
         SimPlanner {
             cem: Cem::new(cem),
             target,
             demo_states,
             goal,
+            goal_index: goal_states.len() - 1,
             rng: cem_rng(cfg, ep),
             simulate: Duration::ZERO,
             branch: Duration::ZERO,
@@ -66,14 +70,22 @@ impl SimPlanner {
         (self.simulate, self.branch.saturating_sub(self.simulate))
     }
 
-    fn target_state(&self, current: &State7) -> State7 {
+    /// The target for the current state and where it lies on its
+    /// demonstration (the final point of the goal's one for goals).
+    fn target_state(&self, current: &State7) -> (State7, Located) {
         match self.target {
-            TargetSpec::Goal { .. } => self.goal,
+            TargetSpec::Goal { .. } => (
+                self.goal,
+                Located {
+                    nearest: None,
+                    target: self.goal_index,
+                },
+            ),
             TargetSpec::Subgoal { .. } => {
-                let i = target_index(&self.target, &self.demo_states, current, |a, b| {
+                let located = locate(&self.target, &self.demo_states, current, |a, b| {
                     neg_euclidean(a, b)
                 });
-                self.demo_states[i]
+                (self.demo_states[located.target], located)
             }
         }
     }
@@ -82,13 +94,18 @@ impl SimPlanner {
 impl<E: Env> Controller<E> for SimPlanner {
     type Error = SimError;
 
-    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<[f32; BLOCK_DIM], SimError> {
-        let target = self.target_state(&obs.state7());
+    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<Choice, SimError> {
+        let (target, located) = self.target_state(&obs.state7());
         let mut critic = SimCritic::new(env, target);
         let decision = self.cem.decide(&mut critic, &mut self.rng)?;
         self.branch += critic.elapsed;
         self.simulate += critic.simulated;
-        Ok(decision.block)
+        Ok(Choice {
+            block: decision.block,
+            located,
+            target_state: target,
+            score: decision.best_score,
+        })
     }
 
     fn timing(&self) -> Vec<(String, Duration)> {

@@ -69,27 +69,53 @@ pub fn subgoal_index(nearest: usize, lookahead: usize, demo_len: usize) -> usize
     (nearest + lookahead).min(demo_len - 1)
 }
 
-/// The target index on `demo` for `spec` given the current state; goals
-/// always pick the final point.
-pub fn target_index<S>(
+/// Where a target lies on its demonstration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Located {
+    /// The demonstration point the current state was localised at
+    /// (subgoals; `None` for goals, which are not localised).
+    pub nearest: Option<usize>,
+    /// The targeted demonstration point.
+    pub target: usize,
+}
+
+/// The target on `demo` for `spec` given the current state; goals always
+/// pick the final point.
+pub fn locate<S>(
     spec: &TargetSpec,
     demo: &[S],
     current: &S,
     similarity: impl Fn(&S, &S) -> f64,
-) -> usize {
+) -> Located {
     let similarities: Vec<f64> = demo.iter().map(|d| similarity(current, d)).collect();
-    target_index_by_similarity(spec, &similarities)
+    locate_by_similarity(spec, &similarities)
 }
 
-/// [`target_index`] from the current state's similarity to every
-/// demonstration point, computed by the caller (e.g. on a device).
-pub fn target_index_by_similarity(spec: &TargetSpec, similarities: &[f64]) -> usize {
+/// [`locate`] from the current state's similarity to every demonstration
+/// point, computed by the caller (e.g. on a device).
+pub fn locate_by_similarity(spec: &TargetSpec, similarities: &[f64]) -> Located {
     match spec {
         TargetSpec::Subgoal { lookahead } => {
-            subgoal_index(most_similar(similarities), *lookahead, similarities.len())
+            let nearest = most_similar(similarities);
+            Located {
+                nearest: Some(nearest),
+                target: subgoal_index(nearest, *lookahead, similarities.len()),
+            }
         }
-        TargetSpec::Goal { .. } => similarities.len() - 1,
+        TargetSpec::Goal { .. } => Located {
+            nearest: None,
+            target: similarities.len() - 1,
+        },
     }
+}
+
+/// The Euclidean distance of two states.
+pub fn euclidean(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
 }
 
 /// Negative Euclidean distance: the similarity of two states for the
@@ -114,17 +140,26 @@ mod tests {
     fn subgoals_advance_from_the_nearest_point_and_cap_at_the_end() {
         let demo = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
         let spec = TargetSpec::Subgoal { lookahead: 2 };
-        assert_eq!(target_index(&spec, &demo, &1.2, sim), 3);
-        assert_eq!(target_index(&spec, &demo, &4.6, sim), 5, "capped");
+        let at = |current: f64| locate(&spec, &demo, &current, sim);
         assert_eq!(
-            target_index(&spec, &demo, &-9.0, sim),
-            2,
-            "no distance threshold"
+            at(1.2),
+            Located {
+                nearest: Some(1),
+                target: 3
+            }
         );
+        assert_eq!(at(4.6).target, 5, "capped");
+        assert_eq!(at(-9.0).target, 2, "no distance threshold");
         let goal = TargetSpec::Goal {
             reset: GoalReset::Same,
         };
-        assert_eq!(target_index(&goal, &demo, &0.0, sim), 5);
+        assert_eq!(
+            locate(&goal, &demo, &0.0, sim),
+            Located {
+                nearest: None,
+                target: 5
+            }
+        );
     }
 
     #[test]
@@ -145,8 +180,8 @@ mod tests {
             for current in [-9.0, 1.2, 4.6] {
                 let sims: Vec<f64> = demo.iter().map(|d| sim(&current, d)).collect();
                 assert_eq!(
-                    target_index_by_similarity(&spec, &sims),
-                    target_index(&spec, &demo, &current, sim)
+                    locate_by_similarity(&spec, &sims),
+                    locate(&spec, &demo, &current, sim)
                 );
             }
         }

@@ -10,9 +10,10 @@ use plannable_core::protocol::{ENV_STEPS_PER_BLOCK, HISTORY_FRAMES};
 use plannable_core::Classify;
 use plannable_data::latents::{CacheManifest, LatentDtype};
 use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
-use plannable_encoders::TokenSpec;
+use plannable_encoders::{PrivilegedState, TokenSpec};
 use plannable_model::{
-    Checkpoint, PredictorChoice, PredictorConfig, TrainedModel, TrainedModelError, CONFIG_FILE,
+    Checkpoint, PredictorChoice, PredictorConfig, Standardiser, TrainedModel, TrainedModelError,
+    CONFIG_FILE,
 };
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -57,6 +58,14 @@ pub struct WorldModelIdentity {
     pub checkpoint_sha256: String,
     /// SHA-256 of the checkpoint's `stats.safetensors`.
     pub stats_sha256: String,
+}
+
+impl WorldModelIdentity {
+    /// Whether the latents are the simulator's privileged state (the
+    /// perfect-perception control), which needs no rendering.
+    pub fn is_privileged_state(&self) -> bool {
+        PrivilegedState::from_manifest_name(&self.encoder).is_some()
+    }
 }
 
 /// Why a world model could not be loaded; every message names the folder
@@ -197,31 +206,6 @@ impl LiveWorldModel {
         let model = TrainedModel::open(dir, spec.predictor, spec.device)?;
         let manifest = model.trained_on().clone();
         check_live_latents(dir, &manifest)?;
-        let encoder = load_encoder(spec, &manifest)?;
-        let tokens: TokenSpec =
-            manifest
-                .tokens
-                .parse()
-                .map_err(
-                    |e: plannable_encoders::TokenSpecError| WorldModelError::Record {
-                        path: dir.join(CONFIG_FILE),
-                        reason: e.to_string(),
-                    },
-                )?;
-        let (grid, dim) = encoder.encoder.output_shape();
-        if tokens.check(grid).is_err()
-            || tokens.tokens() != manifest.tokens_per_state
-            || dim != manifest.dim
-        {
-            return Err(WorldModelError::Record {
-                path: dir.join(CONFIG_FILE),
-                reason: format!(
-                    "the latents are {} tokens ({}) of width {}, which `{}` ({}x{}x{} tokens of width {dim}) does not make",
-                    manifest.tokens_per_state, manifest.tokens, manifest.dim, manifest.encoder,
-                    grid[0], grid[1], grid[2]
-                ),
-            });
-        }
         let identity = WorldModelIdentity {
             encoder: manifest.encoder.clone(),
             encoder_weights_sha256: manifest.weights_sha256.clone(),
@@ -233,14 +217,7 @@ impl LiveWorldModel {
             checkpoint_sha256: model.weights_sha256.clone(),
             stats_sha256: model.stats_sha256.clone(),
         };
-        let encoder = LiveEncoder::new(
-            encoder.encoder,
-            tokens,
-            manifest.dtype,
-            model.standardiser,
-            spec.device,
-            ENCODE_BATCH,
-        );
+        let encoder = live_encoder(spec, &manifest, model.standardiser)?;
         Ok((
             LiveWorldModel {
                 encoder,
@@ -249,6 +226,69 @@ impl LiveWorldModel {
             identity,
         ))
     }
+}
+
+/// The live encoder of the latents `manifest` describes: privileged state
+/// read from observations, or the frozen encoder it names (checked to be the
+/// one the training cache was encoded with), with the cache's token
+/// reduction, precision and the checkpoint's statistics.
+fn live_encoder(
+    spec: &WorldModelSpec,
+    manifest: &CacheManifest,
+    standardiser: Standardiser,
+) -> Result<LiveEncoder, WorldModelError> {
+    let dir = &spec.checkpoint;
+    let record = |reason: String| WorldModelError::Record {
+        path: dir.join(CONFIG_FILE),
+        reason,
+    };
+    if let Some(state) = PrivilegedState::from_manifest_name(&manifest.encoder) {
+        if spec.encoder_weights.is_some() {
+            return Err(WorldModelError::NoWeights {
+                dir: dir.clone(),
+                encoder: manifest.encoder.clone(),
+            });
+        }
+        if manifest.tokens_per_state != 1 || manifest.dim != state.dim() {
+            return Err(record(format!(
+                "the latents are {} tokens of width {}, but `{}` latents are one token of width {}",
+                manifest.tokens_per_state,
+                manifest.dim,
+                manifest.encoder,
+                state.dim()
+            )));
+        }
+        return Ok(LiveEncoder::state(
+            state,
+            manifest.dtype,
+            standardiser,
+            spec.device,
+        ));
+    }
+    let encoder = load_encoder(spec, manifest)?;
+    let tokens: TokenSpec = manifest
+        .tokens
+        .parse()
+        .map_err(|e: plannable_encoders::TokenSpecError| record(e.to_string()))?;
+    let (grid, dim) = encoder.encoder.output_shape();
+    if tokens.check(grid).is_err()
+        || tokens.tokens() != manifest.tokens_per_state
+        || dim != manifest.dim
+    {
+        return Err(record(format!(
+            "the latents are {} tokens ({}) of width {}, which `{}` ({}x{}x{} tokens of width {dim}) does not make",
+            manifest.tokens_per_state, manifest.tokens, manifest.dim, manifest.encoder,
+            grid[0], grid[1], grid[2]
+        )));
+    }
+    Ok(LiveEncoder::new(
+        encoder.encoder,
+        tokens,
+        manifest.dtype,
+        standardiser,
+        spec.device,
+        ENCODE_BATCH,
+    ))
 }
 
 /// Loads the encoder `manifest` names and checks that it is the one (same

@@ -9,7 +9,7 @@ use plannable_collect::RandomActions;
 use plannable_collect::{collect, CollectConfig};
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentDtype, Split};
-use plannable_encoders::stage::{encode_dataset, EncodeConfig};
+use plannable_encoders::stage::{encode_dataset, EncodeConfig, LatentSource};
 use plannable_model::train::{train, RunMode, TrainConfig};
 use plannable_model::PredictorChoice;
 use plannable_model::Standardiser;
@@ -51,7 +51,7 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
         preprocessing: pixels.preprocessing.to_string(),
     };
     let (cache, _) = encode_dataset(
-        pixels.encoder.as_ref(),
+        LatentSource::Encoder(pixels.encoder.as_ref()),
         &ds,
         &latents,
         &encode_cfg,

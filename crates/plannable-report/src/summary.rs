@@ -185,8 +185,7 @@ pub(crate) mod tests {
                 expert_steps: 40,
                 wall_s: 1.0,
                 plan_s_per_decision: 0.1,
-                timing: vec![],
-                actions: vec![],
+                ..EpisodeOutcome::not_started(40)
             },
         }
     }

@@ -130,6 +130,47 @@ pub struct EpisodeOutcome {
     pub timing: Vec<(String, f64)>,
     /// The executed env actions.
     pub actions: Vec<[f32; ACTION_DIM]>,
+    /// What each control step saw and chose, one entry per decision (empty
+    /// in files written before traces were recorded).
+    #[serde(default)]
+    pub trace: Vec<StepTrace>,
+    /// Euclidean distance of the final 7-d state to the goal state (`None`
+    /// for an omitted episode, and in files written before traces).
+    #[serde(default)]
+    pub final_distance_to_goal: Option<f64>,
+}
+
+/// One control step of a closed-loop episode: how far the state was from
+/// the goal and from the current target, where the target was, and what the
+/// chosen plan was expected to score. Distances are Euclidean in the 7-d
+/// state (hand position, gripper opening, object position); the goal state is
+/// the final state of the episode's own expert demonstration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepTrace {
+    /// Distance of the state at this decision to the goal state.
+    pub distance_to_goal: f64,
+    /// Distance of the state to the 7-d state of the targeted point.
+    pub distance_to_target: f64,
+    /// The demonstration point the state was localised at (subgoals; `None`
+    /// for goals).
+    pub localised: Option<usize>,
+    /// The targeted demonstration point.
+    pub target: usize,
+    /// The chosen plan's predicted score `J`: the lowest score of the last
+    /// CEM iteration, in the critic's own units.
+    pub score: f64,
+}
+
+impl EpisodeOutcome {
+    /// The closest the episode came to the goal state: the least distance
+    /// over its decisions and its final state (`None` without a trace).
+    pub fn closest_approach(&self) -> Option<f64> {
+        self.trace
+            .iter()
+            .map(|t| t.distance_to_goal)
+            .chain(self.final_distance_to_goal)
+            .reduce(f64::min)
+    }
 }
 
 impl EpisodeOutcome {
@@ -146,6 +187,8 @@ impl EpisodeOutcome {
             plan_s_per_decision: 0.0,
             timing: Vec::new(),
             actions: Vec::new(),
+            trace: Vec::new(),
+            final_distance_to_goal: None,
         }
     }
 
@@ -446,6 +489,7 @@ mod tests {
             plan_s_per_decision: 0.1,
             timing: vec![("simulate".into(), 0.5)],
             actions: vec![[0.5, -0.5, 0.0, 1.0]],
+            ..EpisodeOutcome::not_started(40)
         }
     }
 

@@ -21,5 +21,6 @@ pub mod episodes;
 pub mod stats;
 
 pub use episodes::{
-    merge, read_records, Condition, EpisodeOutcome, EpisodeRecord, ResultsError, ResultsFile, Shard,
+    merge, read_records, Condition, EpisodeOutcome, EpisodeRecord, ResultsError, ResultsFile,
+    Shard, StepTrace,
 };

@@ -4,7 +4,7 @@ use crate::exit::{CliResult, WithContext};
 use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_data::latents::LatentDtype;
-use plannable_encoders::stage::{encode_dataset, EncodeConfig};
+use plannable_encoders::stage::{encode_dataset, EncodeConfig, LatentSource};
 use plannable_encoders::TokenSpec;
 use std::path::PathBuf;
 
@@ -23,7 +23,9 @@ pub struct EncodeArgs {
     /// The encoder: `pixels` (built-in, weight-free, not pretrained), `dinov2`
     /// (with or without registers, by its config.json), `vjepa2`, `vjepa2.1`,
     /// `videomaev2` or `videoprism` (the last three from `plannable
-    /// convert-weights` folders).
+    /// convert-weights` folders); or `state` / `state:obs`, the perfect-
+    /// perception control: the simulator's privileged 7-d state (or full
+    /// 39-d observation) as the latent, read from the dataset, not an encoder.
     #[arg(long, default_value = "pixels")]
     encoder: String,
     /// The encoder's weights (a Hugging Face folder or a safetensors file).
@@ -54,8 +56,8 @@ pub struct EncodeArgs {
 pub fn run(args: EncodeArgs) -> CliResult {
     let tokens: TokenSpec = args.tokens.parse()?;
     let device = plannable_model::parse_device(&args.device).context("--device")?;
-    let loaded = plannable_encoders::zoo::load(&args.encoder, args.weights.as_deref(), device)?;
-    let encoder = loaded.encoder;
+    let source =
+        plannable_encoders::zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
     let cfg = EncodeConfig {
         tokens,
         dtype: match args.dtype {
@@ -64,15 +66,22 @@ pub fn run(args: EncodeArgs) -> CliResult {
         },
         batch: args.batch,
         device,
-        weights_sha256: loaded.weights_sha256,
-        preprocessing: loaded.preprocessing.to_string(),
+        weights_sha256: source.weights_sha256(),
+        preprocessing: source.preprocessing().to_string(),
     };
-    if encoder.name() == "pixels" {
-        eprintln!("note: `pixels` is the built-in weight-free default, not a pretrained encoder");
+    match source.latent_source() {
+        LatentSource::Encoder(e) if e.name() == "pixels" => eprintln!(
+            "note: `pixels` is the built-in weight-free default, not a pretrained encoder"
+        ),
+        LatentSource::State(_) => eprintln!(
+            "note: `{}` latents are the simulator's privileged state (the perfect-perception control), not an encoder",
+            args.encoder
+        ),
+        LatentSource::Encoder(_) => {}
     }
     let bar = progress::bar(0, "encode");
     let (cache, report) = encode_dataset(
-        encoder.as_ref(),
+        source.latent_source(),
         &args.dataset,
         &args.out,
         &cfg,
