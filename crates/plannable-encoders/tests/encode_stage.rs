@@ -12,7 +12,7 @@ use plannable_data::lerobot::{
 use plannable_encoders::stage::{
     encode_dataset, history_indices, EncodeConfig, EncodeReport, EncodeStageError, LatentSource,
 };
-use plannable_encoders::{Encoder, Pixels, TokenSpec};
+use plannable_encoders::{Encoder, Pixels, PrivilegedState, TokenSpec};
 use std::path::Path;
 use tch::{Device, Kind, Tensor};
 
@@ -33,6 +33,11 @@ fn frame(e: u64, i: usize) -> Vec<u8> {
         .collect()
 }
 
+/// The 7-d state recorded at frame `i`.
+fn recorded_state(i: usize) -> [f32; 7] {
+    std::array::from_fn(|k| i as f32 + 0.25 * k as f32)
+}
+
 fn write_dataset(dir: &Path, episodes: u64, frames: usize, with_images: bool) {
     let info = info(with_images);
     let mut w = LeRobotWriter::create(dir, info.clone()).unwrap();
@@ -43,7 +48,7 @@ fn write_dataset(dir: &Path, episodes: u64, frames: usize, with_images: bool) {
                 buf.push_image(IMAGE_KEY, encode_png_rgb(256, 256, &frame(e, i)).unwrap())
                     .unwrap();
             }
-            buf.push_f32(STATE_KEY, &[i as f32; 7]).unwrap();
+            buf.push_f32(STATE_KEY, &recorded_state(i)).unwrap();
             buf.push_f32(ACTION_KEY, &[i as f32, e as f32, 0.5, -0.5])
                 .unwrap();
             buf.end_frame().unwrap();
@@ -74,6 +79,50 @@ fn encode_pixels(
 }
 
 #[test]
+fn state_latents_equal_the_recorded_state_exactly_without_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("ds");
+    write_dataset(&ds, 2, 9, false);
+    // The state column of frame i is [i + 0.25 * k for k in 0..7]: distinct values.
+    let cfg = EncodeConfig {
+        tokens: TokenSpec::Pooled,
+        dtype: LatentDtype::F32,
+        batch: 3,
+        device: Device::Cpu,
+        weights_sha256: None,
+        preprocessing: PrivilegedState::State7.description().into(),
+    };
+    let source = LatentSource::State(PrivilegedState::State7);
+    let (cache, report) =
+        encode_dataset(source, &ds, &dir.path().join("cache"), &cfg, |_, _, _| {}).unwrap();
+    assert_eq!(cache.manifest.encoder, "state");
+    assert!(!cache.manifest.pretrained);
+    assert_eq!(
+        (cache.manifest.tokens_per_state, cache.manifest.dim),
+        (1, 7)
+    );
+    assert_eq!(report.states, 2 * 5);
+    for entry in &cache.index {
+        let ep = cache.read_episode(entry).unwrap();
+        let expected: Vec<f32> = (0..5).flat_map(|t| recorded_state(2 * t)).collect();
+        assert_eq!(ep.latents, expected, "latent t is the state of frame 2t");
+        assert_eq!(ep.latents, ep.state);
+    }
+    // A grid cannot reduce one token; the full observation needs its column.
+    let grid = EncodeConfig {
+        tokens: TokenSpec::Grid([2, 1, 1]),
+        ..cfg.clone()
+    };
+    let err = encode_dataset(source, &ds, &dir.path().join("g"), &grid, |_, _, _| {});
+    assert!(err.is_err());
+    let obs = LatentSource::State(PrivilegedState::Observation);
+    let err = encode_dataset(obs, &ds, &dir.path().join("o"), &cfg, |_, _, _| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("observation.environment_state"), "{err}");
+}
+
+#[test]
 fn the_cache_holds_each_states_encoding_blocks_and_split_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
@@ -101,7 +150,11 @@ fn the_cache_holds_each_states_encoding_blocks_and_split_and_resumes() {
         &ep.actions[16..24],
         &[4.0, 1.0, 0.5, -0.5, 5.0, 1.0, 0.5, -0.5]
     );
-    assert_eq!(&ep.state[7 * 3..7 * 4], &[6.0; 7], "state 3 is frame 6's");
+    assert_eq!(
+        &ep.state[7 * 3..7 * 4],
+        &recorded_state(6),
+        "state 3 is frame 6's"
+    );
 
     // State 3 is the encoding of the history ending at frame 6.
     let frames: Vec<u8> = history_indices(6)
