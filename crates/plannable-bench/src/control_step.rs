@@ -192,6 +192,7 @@ pub fn bench_control_step(
                 &demos.own,
                 &loop_cfg,
                 &mut planner,
+                None,
             )?);
         }
         let outcome = outcome.expect("the timed run ran");

@@ -1,4 +1,7 @@
-//! The frozen encoder zoo of PROTOCOL.md section 1, on tch (libtorch).
+//! The frozen encoder zoo of PROTOCOL.md section 1, on tch (libtorch), and
+//! the `encode` stage ([`stage::encode_dataset`]) that turns a collected
+//! dataset into a latent cache: with an [`Encoder`], or with the simulator's
+//! privileged state ([`PrivilegedState`], the perfect-perception control).
 //!
 //! Every encoder takes a batch of observation histories (the last 16 env-step
 //! frames, 256x256 RGB, `uint8 [B, 16, 256, 256, 3]`) and returns latent

@@ -1,8 +1,17 @@
-//! The model room of plannable, on tch (libtorch): choosing a device and
-//! reporting the linked libtorch; the action-conditioned predictor with its
-//! KV-cached rollout; checkpoints; timing one CEM decision's predictor work;
-//! training it on a latent cache; the score `J` of imagined futures and the
-//! feature standardisation shared by every consumer of latents.
+//! The learned half of a world model, on tch (libtorch): the
+//! action-conditioned predictor and everything that makes, stores and opens
+//! one.
+//!
+//! - [`Predictor`] (shaped by [`PredictorConfig`]) imagines future latent
+//!   states with a KV-cached rollout; [`score`] is the protocol's `J`;
+//! - [`Checkpoint`] is a predictor with its variables; [`TrainedModel`] is
+//!   **the one contract of a trained checkpoint folder** (weights, the
+//!   training record of `config.json`, the statistics, their hashes, and the
+//!   untrained `random-init` control of the same shape), opened by every
+//!   diagnostic and planner; [`ModelSpec`] is how a user names one;
+//! - [`train`] trains a predictor recursively over `H_train` steps on a latent
+//!   cache, resumably; [`Standardiser`] applies the training split's
+//!   statistics; [`parse_device`] picks the device.
 
 pub mod adamw;
 pub mod checkpoint;

@@ -7,6 +7,7 @@
 use crate::cem::env_actions;
 use crate::targets::{euclidean, Located};
 use crate::targets::{GoalReset, TargetSpec};
+use crate::video::{caption, Filming};
 use plannable_collect::{run_episode, EpisodeSpec, Mode, RandomActions};
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_results::{EpisodeOutcome, StepTrace};
@@ -192,19 +193,30 @@ pub trait Controller<E: Env> {
     fn timing(&self) -> Vec<(String, Duration)>;
 }
 
-/// Runs one episode: `controller` from the reset of `ep` until success or the limit.
+/// Runs one episode: `controller` from the reset of `ep` until success or
+/// the limit; with `filming`, every env step is rendered into its video.
 pub fn run_closed_loop<E: Env, C: Controller<E>>(
     env: &mut E,
     ep: &PlanEpisode,
     demo: &Demonstration,
     cfg: &LoopConfig,
     controller: &mut C,
+    mut filming: Option<&mut Filming<'_>>,
 ) -> Result<EpisodeOutcome, C::Error> {
     let start = Instant::now();
     let mut out = EpisodeOutcome::not_started(demo.steps);
-    let render_first = controller.frames_wanted() != RenderWhen::Never;
+    let filmed = filming.is_some();
+    let wanted = |controller: &C| {
+        if filmed {
+            RenderWhen::Every
+        } else {
+            controller.frames_wanted()
+        }
+    };
+    let render_first = wanted(controller) != RenderWhen::Never;
     let (mut obs, frame) = env.reset(ep.seed, render_first)?;
     let reset_time = start.elapsed();
+    let mut shown = frame.clone();
     controller.start(&obs, frame)?;
     let mut plan_time = Duration::ZERO;
     let mut exec_time = Duration::ZERO;
@@ -226,8 +238,24 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
         let n = ENV_STEPS_PER_BLOCK.min(cfg.max_steps - out.steps);
         let actions = env_actions(&block[..n * 4]);
         let t = Instant::now();
-        let step = env.step(&actions, controller.frames_wanted())?;
+        let step = env.step(&actions, wanted(controller))?;
         exec_time += t.elapsed();
+        if let Some(f) = filming.as_deref_mut() {
+            let last = out.trace.last().expect("this decision's trace");
+            let text = caption(
+                out.decisions - 1,
+                &choice,
+                last.distance_to_goal,
+                last.distance_to_target,
+            );
+            // This state's frame, then the block's intermediate ones; its
+            // last frame opens the next decision.
+            let intermediate = &step.frames[..step.frames.len().saturating_sub(1)];
+            for camera in shown.iter().chain(intermediate) {
+                f.show(camera, Some(choice.located), &text);
+            }
+            shown = step.frames.last().cloned();
+        }
         let done = step.success.iter().position(|s| *s);
         let taken = done.map_or(actions.len(), |i| i + 1);
         out.actions.extend_from_slice(&actions[..taken]);
@@ -241,7 +269,16 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
             controller.observe(&block, step)?;
         }
     }
-    out.final_distance_to_goal = Some(euclidean(&obs.state7(), &goal));
+    let final_distance = euclidean(&obs.state7(), &goal);
+    out.final_distance_to_goal = Some(final_distance);
+    if let (Some(f), Some(camera)) = (filming, &shown) {
+        let text = format!(
+            "end after {} env steps  {}  to goal {final_distance:.3} m",
+            out.steps,
+            if out.success { "solved" } else { "not solved" }
+        );
+        f.show(camera, None, &text);
+    }
     out.wall_s = start.elapsed().as_secs_f64();
     out.plan_s_per_decision = plan_time.as_secs_f64() / out.decisions.max(1) as f64;
     out.timing = controller

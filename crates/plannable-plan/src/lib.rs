@@ -1,13 +1,17 @@
-//! The planning room of plannable: the cross-entropy method shared by every
-//! planner ([`cem`]), targets and subgoals ([`targets`]), the closed-loop
-//! episode harness ([`closed_loop`]), two critics in the same loop — the
-//! exact-dynamics reference ([`sim_critic`], [`sim_planner`]) and the learned
-//! world model ([`model_critic`], [`model_planner`], with the live encoding
-//! of [`frame_history`], [`live_encoder`], [`latent_history`] and the
-//! checkpoint loading of [`world_model`]) — append-only results with resume,
-//! shards and merge ([`results`]), whole runs of a condition ([`run`],
-//! [`model_run`]) and the planners' benchmarks ([`bench`],
-//! [`bench_control_step`]).
+//! Closed-loop planning (PROTOCOL.md section 5): one episode loop, two
+//! critics.
+//!
+//! - [`Cem`] (shaped by [`CemConfig`]) searches action blocks for any
+//!   [`Critic`]; [`TargetSpec`] says what it aims at (demonstration subgoals
+//!   or the goal);
+//! - [`closed_loop::run_closed_loop`] runs an episode with a
+//!   [`closed_loop::Controller`]: the exact-dynamics reference
+//!   ([`sim_planner`], real-simulator branch rollouts) or the learned world
+//!   model ([`model_planner`]: a [`LiveWorldModel`], i.e. a
+//!   `plannable_model::TrainedModel` with its [`live_encoder::LiveEncoder`]);
+//! - [`run`] and [`model_run`] run a whole condition over tasks and episodes
+//!   into an append-only results file (`plannable_results`), resumable and
+//!   shardable.
 
 pub mod cem;
 pub mod closed_loop;
@@ -21,6 +25,7 @@ pub mod run;
 pub mod sim_critic;
 pub mod sim_planner;
 pub mod targets;
+pub mod video;
 pub mod world_model;
 
 pub use cem::{Cem, CemConfig, Critic};

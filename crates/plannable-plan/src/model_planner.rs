@@ -25,8 +25,10 @@ use crate::frame_history::{FrameHistory, MissingFrame};
 use crate::latent_history::LatentHistory;
 use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
+use crate::run::PlanSettings;
 use crate::sim_planner::cem_rng;
 use crate::targets::{locate_by_similarity, Located, TargetSpec};
+use crate::video::{start_filming, VideoError};
 use crate::world_model::LiveWorldModel;
 use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
 use plannable_core::InvalidSetting;
@@ -36,6 +38,7 @@ use plannable_results::EpisodeOutcome;
 use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, State7, StepOutcome};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
@@ -110,13 +113,20 @@ pub enum ModelPlanError {
     /// A needed frame was not rendered (a bug in the render schedule).
     #[error(transparent)]
     Frame(#[from] MissingFrame),
+    /// The episode's video could not be written.
+    #[error(transparent)]
+    Video(#[from] VideoError),
 }
 
 impl plannable_core::Classify for ModelPlanError {
     /// Only the simulator's input errors (a task, the virtualenv) are the
     /// user's; the rest fail mid-episode.
     fn is_input_error(&self) -> bool {
-        matches!(self, ModelPlanError::Sim(e) if e.is_input_error())
+        match self {
+            ModelPlanError::Sim(e) => e.is_input_error(),
+            ModelPlanError::Video(e) => e.is_input_error(),
+            _ => false,
+        }
     }
 }
 
@@ -364,26 +374,38 @@ pub fn run_model_episode<E: Env>(
     env: &mut E,
     ep: &PlanEpisode,
     model: &LiveWorldModel,
-    cem: &CemConfig,
-    target: &TargetSpec,
+    plan: &PlanSettings,
     cfg: &ModelLoopConfig,
-    loop_cfg: &LoopConfig,
+    video: Option<&Path>,
 ) -> Result<EpisodeOutcome, ModelPlanError> {
-    let render = model.encoder.needs_frames();
+    let (target, loop_cfg) = (&plan.target, &plan.episode_loop);
+    let render = model.encoder.needs_frames() || video.is_some();
     let demos = match record_demonstrations(env, ep, target, loop_cfg.max_steps, render)? {
         Ok(demos) => demos,
         Err(omitted) => return Ok(omitted),
     };
     let mut planner = ModelPlanner::new(
         model,
-        cem.clone(),
+        plan.cem.clone(),
         target.clone(),
         cfg.clone(),
         &demos,
         loop_cfg,
         ep,
     )?;
-    run_closed_loop(env, ep, &demos.own, loop_cfg, &mut planner)
+    let mut filming = start_filming(video, ep, &demos, target)?;
+    let outcome = run_closed_loop(
+        env,
+        ep,
+        &demos.own,
+        loop_cfg,
+        &mut planner,
+        filming.as_mut(),
+    )?;
+    if let Some(filming) = filming {
+        filming.finish()?;
+    }
+    Ok(outcome)
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@ use crate::run::{run_condition, PlanReport, PlanSettings, RunScope};
 use crate::world_model::{LiveWorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, ResultsError};
-use plannable_sim::{JobError, PythonEnv, RenderSettings, SimError};
+use plannable_sim::{JobError, PythonEnv, SimError};
 use serde::Serialize;
 use std::cell::RefCell;
 use std::path::Path;
@@ -126,7 +126,7 @@ pub fn run_model_condition(
     let plan = &condition.plan;
     run_condition(
         python,
-        (!condition.world_model.is_privileged_state()).then(RenderSettings::default),
+        scope.render_settings(!condition.world_model.is_privileged_state()),
         scope.jobs,
         scope.episodes(plan.seed_base),
         Condition::of(condition),
@@ -137,10 +137,9 @@ pub fn run_model_condition(
                 env,
                 ep,
                 &model,
-                &plan.cem,
-                &plan.target,
+                plan,
                 &condition.model_loop,
-                &plan.episode_loop,
+                scope.video_of(ep).as_deref(),
             )?)
         },
         on_episode,

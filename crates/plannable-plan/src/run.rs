@@ -7,6 +7,7 @@ use crate::cem::CemConfig;
 use crate::closed_loop::{LoopConfig, PlanEpisode};
 use crate::sim_planner::run_sim_episode;
 use crate::targets::TargetSpec;
+use crate::video::{VideoError, VideoSettings};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, ResultsError, ResultsFile, Shard};
 use plannable_sim::{
@@ -14,7 +15,7 @@ use plannable_sim::{
 };
 use serde::Serialize;
 use std::ops::ControlFlow;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// The settings every planner's condition shares: the search, the target
 /// and the episodes. Conditions differ only in their critic.
@@ -53,9 +54,23 @@ pub struct RunScope {
     pub shard: Shard,
     /// Parallel worker processes.
     pub jobs: usize,
+    /// The episodes filmed, if any (not part of the condition).
+    pub video: Option<VideoSettings>,
 }
 
 impl RunScope {
+    /// The video of `ep`, if it is filmed.
+    pub fn video_of(&self, ep: &PlanEpisode) -> Option<PathBuf> {
+        self.video
+            .as_ref()
+            .and_then(|v| v.path_for(ep.task.name(), ep.episode))
+    }
+
+    /// The render settings the workers need: none when nothing is rendered.
+    pub fn render_settings(&self, frames_needed: bool) -> Option<RenderSettings> {
+        (frames_needed || self.video.is_some()).then(RenderSettings::default)
+    }
+
     /// This shard's episodes, task by task, reset seeds from `seed_base`.
     pub fn episodes(&self, seed_base: u64) -> Vec<PlanEpisode> {
         let all = self
@@ -82,6 +97,9 @@ pub enum PlanError {
     /// The results file could not be used.
     #[error(transparent)]
     Results(#[from] ResultsError),
+    /// An episode's video could not be written.
+    #[error(transparent)]
+    Video(#[from] VideoError),
 }
 
 impl plannable_core::Classify for PlanError {
@@ -89,6 +107,7 @@ impl plannable_core::Classify for PlanError {
         match self {
             PlanError::Sim(e) => e.is_input_error(),
             PlanError::Results(e) => e.is_input_error(),
+            PlanError::Video(e) => e.is_input_error(),
         }
     }
 }
@@ -195,14 +214,14 @@ pub fn run_sim_condition(
     let plan = &condition.plan;
     run_condition(
         python,
-        None,
+        scope.render_settings(false),
         scope.jobs,
         scope.episodes(plan.seed_base),
         Condition::of(condition),
         out,
         |env, ep| {
-            run_sim_episode(env, ep, &plan.cem, &plan.target, &plan.episode_loop)
-                .map_err(PlanError::from)
+            let video = scope.video_of(ep);
+            run_sim_episode(env, ep, plan, video.as_deref())
         },
         on_episode,
     )
@@ -251,6 +270,7 @@ mod tests {
             episodes: 3,
             shard: Shard::parse("1/2").unwrap(),
             jobs: 1,
+            video: None,
         };
         let eps = scope.episodes(100);
         let keys: Vec<(&str, u64, u64)> = eps

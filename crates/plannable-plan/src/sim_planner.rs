@@ -8,12 +8,15 @@ use crate::closed_loop::{
     record_demonstrations, run_closed_loop, Choice, Controller, Demonstrations, LoopConfig,
     PlanEpisode,
 };
+use crate::run::{PlanError, PlanSettings};
 use crate::sim_critic::SimCritic;
 use crate::targets::{locate, neg_euclidean, Located, TargetSpec};
+use crate::video::start_filming;
 use plannable_core::seeding::rng_for;
 use plannable_results::EpisodeOutcome;
 use plannable_sim::{Env, Observation, SimError, State7};
 use rand_chacha::ChaCha8Rng;
+use std::path::Path;
 use std::time::Duration;
 
 /// The exact-dynamics planner: CEM over real-simulator branch rollouts,
@@ -119,18 +122,24 @@ impl<E: Env> Controller<E> for SimPlanner {
 }
 
 /// Runs one exact-dynamics episode end to end: the demonstrations (no
-/// rendering) and the closed loop.
+/// rendering, unless it is filmed into `video`) and the closed loop.
 pub fn run_sim_episode<E: Env>(
     env: &mut E,
     ep: &PlanEpisode,
-    cem: &CemConfig,
-    target: &TargetSpec,
-    cfg: &LoopConfig,
-) -> Result<EpisodeOutcome, SimError> {
-    let demos = match record_demonstrations(env, ep, target, cfg.max_steps, false)? {
+    plan: &PlanSettings,
+    video: Option<&Path>,
+) -> Result<EpisodeOutcome, PlanError> {
+    let (target, cfg) = (&plan.target, &plan.episode_loop);
+    let render = video.is_some();
+    let demos = match record_demonstrations(env, ep, target, cfg.max_steps, render)? {
         Ok(demos) => demos,
         Err(omitted) => return Ok(omitted),
     };
-    let mut planner = SimPlanner::new(cem.clone(), target.clone(), &demos, cfg, ep);
-    run_closed_loop(env, ep, &demos.own, cfg, &mut planner)
+    let mut planner = SimPlanner::new(plan.cem.clone(), target.clone(), &demos, cfg, ep);
+    let mut filming = start_filming(video, ep, &demos, target)?;
+    let outcome = run_closed_loop(env, ep, &demos.own, cfg, &mut planner, filming.as_mut())?;
+    if let Some(filming) = filming {
+        filming.finish()?;
+    }
+    Ok(outcome)
 }

@@ -1,7 +1,14 @@
-//! The simulator room of plannable: the [`Env`] trait, the task vocabulary of
-//! PROTOCOL.md section 2, and the real Meta-World backend, a Rust client that
-//! spawns and talks to Python worker processes (see `docs/worker-protocol.md`),
-//! with a [`Pool`] that runs several in parallel.
+//! The simulator: this crate drives the real Meta-World through Python
+//! worker processes (see `docs/worker-protocol.md`).
+//!
+//! - [`Env`] is what every planner and collector steps: reset by seed, step
+//!   with optional rendering, save and restore the full simulator state, and
+//!   batched branch rollouts for the exact-dynamics critic;
+//! - [`MetaWorld`] implements it over one worker; [`Pool`] runs several in
+//!   parallel and restarts a worker that dies;
+//! - [`Task`] and [`parse_task_list`] are the task vocabulary of PROTOCOL.md
+//!   section 2 (the 50 v3 tasks and the named sets);
+//! - errors are [`SimError`].
 
 pub mod env;
 pub mod error;

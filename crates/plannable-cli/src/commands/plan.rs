@@ -234,6 +234,7 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
         episodes: args.episodes,
         shard,
         jobs,
+        video: None,
     };
     match args.critic {
         CriticKind::Sim => {
