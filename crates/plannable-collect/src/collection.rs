@@ -34,8 +34,10 @@ use std::time::Instant;
 pub struct CollectConfig {
     /// The tasks, in plan order.
     pub tasks: Vec<String>,
-    /// Episodes per task for each mode.
-    pub episodes: BTreeMap<String, u64>,
+    /// Episodes per task for each mode, planned in the map's (the modes')
+    /// order. Not part of the dataset's recorded settings (a rerun may raise
+    /// them).
+    pub episodes: BTreeMap<Mode, u64>,
     /// Episode `e` resets with `seed_base + e`.
     pub seed_base: u64,
     /// Env-step limit per episode.
@@ -63,12 +65,7 @@ impl CollectConfig {
     fn plan(&self, tasks: &[Task]) -> Vec<EpisodeSpec> {
         let mut plan = Vec::new();
         for &task in tasks {
-            for (mode_name, &n) in &self.episodes {
-                let mode = if mode_name == "expert" {
-                    Mode::Expert
-                } else {
-                    Mode::Random
-                };
+            for (&mode, &n) in &self.episodes {
                 plan.extend((0..n).map(|e| EpisodeSpec {
                     task,
                     mode,
@@ -403,4 +400,54 @@ fn episode_key(extras: &BTreeMap<String, ExtraValue>) -> Option<(String, String,
     let mode = extras.get("plannable/mode")?.as_str()?.to_string();
     let episode = extras.get("plannable/episode")?.as_i64()? as u64;
     Some((task, mode, episode))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> CollectConfig {
+        CollectConfig {
+            tasks: vec!["reach".into()],
+            episodes: BTreeMap::from([(Mode::Random, 1), (Mode::Expert, 2)]),
+            seed_base: 7,
+            max_steps: 24,
+            stop_on_success: true,
+            random_actions: RandomActions::default(),
+            action_seed: 0,
+            render: RenderSettings::default(),
+        }
+    }
+
+    #[test]
+    fn expert_episodes_are_planned_before_random_ones_per_task() {
+        let plan = config().plan(&[Task::parse("reach").unwrap()]);
+        let order: Vec<(Mode, u64, u64)> =
+            plan.iter().map(|s| (s.mode, s.episode, s.seed)).collect();
+        assert_eq!(
+            order,
+            [
+                (Mode::Expert, 0, 7),
+                (Mode::Expert, 1, 8),
+                (Mode::Random, 0, 7)
+            ]
+        );
+    }
+
+    #[test]
+    fn modes_keep_their_names_in_the_recorded_settings() {
+        let cfg = config();
+        let json = serde_json::to_value(&cfg).unwrap();
+        assert_eq!(
+            json["episodes"],
+            serde_json::json!({"expert": 2, "random": 1})
+        );
+        assert_eq!(json["random_actions"], "uniform");
+        let back: CollectConfig = serde_json::from_value(json).unwrap();
+        assert_eq!(back, cfg);
+        assert_eq!(
+            serde_json::to_value(Mode::Random).unwrap(),
+            Mode::Random.name()
+        );
+    }
 }

@@ -7,13 +7,20 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-/// Who chooses the actions of a collected episode.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+/// Who chooses the actions of a collected episode. Ordered as a collection
+/// plans them (expert episodes before random ones); spelled `expert` and
+/// `random` in datasets, caches and flags.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Meta-World's scripted policy for the task.
     Expert,
     /// Random actions (see [`RandomActions`]).
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "Random actions (uniform or clipped-Gaussian draws)")
+    )]
     Random,
 }
 
@@ -29,10 +36,12 @@ impl Mode {
 
 /// How random-mode actions are drawn, independently per env step and per
 /// action dimension.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum RandomActions {
     /// Uniform in [-1, 1] (the default).
+    #[default]
     Uniform,
     /// Standard Gaussian clipped to [-1, 1], as the range diagnostic's random
     /// candidates are drawn.

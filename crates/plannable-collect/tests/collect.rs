@@ -3,8 +3,8 @@
 //! resume; the same settings give the same bytes; a folder holding another
 //! collection is refused untouched.
 
-use plannable_collect::RandomActions;
 use plannable_collect::{collect, CollectConfig, CollectError};
+use plannable_collect::{Mode, RandomActions};
 use plannable_core::Classify;
 use plannable_data::lerobot::LeRobotDataset;
 use plannable_sim::{parse_task_list, PythonEnv, RenderSettings};
@@ -20,7 +20,7 @@ fn config(tasks: &str, expert: u64, random: u64) -> CollectConfig {
     let tasks = parse_task_list(tasks).unwrap();
     CollectConfig {
         tasks: tasks.iter().map(|t| t.name().to_string()).collect(),
-        episodes: BTreeMap::from([("expert".into(), expert), ("random".into(), random)]),
+        episodes: BTreeMap::from([(Mode::Expert, expert), (Mode::Random, random)]),
         seed_base: 0,
         max_steps: 24,
         stop_on_success: true,

@@ -40,10 +40,16 @@ use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
 /// Where the latent state of each control step comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Feedback {
     /// MPC: encode the real observation (every `observe_every` control steps).
+    #[default]
+    #[cfg_attr(
+        feature = "clap",
+        value(help = "MPC: encode the real observation (every N control steps)")
+    )]
     Mpc,
     /// Pure imagination: only the first observation is encoded.
     None,

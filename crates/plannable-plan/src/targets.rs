@@ -22,10 +22,12 @@ pub enum TargetSpec {
 }
 
 /// Which expert rollout a goal comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum GoalReset {
     /// The same reset as the episode.
+    #[default]
     Same,
     /// Another reset of the task: the next episode's seed.
     Other,

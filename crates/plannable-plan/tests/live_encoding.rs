@@ -5,8 +5,8 @@
 //! frame history of the live loop and for a recorded rollout (the
 //! demonstration path).
 
-use plannable_collect::RandomActions;
 use plannable_collect::{collect, CollectConfig};
+use plannable_collect::{Mode, RandomActions};
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentDtype, Split};
 use plannable_encoders::stage::{encode_dataset, EncodeConfig};
@@ -32,7 +32,7 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
     let task = Task::parse("reach").unwrap();
     let collect_cfg = CollectConfig {
         tasks: vec![task.name().to_string()],
-        episodes: BTreeMap::from([("expert".to_string(), 5)]),
+        episodes: BTreeMap::from([(Mode::Expert, 5)]),
         seed_base: 0,
         max_steps: 24,
         stop_on_success: true,

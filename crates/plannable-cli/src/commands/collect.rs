@@ -3,8 +3,8 @@
 use crate::exit::{CliResult, UsageError};
 use crate::progress;
 use clap::{Args, ValueEnum};
-use plannable_collect::RandomActions;
 use plannable_collect::{collect, CollectConfig};
+use plannable_collect::{Mode, RandomActions};
 use plannable_sim::{default_jobs, parse_task_list, PythonEnv, RenderSettings};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -77,9 +77,12 @@ pub fn run(venv: Option<&Path>, args: CollectArgs) -> CliResult {
         .map(str::trim)
         .filter(|m| !m.is_empty())
     {
-        let n = match mode {
-            "expert" => args.episodes,
-            "random" => args.random_episodes.unwrap_or(args.episodes),
+        let (mode, n) = match mode {
+            "expert" => (Mode::Expert, args.episodes),
+            "random" => (
+                Mode::Random,
+                args.random_episodes.unwrap_or(args.episodes),
+            ),
             other => {
                 return Err(UsageError(format!(
                     "--mode `{other}` is not a collection mode (expected expert, random or expert,random)"
@@ -87,7 +90,7 @@ pub fn run(venv: Option<&Path>, args: CollectArgs) -> CliResult {
                 .into())
             }
         };
-        episodes.insert(mode.to_string(), n);
+        episodes.insert(mode, n);
     }
     if episodes.is_empty() {
         return Err(UsageError(
