@@ -1,6 +1,7 @@
 //! `plannable`: the command-line face of the toolkit. Argument parsing,
 //! progress and error reporting only; the work happens in the library crates.
 
+mod args;
 mod commands;
 mod exit;
 mod progress;
@@ -43,7 +44,8 @@ enum Command {
     Identify(commands::identify::IdentifyArgs),
     /// Prediction error in mm: the object position decoded from imagined states, against baselines.
     Probe(commands::probe::ProbeArgs),
-    /// Plan in closed loop with CEM + MPC and append one result line per episode.
+    /// Plan in closed loop with CEM + MPC and append one result line per
+    /// episode: `plan sim` (exact dynamics, the default) or `plan model`.
     Plan(commands::plan::PlanArgs),
     /// Combine results files of one condition (e.g. the shards of a run).
     Merge(commands::merge::MergeArgs),
@@ -59,7 +61,9 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let args = commands::plan::critic_flag_as_subcommand(std::env::args_os().collect())
+        .unwrap_or_else(|e| e.exit());
+    let cli = Cli::parse_from(args);
     progress::init_logging();
     let venv = cli.venv.as_deref();
     let result = match cli.command {
@@ -86,5 +90,15 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {}", failure.message());
             failure.exit_code()
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn the_command_line_definition_is_consistent() {
+        super::Cli::command().debug_assert();
     }
 }

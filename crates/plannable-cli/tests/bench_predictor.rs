@@ -69,5 +69,8 @@ fn zero_threads_is_a_usage_error() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("--threads"), "{stderr}");
+    assert!(
+        stderr.contains("--threads") && stderr.contains("'0'"),
+        "{stderr}"
+    );
 }

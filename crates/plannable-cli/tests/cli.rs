@@ -91,7 +91,12 @@ fn an_unknown_mode_and_a_bad_pass_rate_are_usage_errors() {
         "/tmp/never",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(error_line(&out).contains("--mode `teleop`"));
+    let line = error_line(&out);
+    assert!(
+        line.contains("'teleop'") && line.contains("--mode"),
+        "{line}"
+    );
+    assert!(stderr(&out).contains("[possible values: expert, random]"));
     let out = run(&["gate", "--tasks", "reach", "--pass-rate", "1.5"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(error_line(&out).contains("--pass-rate"));

@@ -1,5 +1,6 @@
-//! `plannable plan --critic sim` end to end on the real Meta-World with a
-//! tiny search budget: resume after a kill, shards + merge against one run,
+//! `plannable plan sim` (the default critic, spelled `plan --critic sim`
+//! and `plan` too) end to end on the real Meta-World with a tiny search
+//! budget: resume after a kill, shards + merge against one run,
 //! determinism, and the refusals of bad input.
 
 mod common;
@@ -45,8 +46,16 @@ fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
 fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    for name in ["one", "two"] {
-        let out = plan(&["--episodes", "2"], &p(name)).output().unwrap();
+    // The same run in each spelling of the exact-dynamics critic.
+    for (name, critic) in [
+        ("one", None),
+        ("two", Some("sim")),
+        ("three", Some("--critic=sim")),
+    ] {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
+        cmd.arg("plan").args(critic).args(TINY);
+        cmd.args(["--tasks", "reach,door-open", "--episodes", "2", "--out"]);
+        let out = cmd.arg(p(name)).output().unwrap();
         assert!(
             out.status.success(),
             "{}",
@@ -55,6 +64,11 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
     }
     assert_eq!(by_key(&p("one")).len(), 4);
     assert_same_outcomes(&p("one"), &p("two"));
+    assert_same_outcomes(&p("one"), &p("three"));
+    assert_eq!(
+        by_key(&p("one")).values().next().unwrap().condition,
+        by_key(&p("three")).values().next().unwrap().condition
+    );
     let actions =
         |path: &Path| -> usize { by_key(path).values().map(|r| r.outcome.actions.len()).sum() };
     assert!(actions(&p("one")) > 0, "episodes execute actions");
@@ -222,6 +236,10 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
         .output()
         .unwrap();
     assert_eq!(critic.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&critic.stderr).contains("'oracle'"));
+    let line = error_line(&critic);
+    assert!(
+        line.contains("'oracle'") && line.contains("--critic"),
+        "{line}"
+    );
     assert!(!dir.path().join("s.jsonl").exists() && !dir.path().join("c.jsonl").exists());
 }

@@ -195,9 +195,10 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
     child.wait().unwrap();
     let partial = read_records(&p("b")).unwrap().len();
     assert!((1..3).contains(&partial), "killed after {partial}");
+    // Resumed with the subcommand spelling: the same condition.
     let mut resume = plannable();
     resume
-        .args(["plan", "--critic", "model", "--checkpoint"])
+        .args(["plan", "model", "--checkpoint"])
         .arg(checkpoint())
         .args(TINY)
         .args(["--tasks", "reach", "--episodes", "3", "--resume"])
@@ -414,12 +415,19 @@ fn bad_inputs_are_refused_with_one_sentence() {
         e.contains("--goal-reset applies to --target goal-image"),
         "{e}"
     );
-    let e = refused(
-        plannable()
-            .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
-            .arg(p("r.jsonl")),
+    let missing = plannable()
+        .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
+        .arg(p("r.jsonl"))
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    let e = error_line(&missing);
+    assert!(e.contains("required arguments were not provided"), "{e}");
+    assert!(
+        stderr(&missing).contains("--checkpoint <DIR|random-init:DIR>"),
+        "{}",
+        stderr(&missing)
     );
-    assert!(e.contains("--critic model needs --checkpoint"), "{e}");
     let e = refused(
         plannable()
             .args([
@@ -434,6 +442,6 @@ fn bad_inputs_are_refused_with_one_sentence() {
             ])
             .arg(p("r.jsonl")),
     );
-    assert!(e.contains("--feedback apply to --critic model"), "{e}");
+    assert!(e.contains("unexpected argument '--feedback'"), "{e}");
     assert!(!p("r.jsonl").exists(), "a refused run writes nothing");
 }

@@ -1,6 +1,7 @@
 //! `plannable bench ...`.
 
-use crate::exit::{flag, CliResult, Failure, UsageError};
+use crate::args::{at_least_one, CemArgs};
+use crate::exit::{CliResult, Failure};
 use clap::{Args, Subcommand};
 use plannable_bench::plan::bench_plan;
 use plannable_bench::sim::{bench_sim, SimBenchConfig};
@@ -23,14 +24,17 @@ pub enum BenchCommand {
     ControlStep(crate::commands::bench_control_step::ControlStepArgs),
 }
 
+/// The task every simulator benchmark measures on unless told otherwise.
+pub const BENCH_TASK: &str = "door-open";
+
 /// Arguments of `plannable bench predictor`.
 #[derive(Args)]
 pub struct PredictorBenchArgs {
     /// libtorch and PyTorch threads (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = at_least_one::<usize>)]
     threads: Option<usize>,
     /// Timed repetitions per case, the median reported (default 3; 1 with --quick).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = at_least_one::<usize>)]
     repeats: Option<usize>,
     /// Every case in seconds: one repeat, decisions of 4 candidates x K x 1 iteration.
     #[arg(long)]
@@ -44,23 +48,22 @@ pub struct PredictorBenchArgs {
 #[derive(Args)]
 pub struct PlanBenchArgs {
     /// Task to measure on.
-    #[arg(long, default_value = "door-open")]
-    task: String,
+    #[arg(long, default_value = BENCH_TASK, value_parser = Task::parse)]
+    task: Task,
     /// Decisions per worker.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = 10)]
     decisions: usize,
-    /// CEM candidates.
-    #[arg(long, default_value_t = 100)]
-    candidates: usize,
-    /// Rollout horizon K (blocks).
-    #[arg(long, default_value_t = 5)]
-    horizon: usize,
-    /// CEM iterations.
-    #[arg(long, default_value_t = 3)]
-    iterations: usize,
+    #[command(flatten)]
+    cem: CemArgs,
     /// Worker counts to measure, comma-separated.
-    #[arg(long, default_value = "1,2")]
-    jobs: String,
+    #[arg(
+        long,
+        value_name = "N,...",
+        value_delimiter = ',',
+        default_values_t = [1, 2],
+        value_parser = at_least_one::<usize>
+    )]
+    jobs: Vec<usize>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -70,19 +73,19 @@ pub struct PlanBenchArgs {
 #[derive(Args)]
 pub struct SimArgs {
     /// Task to measure on.
-    #[arg(long, default_value = "door-open")]
-    task: String,
+    #[arg(long, default_value = BENCH_TASK, value_parser = Task::parse)]
+    task: Task,
     /// Env steps per timed loop.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, value_name = "N", default_value_t = 2000)]
     steps: usize,
-    /// Candidates per branch rollout.
-    #[arg(long, default_value_t = 100)]
+    /// Candidates per branch rollout (as many as a CEM iteration's).
+    #[arg(long, value_name = "N", default_value_t = CemConfig::default().candidates)]
     candidates: usize,
-    /// Rollout horizon of each candidate, in control steps (2 env steps each).
-    #[arg(long, default_value_t = 5)]
+    /// Rollout horizon K of each candidate, in control steps (2 env steps each).
+    #[arg(long, value_name = "K", default_value_t = CemConfig::default().horizon)]
     horizon: usize,
     /// Branch rollouts to time.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, value_name = "N", default_value_t = 5)]
     repeats: usize,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -98,7 +101,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
         BenchCommand::Sim(args) => {
             let python = PythonEnv::discover(venv)?;
             let cfg = SimBenchConfig {
-                task: Task::parse(&args.task)?,
+                task: args.task,
                 steps: args.steps,
                 candidates: args.candidates,
                 blocks: args.horizon,
@@ -118,32 +121,9 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
             write_json(args.out.as_deref(), &report)
         }
         BenchCommand::Plan(args) => {
+            let cem = args.cem.config()?;
             let python = PythonEnv::discover(venv)?;
-            let cem = CemConfig {
-                candidates: args.candidates,
-                horizon: args.horizon,
-                iterations: args.iterations,
-                ..CemConfig::default()
-            };
-            cem.validate().map_err(flag)?;
-            let jobs: Vec<usize> = args
-                .jobs
-                .split(',')
-                .map(|j| j.trim().parse::<usize>().ok().filter(|&j| j > 0))
-                .collect::<Option<_>>()
-                .ok_or_else(|| {
-                    UsageError(format!(
-                        "--jobs `{}` is not a list of worker counts such as 1,2",
-                        args.jobs
-                    ))
-                })?;
-            let rows = bench_plan(
-                &python,
-                Task::parse(&args.task)?,
-                &cem,
-                args.decisions,
-                &jobs,
-            )?;
+            let rows = bench_plan(&python, args.task, &cem, args.decisions, &args.jobs)?;
             println!(
                 "Exact-dynamics planner, CEM {} on {} (subgoal L=5):",
                 cem.budget(),
@@ -180,9 +160,6 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> Cli
         PredictorBench::protocol(threads)
     };
     bench.repeats = args.repeats.unwrap_or(bench.repeats);
-    if threads == 0 || bench.repeats == 0 {
-        return Err(UsageError("--threads and --repeats must be at least 1".into()).into());
-    }
     let python = PythonEnv::discover(venv)?;
     let script = PythonEnv::source_root().join("bench/predictor_reference.py");
     if !script.is_file() {

@@ -1,11 +1,12 @@
 //! `plannable bench control-step`: one learned-model control step's wall
 //! time and the share of each part.
 
-use crate::exit::{flag, CliResult, UsageError, WithContext};
+use crate::args::{at_least_one, CemArgs};
+use crate::commands::bench::BENCH_TASK;
+use crate::exit::{CliResult, WithContext};
 use clap::Args;
 use plannable_bench::control_step::{bench_control_step, ControlStepBenchConfig};
 use plannable_encoders::TokenSpec;
-use plannable_plan::CemConfig;
 use plannable_sim::{PythonEnv, Task};
 use std::path::{Path, PathBuf};
 
@@ -13,8 +14,8 @@ use std::path::{Path, PathBuf};
 #[derive(Args)]
 pub struct ControlStepArgs {
     /// Task to measure on (episode 0's reset).
-    #[arg(long, default_value = "door-open")]
-    task: String,
+    #[arg(long, default_value = BENCH_TASK, value_parser = Task::parse)]
+    task: Task,
     /// The encoder (zoo name, as `plannable encode --encoder` takes it).
     #[arg(long, default_value = "pixels")]
     encoder: String,
@@ -22,28 +23,23 @@ pub struct ControlStepArgs {
     #[arg(long, value_name = "DIR")]
     encoder_weights: Option<PathBuf>,
     /// Token poolings to measure, comma-separated (`pooled`, `TxHxW`).
-    #[arg(long, default_value = "pooled,2x4x4")]
-    tokens: String,
-    /// CEM candidates.
-    #[arg(long, default_value_t = 100)]
-    candidates: usize,
-    /// CEM elites.
-    #[arg(long, default_value_t = 10)]
-    elites: usize,
-    /// Rollout horizon K (blocks).
-    #[arg(long, default_value_t = 5)]
-    horizon: usize,
-    /// CEM iterations.
-    #[arg(long, default_value_t = 3)]
-    iterations: usize,
+    #[arg(
+        long,
+        value_name = "TOKENS,...",
+        value_delimiter = ',',
+        default_values_t = [TokenSpec::Pooled, TokenSpec::Grid([2, 4, 4])]
+    )]
+    tokens: Vec<TokenSpec>,
+    #[command(flatten)]
+    cem: CemArgs,
     /// Control steps timed per pooling (after two warm-up steps).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = at_least_one::<usize>)]
     steps: usize,
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
     /// libtorch intra-op threads (default: libtorch's own choice).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = at_least_one::<usize>)]
     threads: Option<usize>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -53,27 +49,12 @@ pub struct ControlStepArgs {
 /// `plannable bench control-step`: one learned-model control step's wall
 /// time (encode + plan + step) and the share of each part.
 pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
-    let tokens: Vec<TokenSpec> = args
-        .tokens
-        .split(',')
-        .map(|t| t.trim().parse())
-        .collect::<Result<_, _>>()?;
-    let cem = CemConfig {
-        candidates: args.candidates,
-        elites: args.elites,
-        horizon: args.horizon,
-        iterations: args.iterations,
-        ..CemConfig::default()
-    };
-    cem.validate().map_err(flag)?;
-    if args.steps == 0 || args.threads == Some(0) {
-        return Err(UsageError("--steps and --threads must be at least 1".into()).into());
-    }
+    let cem = args.cem.config()?;
     let cfg = ControlStepBenchConfig {
-        task: Task::parse(&args.task)?,
+        task: args.task,
         encoder: args.encoder,
         encoder_weights: args.encoder_weights,
-        tokens,
+        tokens: args.tokens,
         cem,
         steps: args.steps,
         device: plannable_model::parse_device(&args.device).context("--device")?,
@@ -83,7 +64,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
     let rows = bench_control_step(&python, &cfg)?;
     println!(
         "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, baseline predictor 256x4x4, {}):",
-        args.task,
+        cfg.task,
         cfg.cem.budget(),
         args.device
     );

@@ -1,7 +1,8 @@
 //! `plannable bench encoder`: histories/s of one encoder in Rust, beside its
 //! PyTorch reference (transformers) timed in the same run on the same weights.
 
-use crate::exit::{CliResult, UsageError, WithContext};
+use crate::args::at_least_one;
+use crate::exit::{CliResult, WithContext};
 use clap::Args;
 use plannable_bench::encoder::{
     prepare_random_weights, time_encode, time_reference, ReferenceTiming,
@@ -24,10 +25,10 @@ pub struct EncoderBenchArgs {
     #[arg(long, value_name = "DIR")]
     weights: Option<PathBuf>,
     /// Histories per encode call.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = at_least_one::<usize>)]
     batch: usize,
     /// Timed calls, after one warm-up call.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, value_name = "N", default_value_t = 2, value_parser = at_least_one::<usize>)]
     repeats: usize,
     /// cpu, cuda or cuda:N (for both implementations).
     #[arg(long, default_value = "cpu")]
@@ -91,9 +92,6 @@ impl Drop for Scratch {
 
 /// Runs the benchmark and prints its table.
 pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
-    if args.batch == 0 || args.repeats == 0 {
-        return Err(UsageError("--batch and --repeats must be at least 1".into()).into());
-    }
     let device = plannable_model::parse_device(&args.device).context("--device")?;
     let needs_python = !args.no_reference || (args.weights.is_none() && args.encoder != "pixels");
     let tools = if needs_python {

@@ -1,66 +1,64 @@
 //! `plannable collect`.
 
-use crate::exit::{CliResult, UsageError};
+use crate::args::{at_least_one, tasks, Tasks};
+use crate::exit::CliResult;
 use crate::progress;
-use clap::{Args, ValueEnum};
-use plannable_collect::{collect, CollectConfig};
-use plannable_collect::{Mode, RandomActions};
-use plannable_sim::{default_jobs, parse_task_list, PythonEnv, RenderSettings};
-use std::collections::BTreeMap;
+use clap::Args;
+use plannable_collect::{collect, CollectConfig, Mode, RandomActions};
+use plannable_core::protocol::{EPISODE_ENV_STEPS, EVAL_SEED_BASE};
+use plannable_sim::{default_jobs, PythonEnv, RenderSettings};
 use std::path::{Path, PathBuf};
-
-/// How random-mode actions are drawn.
-#[derive(Clone, Copy, ValueEnum)]
-enum RandomKind {
-    /// Uniform in [-1, 1], independently per env step and dimension.
-    Uniform,
-    /// Standard Gaussian clipped to [-1, 1].
-    Gaussian,
-}
 
 /// Arguments of `plannable collect`.
 #[derive(Args)]
 pub struct CollectArgs {
-    /// Tasks and task sets, comma-separated (e.g. `main16`, `door-open,push`).
-    #[arg(long)]
-    tasks: String,
+    /// Tasks and task sets, comma-separated (e.g. `main16`, `door-open,push`;
+    /// `plannable tasks` lists them).
+    #[arg(long, value_name = "TASKS", value_parser = tasks)]
+    tasks: Tasks,
     /// Collection modes, comma-separated: `expert` (the scripted policy) and/or `random`.
-    #[arg(long, default_value = "expert")]
-    mode: String,
+    #[arg(
+        long,
+        value_enum,
+        value_name = "MODE,...",
+        value_delimiter = ',',
+        default_values_t = [Mode::Expert]
+    )]
+    mode: Vec<Mode>,
     /// Episodes per task for each mode.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = 10)]
     episodes: u64,
     /// Episodes per task in random mode (default: --episodes).
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     random_episodes: Option<u64>,
     /// Reset seed of episode 0; episode e uses seed-base + e. The evaluation
     /// episodes use 10000 + e, so collect training data with another base.
-    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
+    #[arg(long, default_value_t = EVAL_SEED_BASE)]
     seed_base: u64,
     /// Env-step limit per episode (200 = 100 control steps).
-    #[arg(long, default_value_t = plannable_core::protocol::EPISODE_ENV_STEPS)]
+    #[arg(long, value_name = "N", default_value_t = EPISODE_ENV_STEPS, value_parser = at_least_one::<usize>)]
     max_steps: usize,
     /// Keep stepping after the first success, up to --max-steps.
     #[arg(long)]
     no_stop_on_success: bool,
     /// How random-mode actions are drawn.
-    #[arg(long, value_enum, default_value = "uniform")]
-    random_actions: RandomKind,
+    #[arg(long, value_enum, default_value_t = RandomActions::default())]
+    random_actions: RandomActions,
     /// Seed of the random-action streams.
     #[arg(long, default_value_t = 0)]
     action_seed: u64,
     /// Image size in pixels (square).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, value_name = "PIXELS", default_value_t = RenderSettings::default().width, value_parser = at_least_one::<u32>)]
     image_size: u32,
     /// MuJoCo camera.
-    #[arg(long, default_value = "corner")]
+    #[arg(long, default_value_t = RenderSettings::default().camera)]
     camera: String,
     /// Render with MuJoCo's default scene quality (multisampling, shadows,
     /// reflections: about ten times slower) instead of the fast settings.
     #[arg(long)]
     full_quality: bool,
     /// Parallel worker processes (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// The dataset folder (created, or resumed if it holds this collection).
     #[arg(long, value_name = "DIR")]
@@ -69,48 +67,22 @@ pub struct CollectArgs {
 
 /// Collects, resuming what the folder already holds, and reports throughput.
 pub fn run(venv: Option<&Path>, args: CollectArgs) -> CliResult {
-    let tasks = parse_task_list(&args.tasks)?;
-    let mut episodes = BTreeMap::new();
-    for mode in args
+    let tasks = args.tasks.0;
+    let episodes = args
         .mode
-        .split(',')
-        .map(str::trim)
-        .filter(|m| !m.is_empty())
-    {
-        let (mode, n) = match mode {
-            "expert" => (Mode::Expert, args.episodes),
-            "random" => (
-                Mode::Random,
-                args.random_episodes.unwrap_or(args.episodes),
-            ),
-            other => {
-                return Err(UsageError(format!(
-                    "--mode `{other}` is not a collection mode (expected expert, random or expert,random)"
-                ))
-                .into())
-            }
-        };
-        episodes.insert(mode, n);
-    }
-    if episodes.is_empty() {
-        return Err(UsageError(
-            "--mode names no collection mode (expected expert and/or random)".into(),
-        )
-        .into());
-    }
-    if args.max_steps == 0 || args.image_size == 0 {
-        return Err(UsageError("--max-steps and --image-size must be at least 1".into()).into());
-    }
+        .iter()
+        .map(|&mode| match mode {
+            Mode::Expert => (mode, args.episodes),
+            Mode::Random => (mode, args.random_episodes.unwrap_or(args.episodes)),
+        })
+        .collect();
     let cfg = CollectConfig {
         tasks: tasks.iter().map(|t| t.name().to_string()).collect(),
         episodes,
         seed_base: args.seed_base,
         max_steps: args.max_steps,
         stop_on_success: !args.no_stop_on_success,
-        random_actions: match args.random_actions {
-            RandomKind::Uniform => RandomActions::Uniform,
-            RandomKind::Gaussian => RandomActions::Gaussian,
-        },
+        random_actions: args.random_actions,
         action_seed: args.action_seed,
         render: RenderSettings {
             width: args.image_size,

@@ -37,8 +37,8 @@ pub struct EncodeArgs {
     out: PathBuf,
     /// Token reduction: `pooled` (one vector per state) or a grid `TxHxW` that
     /// divides the encoder's (e.g. 2x4x4).
-    #[arg(long, default_value = "pooled")]
-    tokens: String,
+    #[arg(long, default_value_t = TokenSpec::Pooled)]
+    tokens: TokenSpec,
     /// Storage precision of the latents.
     #[arg(long, value_enum, default_value = "f32")]
     dtype: DtypeArg,
@@ -52,12 +52,11 @@ pub struct EncodeArgs {
 
 /// Encodes and reports where the cache went.
 pub fn run(args: EncodeArgs) -> CliResult {
-    let tokens: TokenSpec = args.tokens.parse()?;
     let device = plannable_model::parse_device(&args.device).context("--device")?;
     let loaded = plannable_encoders::zoo::load(&args.encoder, args.weights.as_deref(), device)?;
     let encoder = loaded.encoder;
     let cfg = EncodeConfig {
-        tokens,
+        tokens: args.tokens,
         dtype: match args.dtype {
             DtypeArg::F32 => LatentDtype::F32,
             DtypeArg::F16 => LatentDtype::F16,

@@ -1,32 +1,35 @@
 //! `plannable gate`.
 
+use crate::args::{tasks, Tasks};
 use crate::exit::CliResult;
 use crate::progress;
 use clap::Args;
 use plannable_collect::{run_gate, GateConfig};
-use plannable_sim::{default_jobs, parse_task_list, Pool, PythonEnv};
+use plannable_sim::{default_jobs, Pool, PythonEnv};
 use std::path::{Path, PathBuf};
 
-/// Arguments of `plannable gate`.
+/// Arguments of `plannable gate` (the defaults are [`GateConfig::default`],
+/// PROTOCOL.md section 2's gate).
 #[derive(Args)]
 pub struct GateArgs {
-    /// Tasks and task sets, comma-separated (e.g. `main16`, `door-open,push`).
-    #[arg(long, default_value = "protocol24")]
-    tasks: String,
+    /// Tasks and task sets, comma-separated (e.g. `main16`, `door-open,push`;
+    /// `plannable tasks` lists them).
+    #[arg(long, value_name = "TASKS", default_value = "protocol24", value_parser = tasks)]
+    tasks: Tasks,
     /// Gate episodes per task.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, value_name = "N", default_value_t = GateConfig::default().episodes)]
     episodes: u64,
     /// Reset seed of gate episode 0 (episode e uses seed-base + e).
-    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
+    #[arg(long, default_value_t = GateConfig::default().seed_base)]
     seed_base: u64,
     /// Env-step limit per episode.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, value_name = "N", default_value_t = GateConfig::default().max_steps)]
     max_steps: usize,
     /// Success rate a task needs to pass, in (0, 1].
-    #[arg(long, default_value_t = 0.95)]
+    #[arg(long, default_value_t = GateConfig::default().pass_rate)]
     pass_rate: f64,
     /// Parallel worker processes (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     jobs: Option<usize>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
@@ -42,7 +45,7 @@ pub fn run(venv: Option<&Path>, args: GateArgs) -> CliResult {
         ))
         .into());
     }
-    let tasks = parse_task_list(&args.tasks)?;
+    let tasks = args.tasks.0;
     let python = PythonEnv::discover(venv)?;
     let pool = Pool::new(python, None, args.jobs.unwrap_or_else(default_jobs));
     let cfg = GateConfig {

@@ -1,8 +1,14 @@
-//! `plannable plan`, with either critic.
+//! `plannable plan sim|model`: closed-loop planning with the exact-dynamics
+//! or the learned critic. Each critic is a subcommand, so clap refuses the
+//! flags that do not apply to it; `plan --critic sim|model` (the spelling
+//! scripts use) is read as the subcommand it names, and `plan` alone as
+//! `plan sim` ([`critic_flag_as_subcommand`]).
 
+use crate::args::{at_least_one, tasks, CemArgs, Tasks};
 use crate::exit::{flag, CliResult, Failure, UsageError, WithContext};
 use crate::progress;
-use clap::{Args, ValueEnum};
+use clap::{Args, Subcommand, ValueEnum};
+use plannable_core::protocol::{EPISODE_ENV_STEPS, EVAL_SEED_BASE};
 use plannable_model::{ModelSpec, PredictorChoice};
 use plannable_plan::closed_loop::{LoopConfig, PlanEpisode};
 use plannable_plan::model_run::{
@@ -10,46 +16,99 @@ use plannable_plan::model_run::{
 };
 use plannable_plan::run::{run_sim_condition, PlanReport, PlanSettings, RunScope, SimCondition};
 use plannable_plan::world_model::WorldModelError;
-use plannable_plan::{CemConfig, Feedback, GoalReset, ModelLoopConfig, TargetSpec, WorldModelSpec};
+use plannable_plan::{Feedback, GoalReset, ModelLoopConfig, TargetSpec, WorldModelSpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, Shard};
-use plannable_sim::{default_jobs, parse_task_list, PythonEnv};
+use plannable_sim::{default_jobs, PythonEnv};
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 
-/// What scores the candidates.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum CriticKind {
-    /// The exact-dynamics reference: real-simulator rollouts, 7-d state distance.
-    Sim,
-    /// The learned world model: the checkpoint's encoder and predictor.
-    Model,
+/// Arguments of `plannable plan`: the critic, as a subcommand.
+#[derive(Args)]
+#[command(
+    subcommand_required = true,
+    after_help = "`plan --critic sim|model FLAGS` is the same as `plan sim|model FLAGS`, \
+                  and `plan FLAGS` is `plan sim FLAGS`."
+)]
+pub struct PlanArgs {
+    #[command(subcommand)]
+    critic: PlanCommand,
+}
+
+/// The critic that scores the candidates.
+#[derive(Subcommand)]
+enum PlanCommand {
+    /// The exact-dynamics reference: real-simulator rollouts, scored by the
+    /// 7-d state distance to the target.
+    Sim(RunArgs),
+    /// The learned world model: the checkpoint's encoder and predictor,
+    /// scored in latent space.
+    Model(ModelPlanArgs),
+}
+
+/// `plan --critic sim|model FLAGS` as `plan sim|model FLAGS`, and `plan
+/// FLAGS` without a critic as `plan sim FLAGS`; any other command line
+/// (`plan` alone, `plan --help`) as it is. Only the global `--venv DIR` may
+/// come before `plan`. A `--critic` that names neither critic is refused.
+pub fn critic_flag_as_subcommand(mut args: Vec<OsString>) -> Result<Vec<OsString>, clap::Error> {
+    let mut i = 1;
+    loop {
+        match args.get(i).and_then(|a| a.to_str()) {
+            Some("--venv") => i += 2,
+            Some(a) if a.starts_with("--venv=") => i += 1,
+            Some("plan") => break,
+            _ => return Ok(args),
+        }
+    }
+    let at = i + 1;
+    match args.get(at).map(|a| a.to_str()) {
+        None => return Ok(args),
+        Some(Some(first))
+            if PlanCommand::has_subcommand(first) || ["help", "-h", "--help"].contains(&first) =>
+        {
+            return Ok(args)
+        }
+        Some(_) => {}
+    }
+    let critic = args[at..]
+        .iter()
+        .position(|a| a == "--critic" || a.to_str().is_some_and(|a| a.starts_with("--critic=")))
+        .map(|k| at + k);
+    let name = match critic {
+        None => OsString::from("sim"),
+        Some(k) => {
+            let flag = args.remove(k);
+            match flag.to_str().and_then(|f| f.strip_prefix("--critic=")) {
+                Some(name) => name.into(),
+                None if k < args.len() => args.remove(k),
+                // `--critic` without a value: left for clap to refuse.
+                None => {
+                    args.insert(k, flag);
+                    OsString::from("sim")
+                }
+            }
+        }
+    };
+    if !name.to_str().is_some_and(PlanCommand::has_subcommand) {
+        return Err(clap::Error::raw(
+            clap::error::ErrorKind::InvalidValue,
+            format!(
+                "invalid value '{}' for '--critic': expected sim or model\n",
+                name.to_string_lossy()
+            ),
+        ));
+    }
+    args.insert(at, name);
+    Ok(args)
 }
 
 /// Where targets come from.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum TargetKind {
-    /// The expert state `--lookahead` control steps past the nearest one.
+    /// The demonstration state --lookahead control steps past the nearest one.
     Subgoal,
     /// The final point of an expert rollout.
     GoalImage,
-}
-
-/// Which reset a goal comes from.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum ResetKind {
-    /// The episode's own reset.
-    Same,
-    /// Another reset of the task (the next episode's seed).
-    Other,
-}
-
-/// Where the learned critic's latent states come from.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum FeedbackKind {
-    /// Encode the real observation (every --observe-every control steps).
-    Mpc,
-    /// Pure imagination: encode only the first observation.
-    None,
 }
 
 /// The score's distance.
@@ -61,68 +120,116 @@ enum DistanceKind {
     SquaredEuclidean,
 }
 
-/// Arguments of `plannable plan`.
+/// What both critics take: the episodes, the target, the search and the
+/// results file.
 #[derive(Args)]
-pub struct PlanArgs {
-    /// The critic that scores candidates.
-    #[arg(long, value_enum, default_value = "sim")]
-    critic: CriticKind,
-    /// Tasks and task sets, comma-separated (e.g. `main16`).
-    #[arg(long)]
-    tasks: String,
+struct RunArgs {
+    /// Tasks and task sets, comma-separated (e.g. `main16`, `door-open,push`;
+    /// `plannable tasks` lists them).
+    #[arg(long, value_name = "TASKS", value_parser = tasks)]
+    tasks: Tasks,
     /// Evaluation episodes per task (e = 0..N, reset seed seed-base + e).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, value_name = "N", default_value_t = 20, value_parser = at_least_one::<u64>)]
     episodes: u64,
     /// Reset seed of episode 0.
-    #[arg(long, default_value_t = plannable_core::protocol::EVAL_SEED_BASE)]
+    #[arg(long, default_value_t = EVAL_SEED_BASE)]
     seed_base: u64,
     /// Target: demonstration subgoals or the goal (final expert point).
-    #[arg(long, value_enum, default_value = "subgoal")]
+    #[arg(long, value_enum, default_value_t = TargetKind::Subgoal)]
     target: TargetKind,
     /// Target lookahead L in control steps (subgoals).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, value_name = "L", default_value_t = 5)]
     lookahead: usize,
     /// Which reset the goal comes from (--target goal-image; default same).
     #[arg(long, value_enum)]
-    goal_reset: Option<ResetKind>,
-    /// Rollout horizon K: control steps (blocks of two env actions) per candidate.
-    #[arg(long, default_value_t = 5)]
-    horizon: usize,
-    /// CEM candidates per iteration.
-    #[arg(long, default_value_t = 100)]
-    candidates: usize,
-    /// CEM elites.
-    #[arg(long, default_value_t = 10)]
-    elites: usize,
-    /// CEM iterations per decision.
-    #[arg(long, default_value_t = 3)]
-    iterations: usize,
-    /// Start every decision from zero instead of the shifted previous solution.
-    #[arg(long)]
-    no_warm_start: bool,
-    /// Env-action limit per episode.
-    #[arg(long, default_value_t = 200)]
+    goal_reset: Option<GoalReset>,
+    #[command(flatten)]
+    cem: CemArgs,
+    /// Env-action limit per episode (200 = 100 control steps).
+    #[arg(long, value_name = "N", default_value_t = EPISODE_ENV_STEPS, value_parser = at_least_one::<usize>)]
     max_steps: usize,
-    /// Seed of the planner's random streams.
+    /// Seed of the planner's random streams (one per task and episode).
     #[arg(long, default_value_t = 0)]
     plan_seed: u64,
     /// Parallel worker processes (default: the number of cores).
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     jobs: Option<usize>,
-    /// Run only this deterministic slice of the episodes, i/n with 0 <= i < n.
-    #[arg(long, default_value = "0/1")]
-    shard: String,
+    /// Run only this deterministic slice of the episodes, i/n with 0 <= i < n
+    /// (default: all of them, 0/1).
+    #[arg(long, value_name = "I/N", value_parser = Shard::parse)]
+    shard: Option<Shard>,
     /// The results file (JSONL, one line per episode); a rerun resumes it.
     #[arg(long, value_name = "FILE", required_unless_present = "resume")]
     out: Option<PathBuf>,
     /// Resume this existing results file (same as --out, but it must exist).
-    #[arg(long, value_name = "FILE", conflicts_with = "out")]
+    #[arg(long, value_name = "FILE", conflicts_with = "out", value_parser = existing_file)]
     resume: Option<PathBuf>,
+}
+
+/// A `--resume` file, which must exist.
+fn existing_file(path: &str) -> Result<PathBuf, UsageError> {
+    let path = PathBuf::from(path);
+    if path.is_file() {
+        Ok(path)
+    } else {
+        Err(UsageError(
+            "no such results file; start a run with --out".into(),
+        ))
+    }
+}
+
+impl RunArgs {
+    /// The plan, the episodes it runs and the results file.
+    fn settings(self) -> CliResult<(PlanSettings, RunScope, PathBuf)> {
+        let cem = self.cem.config()?;
+        let target = match (self.target, self.goal_reset) {
+            (TargetKind::Subgoal, Some(_)) => {
+                return Err(UsageError(
+                    "--goal-reset applies to --target goal-image, not to subgoals".into(),
+                )
+                .into())
+            }
+            (TargetKind::Subgoal, None) => TargetSpec::Subgoal {
+                lookahead: self.lookahead,
+            },
+            (TargetKind::GoalImage, reset) => TargetSpec::Goal {
+                reset: reset.unwrap_or_default(),
+            },
+        };
+        let out = self
+            .out
+            .or(self.resume)
+            .ok_or_else(|| UsageError("name the results file with --out FILE".into()))?;
+        let plan = PlanSettings {
+            budget: cem.budget(),
+            target,
+            cem,
+            episode_loop: LoopConfig {
+                max_steps: self.max_steps,
+                plan_seed: self.plan_seed,
+            },
+            seed_base: self.seed_base,
+        };
+        let scope = RunScope {
+            tasks: self.tasks.0,
+            episodes: self.episodes,
+            shard: self.shard.unwrap_or(Shard::ALL),
+            jobs: self.jobs.unwrap_or_else(default_jobs),
+        };
+        Ok((plan, scope, out))
+    }
+}
+
+/// Arguments of `plannable plan model`.
+#[derive(Args)]
+struct ModelPlanArgs {
+    #[command(flatten)]
+    run: RunArgs,
     #[command(flatten)]
     model: ModelArgs,
 }
 
-/// The learned critic's flags (`--critic model`).
+/// The learned critic's own flags.
 #[derive(Args)]
 struct ModelArgs {
     /// The predictor checkpoint folder written by `plannable train` (its
@@ -130,169 +237,82 @@ struct ModelArgs {
     /// `random-init:DIR` for the untrained control of that checkpoint's
     /// shape, encoder and statistics.
     #[arg(long, value_name = "DIR|random-init:DIR")]
-    checkpoint: Option<ModelSpec>,
-    /// Seed of the random-init predictor's weights.
-    #[arg(long)]
+    checkpoint: ModelSpec,
+    /// Seed of the random-init predictor's weights (default 0).
+    #[arg(long, value_name = "SEED")]
     init_seed: Option<u64>,
     /// The encoder's weights folder (for checkpoints trained on a pretrained encoder's latents).
     #[arg(long, value_name = "DIR")]
     encoder_weights: Option<PathBuf>,
     /// Feedback: encode real observations (mpc) or imagine after the first (none).
-    #[arg(long, value_enum)]
-    feedback: Option<FeedbackKind>,
-    /// With --feedback mpc, encode a new observation every N control steps, imagining in between.
+    #[arg(long, value_enum, default_value_t = Feedback::default())]
+    feedback: Feedback,
+    /// With --feedback mpc, encode a new observation every N control steps,
+    /// imagining in between (default 1: every control step).
     #[arg(long, value_name = "N")]
     observe_every: Option<usize>,
     /// The score's distance between imagined and target latents.
     #[arg(long, value_enum)]
     distance: Option<DistanceKind>,
     /// cpu, cuda or cuda:N (encoder and predictor).
-    #[arg(long)]
-    device: Option<String>,
+    #[arg(long, default_value = "cpu")]
+    device: String,
     /// libtorch intra-op threads per worker job (default: cores / jobs, at least 1).
-    #[arg(long)]
+    #[arg(long, value_name = "N", value_parser = at_least_one::<usize>)]
     threads: Option<usize>,
-}
-
-impl ModelArgs {
-    /// The learned-critic flags that were given.
-    fn given(&self) -> Vec<&'static str> {
-        [
-            ("--checkpoint", self.checkpoint.is_some()),
-            ("--init-seed", self.init_seed.is_some()),
-            ("--encoder-weights", self.encoder_weights.is_some()),
-            ("--feedback", self.feedback.is_some()),
-            ("--observe-every", self.observe_every.is_some()),
-            ("--distance", self.distance.is_some()),
-            ("--device", self.device.is_some()),
-            ("--threads", self.threads.is_some()),
-        ]
-        .into_iter()
-        .filter_map(|(flag, given)| given.then_some(flag))
-        .collect()
-    }
 }
 
 /// Runs the condition and reports where its results went.
 pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
-    let tasks = parse_task_list(&args.tasks)?;
-    let shard = Shard::parse(&args.shard).context("--shard")?;
-    let cem = CemConfig {
-        candidates: args.candidates,
-        elites: args.elites,
-        iterations: args.iterations,
-        horizon: args.horizon,
-        init_std: 1.0,
-        warm_start: !args.no_warm_start,
-    };
-    cem.validate().map_err(flag)?;
-    if args.max_steps == 0 || args.episodes == 0 {
-        return Err(UsageError("--max-steps and --episodes must be at least 1".into()).into());
-    }
-    let target = match (args.target, args.goal_reset) {
-        (TargetKind::Subgoal, Some(_)) => {
-            return Err(UsageError(
-                "--goal-reset applies to --target goal-image, not to subgoals".into(),
-            )
-            .into())
-        }
-        (TargetKind::Subgoal, None) => TargetSpec::Subgoal {
-            lookahead: args.lookahead,
-        },
-        (TargetKind::GoalImage, reset) => TargetSpec::Goal {
-            reset: match reset.unwrap_or(ResetKind::Same) {
-                ResetKind::Same => GoalReset::Same,
-                ResetKind::Other => GoalReset::Other,
-            },
-        },
-    };
-    let out = match (&args.out, &args.resume) {
-        (Some(out), _) => out.clone(),
-        (None, Some(resume)) if resume.is_file() => resume.clone(),
-        (None, Some(resume)) => {
-            return Err(UsageError(format!(
-                "--resume {} does not exist; start a run with --out",
-                resume.display()
-            ))
-            .into())
-        }
-        (None, None) => unreachable!("clap requires --out or --resume"),
-    };
-    let plan = PlanSettings {
-        budget: cem.budget(),
-        target,
-        cem,
-        episode_loop: LoopConfig {
-            max_steps: args.max_steps,
-            plan_seed: args.plan_seed,
-        },
-        seed_base: args.seed_base,
-    };
-    let jobs = args.jobs.unwrap_or_else(default_jobs);
-    let scope = RunScope {
-        tasks,
-        episodes: args.episodes,
-        shard,
-        jobs,
-    };
     match args.critic {
-        CriticKind::Sim => {
-            let given = args.model.given();
-            if !given.is_empty() {
-                return Err(UsageError(format!(
-                    "{} apply to --critic model, not to the exact-dynamics critic",
-                    given.join(", ")
-                ))
-                .into());
-            }
-            let python = PythonEnv::discover(venv)?;
-            let condition = SimCondition {
-                critic: "sim",
-                plan,
-            };
-            let hash = Condition::of(&condition).hash;
-            announce(&hash, "exact dynamics", &condition.plan, &scope);
-            let report = with_progress(|on_episode| {
-                Ok(run_sim_condition(
-                    &python, &scope, &condition, &out, on_episode,
-                )?)
-            })?;
-            finish(&report, &out)
-        }
-        CriticKind::Model => run_model(venv, args.model, plan, &scope, &out),
+        PlanCommand::Sim(run) => run_sim(venv, run),
+        PlanCommand::Model(args) => run_model(venv, args),
     }
 }
 
-/// `--critic model`: load the world model once here (to check it and to
-/// name the condition), then run the episodes, each worker with its own copy.
-fn run_model(
-    venv: Option<&Path>,
-    m: ModelArgs,
-    plan: PlanSettings,
-    scope: &RunScope,
-    out: &Path,
-) -> CliResult {
-    let spec = m.checkpoint.clone().ok_or_else(|| {
-        UsageError(
-            "--critic model needs --checkpoint DIR (a folder written by `plannable train`)".into(),
-        )
+/// `plan sim`: the exact-dynamics reference.
+fn run_sim(venv: Option<&Path>, run: RunArgs) -> CliResult {
+    let (plan, scope, out) = run.settings()?;
+    let python = PythonEnv::discover(venv)?;
+    let condition = SimCondition {
+        critic: "sim",
+        plan,
+    };
+    let hash = Condition::of(&condition).hash;
+    announce(&hash, "exact dynamics", &condition.plan, &scope);
+    let report = with_progress(|on_episode| {
+        Ok(run_sim_condition(
+            &python, &scope, &condition, &out, on_episode,
+        )?)
     })?;
-    if matches!(spec, ModelSpec::Trained(_)) && m.init_seed.is_some() {
+    finish(&report, &out)
+}
+
+/// `plan model`: load the world model once here (to check it and to name
+/// the condition), then run the episodes, each worker with its own copy.
+fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
+    let (plan, scope, out) = args.run.settings()?;
+    let m = args.model;
+    if matches!(m.checkpoint, ModelSpec::Trained(_)) && m.init_seed.is_some() {
         return Err(
             UsageError("--init-seed applies to --checkpoint random-init:DIR".into()).into(),
         );
     }
-    let (checkpoint, predictor) = spec.resolve(m.init_seed.unwrap_or(0)).ok_or_else(|| {
+    let (checkpoint, predictor) = m.checkpoint.resolve(m.init_seed.unwrap_or(0)).ok_or_else(|| {
         UsageError(
             "--checkpoint random-init plans with the encoder and statistics of a trained checkpoint: give random-init:DIR".into(),
         )
     })?;
     let checkpoint = checkpoint.to_path_buf();
+    if m.feedback == Feedback::None && m.observe_every.is_some() {
+        return Err(UsageError(
+            "--observe-every applies to --feedback mpc; --feedback none observes only the first state"
+                .into(),
+        )
+        .into());
+    }
     let model_loop = ModelLoopConfig {
-        feedback: match m.feedback.unwrap_or(FeedbackKind::Mpc) {
-            FeedbackKind::Mpc => Feedback::Mpc,
-            FeedbackKind::None => Feedback::None,
-        },
+        feedback: m.feedback,
         observe_every: m.observe_every.unwrap_or(1),
         distance: match m.distance.unwrap_or(DistanceKind::Cosine) {
             DistanceKind::Cosine => plannable_model::Distance::Cosine,
@@ -300,11 +320,7 @@ fn run_model(
         },
     };
     model_loop.validate().map_err(flag)?;
-    if m.threads == Some(0) {
-        return Err(UsageError("--threads must be at least 1".into()).into());
-    }
-    let device =
-        plannable_model::parse_device(m.device.as_deref().unwrap_or("cpu")).context("--device")?;
+    let device = plannable_model::parse_device(&m.device).context("--device")?;
     let spec = WorldModelSpec {
         checkpoint,
         predictor,
@@ -354,13 +370,13 @@ fn run_model(
         },
         format_args!(", {threads} libtorch threads per job"),
     );
-    announce(&hash, &critic, &condition.plan, scope);
+    announce(&hash, &critic, &condition.plan, &scope);
     let report = with_progress(|on_episode| {
         Ok(run_model_condition(
-            &python, scope, &spec, threads, &condition, out, on_episode,
+            &python, &scope, &spec, threads, &condition, &out, on_episode,
         )?)
     })?;
-    finish(&report, out)
+    finish(&report, &out)
 }
 
 fn announce(hash: &str, critic: &str, plan: &PlanSettings, scope: &RunScope) {
@@ -407,4 +423,42 @@ fn finish(report: &PlanReport, out: &Path) -> CliResult {
     );
     println!("results in {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn expand(line: &str) -> String {
+        let args = line.split(' ').map(OsString::from).collect();
+        match critic_flag_as_subcommand(args) {
+            Ok(args) => {
+                let args: Vec<String> =
+                    args.into_iter().map(|a| a.into_string().unwrap()).collect();
+                args.join(" ")
+            }
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn the_critic_flag_names_the_subcommand_and_sim_is_the_default() {
+        for (given, read) in [
+            ("p plan --critic model --tasks x", "p plan model --tasks x"),
+            ("p plan --tasks x --critic=sim", "p plan sim --tasks x"),
+            ("p --venv v plan --tasks x", "p --venv v plan sim --tasks x"),
+            ("p plan --tasks x --critic", "p plan sim --tasks x --critic"),
+            ("p plan model --critic sim", "p plan model --critic sim"),
+            ("p plan --help", "p plan --help"),
+            ("p plan", "p plan"),
+            ("p range --critic model", "p range --critic model"),
+            ("p --venv plan", "p --venv plan"),
+        ] {
+            assert_eq!(expand(given), read, "{given}");
+        }
+        assert_eq!(
+            expand("p --venv=v plan --critic oracle"),
+            "error: invalid value 'oracle' for '--critic': expected sim or model\n"
+        );
+    }
 }

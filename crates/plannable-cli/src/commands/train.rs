@@ -26,29 +26,29 @@ pub struct TrainArgs {
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Recursive rollout steps per window (H_train).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, value_name = "H", default_value_t = TrainConfig::default().h_train)]
     h_train: usize,
     /// The most epochs (early stopping with patience 3 may end sooner).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().epochs)]
     epochs: usize,
     /// Predictor width.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().width)]
     width: usize,
     /// Predictor blocks.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().depth)]
     depth: usize,
     /// Attention heads.
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().heads)]
     heads: usize,
     /// Seed of the initial weights and the window order.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
     seed: u64,
     /// cpu, cuda or cuda:N.
-    #[arg(long, default_value = "cpu")]
+    #[arg(long, default_value_t = TrainConfig::default().device)]
     device: String,
     /// libtorch threads (default: libtorch's choice). A run repeats bit for
     /// bit, and resumes to the same bytes, for the same thread count.
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     threads: Option<usize>,
     /// Continue the run in --out from its resume state (saved after every
     /// epoch) with the same settings; a finished run is left as it is, a
