@@ -2,7 +2,9 @@
 //! on both sides (Rust and the PyTorch reference) with finite positive times,
 //! and the reference is checked against the Rust rollout. No speed targets.
 
-use std::process::Command;
+mod common;
+
+use common::{error_line, plannable, stderr};
 
 /// The numeric cells of a Markdown table row (every cell after the first).
 fn numbers(row: &str) -> Vec<f64> {
@@ -19,16 +21,12 @@ fn numbers(row: &str) -> Vec<f64> {
 
 #[test]
 fn the_quick_benchmark_fills_every_row_on_both_sides() {
-    let out = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let out = plannable()
         .args(["bench", "predictor", "--quick", "--threads", "1"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{stdout}\n{}", stderr(&out));
     let rows = |latents: &str| -> Vec<Vec<f64>> {
         stdout
             .lines()
@@ -63,14 +61,11 @@ fn the_quick_benchmark_fills_every_row_on_both_sides() {
 
 #[test]
 fn zero_threads_is_a_usage_error() {
-    let out = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let out = plannable()
         .args(["bench", "predictor", "--quick", "--threads", "0"])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        stderr.contains("--threads") && stderr.contains("'0'"),
-        "{stderr}"
-    );
+    let line = error_line(&out);
+    assert!(line.contains("--threads") && line.contains("'0'"), "{line}");
 }

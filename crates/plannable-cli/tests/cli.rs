@@ -2,30 +2,17 @@
 //! errors for bad input, and collections that survive a kill of the whole
 //! command or of one of its workers.
 
+mod common;
+
+use common::{error_line, pipeline, plannable, stderr};
 use plannable_data::lerobot::{ExtraValue, LeRobotDataset};
 use std::collections::HashSet;
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-fn plannable() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-}
-
 fn run(args: &[&str]) -> Output {
     plannable().args(args).output().unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-/// The one `error:` line the command ended with.
-fn error_line(out: &Output) -> String {
-    let text = stderr(out);
-    let errors: Vec<&str> = text.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(errors.len(), 1, "expected one error line in:\n{text}");
-    errors[0].to_string()
 }
 
 #[test]
@@ -244,53 +231,8 @@ fn a_worker_killed_mid_episode_is_restarted_and_the_episode_retried() {
 /// collect -> encode -> train through the binary, on a tiny real collection.
 #[test]
 fn collect_encode_and_train_end_to_end() {
-    let dir = tempfile::tempdir().unwrap();
-    let p = |n: &str| dir.path().join(n).display().to_string();
-    let ok = |args: &[&str]| {
-        let out = run(args);
-        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
-        out
-    };
-    let (ds, latents, model, model2) = (p("ds"), p("latents"), p("model"), p("model2"));
-    let small = ["--width", "32", "--depth", "1", "--heads", "2"];
-    ok(&[
-        "collect",
-        "--tasks",
-        "reach",
-        "--episodes",
-        "5",
-        "--max-steps",
-        "24",
-        "--seed-base",
-        "0",
-        "--out",
-        &ds,
-    ]);
-    ok(&[
-        "encode",
-        "--encoder",
-        "pixels",
-        "--dataset",
-        &ds,
-        "--out",
-        &latents,
-        "--tokens",
-        "2x4x4",
-    ]);
-    let mut args = vec![
-        "train",
-        "--latents",
-        &latents,
-        "--out",
-        &model,
-        "--epochs",
-        "2",
-        "--h-train",
-        "2",
-    ];
-    args.extend(small);
-    let out = ok(&args);
-    assert!(String::from_utf8_lossy(&out.stdout).contains("no-motion baseline"));
+    let p = pipeline();
+    assert!(p.train_stdout.contains("no-motion baseline"));
     for file in [
         "model.safetensors",
         "config.json",
@@ -298,22 +240,21 @@ fn collect_encode_and_train_end_to_end() {
         "loss_curve.svg",
         "loss_curve.png",
     ] {
-        assert!(dir.path().join("model").join(file).is_file(), "{file}");
+        assert!(p.checkpoint.join(file).is_file(), "{file}");
     }
-    let log = std::fs::read_to_string(dir.path().join("model/train_log.jsonl")).unwrap();
+    let log = std::fs::read_to_string(p.checkpoint.join("train_log.jsonl")).unwrap();
     assert!((1..=2).contains(&log.lines().count()), "{log}");
 
-    let mut too_long = vec![
-        "train",
-        "--latents",
-        &latents,
-        "--out",
-        &model2,
-        "--h-train",
-        "100",
-    ];
-    too_long.extend(small);
-    let out = run(&too_long);
+    let dir = tempfile::tempdir().unwrap();
+    let out = plannable()
+        .args(["train", "--h-train", "100"])
+        .args(["--width", "32", "--depth", "1", "--heads", "2"])
+        .arg("--latents")
+        .arg(&p.latents)
+        .arg("--out")
+        .arg(dir.path().join("model2"))
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    error_line(&out);
+    assert!(error_line(&out).contains("--h-train"), "{}", stderr(&out));
 }

@@ -5,25 +5,11 @@
 
 mod common;
 
-use common::{assert_same_outcomes, by_key, error_line};
+use common::{assert_same_outcomes, by_key, error_line, plannable, stderr, TINY_SEARCH};
 use plannable_results::episodes::read_records;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-/// A fast condition: 8 candidates x 2 blocks x 1 iteration.
-const TINY: [&str; 10] = [
-    "--candidates",
-    "8",
-    "--elites",
-    "2",
-    "--iterations",
-    "1",
-    "--horizon",
-    "2",
-    "--jobs",
-    "2",
-];
 
 /// `plan` with the tiny budget on reach and door-open, plus `extra`.
 fn plan(extra: &[&str], out: &Path) -> Command {
@@ -31,9 +17,9 @@ fn plan(extra: &[&str], out: &Path) -> Command {
 }
 
 fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
+    let mut cmd = plannable();
     cmd.arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args(["--tasks", tasks])
         .args(extra)
         .arg("--out")
@@ -52,15 +38,11 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         ("two", Some("sim")),
         ("three", Some("--critic=sim")),
     ] {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
-        cmd.arg("plan").args(critic).args(TINY);
+        let mut cmd = plannable();
+        cmd.arg("plan").args(critic).args(TINY_SEARCH);
         cmd.args(["--tasks", "reach,door-open", "--episodes", "2", "--out"]);
         let out = cmd.arg(p(name)).output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert!(out.status.success(), "{}", stderr(&out));
     }
     assert_eq!(by_key(&p("one")).len(), 4);
     assert_same_outcomes(&p("one"), &p("two"));
@@ -80,38 +62,21 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         )
         .output()
         .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert!(out.status.success(), "{}", stderr(&out));
     }
-    let merged = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let merged = plannable()
         .args(["merge", "--out"])
         .arg(p("merged"))
         .args([p("s0"), p("s1"), p("s2")])
         .output()
         .unwrap();
-    assert!(
-        merged.status.success(),
-        "{}",
-        String::from_utf8_lossy(&merged.stderr)
-    );
+    assert!(merged.status.success(), "{}", stderr(&merged));
     assert_same_outcomes(&p("one"), &p("merged"));
 
-    let cli = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_plannable"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
+    let cli = |args: &[&str]| plannable().args(args).output().unwrap();
     let one = p("one").display().to_string();
     let summary = cli(&["summary", &one, "--plot"]);
-    assert!(
-        summary.status.success(),
-        "{}",
-        String::from_utf8_lossy(&summary.stderr)
-    );
+    assert!(summary.status.success(), "{}", stderr(&summary));
     let table = String::from_utf8_lossy(&summary.stdout);
     assert!(
         table.contains("| reach |") && table.contains("| all |"),
@@ -121,11 +86,7 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         assert!(p(&format!("one.summary.{ext}")).is_file(), "summary.{ext}");
     }
     let cmp = cli(&["compare", &one, &p("two").display().to_string()]);
-    assert!(
-        cmp.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cmp.stderr)
-    );
+    assert!(cmp.status.success(), "{}", stderr(&cmp));
     assert!(String::from_utf8_lossy(&cmp.stdout).contains("gains (B solved, A not): 0, losses: 0"));
 
     // Nothing in common with a run of other episodes: a clear refusal.
@@ -161,18 +122,14 @@ fn a_killed_run_resumes_with_every_episode_exactly_once() {
     child.wait().unwrap();
     let partial = read_records(&out).unwrap().len();
     assert!((2..12).contains(&partial), "killed after {partial}");
-    let rerun = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let rerun = plannable()
         .arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args(["--tasks", "reach,door-open", "--episodes", "6", "--resume"])
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        rerun.status.success(),
-        "{}",
-        String::from_utf8_lossy(&rerun.stderr)
-    );
+    assert!(rerun.status.success(), "{}", stderr(&rerun));
     assert_eq!(by_key(&out).len(), 12);
     let reference = dir.path().join("ref.jsonl");
     assert!(plan(&["--episodes", "6"], &reference)
@@ -193,9 +150,9 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
     let before = std::fs::read(&out).unwrap();
 
     // A results file of another condition (another lookahead) passed to --resume.
-    let other = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let other = plannable()
         .arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args([
             "--episodes",
             "1",

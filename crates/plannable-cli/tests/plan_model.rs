@@ -1,106 +1,28 @@
-//! `plannable plan --critic model` end to end on the real Meta-World: a tiny
-//! checkpoint made here (collect -> encode with `pixels` -> train), a tiny
-//! search budget and short episodes; determinism, resume after a kill,
-//! shards, summary and compare; the untrained control and the other
-//! targets and feedback modes; the control-step benchmark; and the
-//! refusals of bad input.
+//! `plannable plan model` (spelled `plan --critic model` too) end to end on
+//! the real Meta-World: the shared tiny checkpoint (collect -> encode with
+//! `pixels` -> train, `common::pipeline`), a tiny search budget and short
+//! episodes; determinism, resume after a kill, shards, summary and compare;
+//! the untrained control and the other targets and feedback modes; the
+//! control-step benchmark; and the refusals of bad input.
 
 mod common;
 
-use common::{assert_same_outcomes, by_key, error_line};
+use common::{
+    assert_same_outcomes, by_key, error_line, ok, pipeline, plannable, stderr, TINY_SEARCH,
+};
 use plannable_results::episodes::{read_records, same_outcome};
 use plannable_results::EpisodeRecord;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::sync::OnceLock;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// A fast condition: 8 candidates x 2 blocks x 1 iteration, on two
-/// workers with one libtorch thread each, 60-step episodes (reach's expert
-/// needs about 52).
-const TINY: [&str; 14] = [
-    "--candidates",
-    "8",
-    "--elites",
-    "2",
-    "--iterations",
-    "1",
-    "--horizon",
-    "2",
-    "--jobs",
-    "2",
-    "--threads",
-    "1",
-    "--max-steps",
-    "60",
-];
+/// The tiny search with one libtorch thread per worker and 60-step
+/// episodes (reach's expert needs about 52).
+const LEARNED: [&str; 4] = ["--threads", "1", "--max-steps", "60"];
 
-fn plannable() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().unwrap();
-    assert!(out.status.success(), "{cmd:?}: {}", stderr(&out));
-    out
-}
-
-/// The checkpoint every test plans with: 5 collected reach episodes, their
-/// `pixels` 2x4x4 cache, a one-epoch predictor of width 32.
+/// The checkpoint every test plans with: the shared tiny pipeline's.
 fn checkpoint() -> &'static Path {
-    static CHECKPOINT: OnceLock<PathBuf> = OnceLock::new();
-    CHECKPOINT.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("plan_model");
-        let _ = std::fs::remove_dir_all(&dir);
-        let p = |n: &str| dir.join(n).display().to_string();
-        let (ds, latents, model) = (p("ds"), p("latents"), p("model"));
-        ok(plannable().args([
-            "collect",
-            "--tasks",
-            "reach",
-            "--episodes",
-            "5",
-            "--max-steps",
-            "24",
-            "--seed-base",
-            "0",
-            "--out",
-            &ds,
-        ]));
-        ok(plannable().args([
-            "encode",
-            "--encoder",
-            "pixels",
-            "--dataset",
-            &ds,
-            "--out",
-            &latents,
-            "--tokens",
-            "2x4x4",
-        ]));
-        ok(plannable().args([
-            "train",
-            "--latents",
-            &latents,
-            "--out",
-            &model,
-            "--epochs",
-            "1",
-            "--h-train",
-            "2",
-            "--width",
-            "32",
-            "--depth",
-            "1",
-            "--heads",
-            "2",
-        ]));
-        dir.join("model")
-    })
+    &pipeline().checkpoint
 }
 
 /// `plan --critic model` on the test checkpoint with the tiny budget, plus `extra`.
@@ -113,7 +35,8 @@ fn plan_with(spec: &std::ffi::OsStr, tasks: &str, extra: &[&str], out: &Path) ->
     let mut cmd = plannable();
     cmd.args(["plan", "--critic", "model", "--checkpoint"])
         .arg(spec)
-        .args(TINY)
+        .args(TINY_SEARCH)
+        .args(LEARNED)
         .args(["--tasks", tasks])
         .args(extra)
         .arg("--out")
@@ -200,7 +123,8 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
     resume
         .args(["plan", "model", "--checkpoint"])
         .arg(checkpoint())
-        .args(TINY)
+        .args(TINY_SEARCH)
+        .args(LEARNED)
         .args(["--tasks", "reach", "--episodes", "3", "--resume"])
         .arg(p("b"));
     ok(&mut resume);

@@ -4,8 +4,11 @@
 //! no-op that says so; an occupied folder without `--resume`, and other
 //! settings with it, are refused with one sentence and exit status 2.
 
+mod common;
+
+use common::{error_line, ok, plannable, stderr};
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
@@ -59,7 +62,7 @@ fn write_cache(dir: &Path) {
 }
 
 fn train_cmd(cache: &Path, out: &Path, extra: &[&str]) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
+    let mut cmd = plannable();
     cmd.arg("train")
         .arg("--latents")
         .arg(cache)
@@ -81,16 +84,6 @@ fn train_cmd(cache: &Path, out: &Path, extra: &[&str]) -> Command {
     cmd
 }
 
-fn ok(mut cmd: Command) -> Output {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
 /// The log's lines without the wall-clock `seconds`.
 fn log_without_seconds(dir: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(dir.join("train_log.jsonl"))
@@ -107,11 +100,8 @@ fn log_without_seconds(dir: &Path) -> Vec<serde_json::Value> {
 /// The single `error:` line of a refused run, which must exit with 2.
 fn refusal(mut cmd: Command) -> String {
     let out = cmd.output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(errors.len(), 1, "{stderr}");
-    errors[0].to_string()
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    error_line(&out)
 }
 
 #[test]
@@ -124,7 +114,7 @@ fn a_killed_run_resumes_to_the_same_bytes_and_a_finished_one_is_left_alone() {
     );
     write_cache(&cache);
     let epochs = ["--epochs", "8"];
-    ok(train_cmd(&cache, &whole, &epochs));
+    ok(&mut train_cmd(&cache, &whole, &epochs));
 
     // Killed as soon as the first epoch's resume state is on disk.
     let mut child = train_cmd(&cache, &parts, &epochs)
@@ -152,7 +142,7 @@ fn a_killed_run_resumes_to_the_same_bytes_and_a_finished_one_is_left_alone() {
 
     let mut resume = epochs.to_vec();
     resume.push("--resume");
-    let out = ok(train_cmd(&cache, &parts, &resume));
+    let out = ok(&mut train_cmd(&cache, &parts, &resume));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("resumed after epoch"), "{stdout}");
     assert!(stdout.contains("no-motion baseline"), "{stdout}");
@@ -162,7 +152,7 @@ fn a_killed_run_resumes_to_the_same_bytes_and_a_finished_one_is_left_alone() {
     assert!(parts.join("loss_curve.png").is_file());
 
     let log = read(&parts, "train_log.jsonl");
-    let out = ok(train_cmd(&cache, &parts, &resume));
+    let out = ok(&mut train_cmd(&cache, &parts, &resume));
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("already finished"), "{stdout}");
     assert!(stdout.contains("nothing to do"), "{stdout}");

@@ -1,12 +1,106 @@
-//! What the planner's CLI tests (exact and learned critic) share: reading a
-//! results file by episode, comparing two runs' outcomes, and the error line
-//! of a refused command.
+//! What the CLI's test files share: the binary, its stderr and its one
+//! `error:` line; one tiny checkpoint made through the binary (collect ->
+//! encode with `pixels` -> train), built once per test binary; and the
+//! planner tests' reading and comparison of results files.
+
+// Each test binary compiles this module and uses only some of it.
+#![allow(dead_code)]
 
 use plannable_results::episodes::{read_records, same_outcome};
 use plannable_results::EpisodeRecord;
 use std::collections::BTreeMap;
-use std::path::Path;
-use std::process::Output;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// A fast search for the planner tests: 8 candidates x 2 blocks x 1
+/// iteration, 2 elites, on two workers.
+pub const TINY_SEARCH: [&str; 10] = [
+    "--candidates",
+    "8",
+    "--elites",
+    "2",
+    "--iterations",
+    "1",
+    "--horizon",
+    "2",
+    "--jobs",
+    "2",
+];
+
+/// The `plannable` binary under test.
+pub fn plannable() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_plannable"))
+}
+
+/// What a command wrote to stderr.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Runs `cmd`, which must succeed, and returns its output.
+pub fn ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "{cmd:?}: {}", stderr(&out));
+    out
+}
+
+/// The one `error:` line a refused command printed (there must be exactly one).
+pub fn error_line(out: &Output) -> String {
+    let text = stderr(out);
+    let errors: Vec<&str> = text.lines().filter(|l| l.starts_with("error:")).collect();
+    assert_eq!(errors.len(), 1, "expected one error line in:\n{text}");
+    errors[0].to_string()
+}
+
+/// The tiny pipeline's folders: 5 collected expert reach episodes of 24 env
+/// steps, their `pixels` 2x4x4 cache (the fifth episode validating), and a
+/// 2-epoch predictor of width 32 trained on it, with what its training
+/// printed.
+pub struct Pipeline {
+    /// The latent cache.
+    pub latents: PathBuf,
+    /// The checkpoint folder.
+    pub checkpoint: PathBuf,
+    /// The training command's stdout.
+    pub train_stdout: String,
+}
+
+/// The tiny pipeline, run through the binary the first time a test of this
+/// binary asks for it (in the target's scratch folder, one per test binary).
+pub fn pipeline() -> &'static Pipeline {
+    static PIPELINE: OnceLock<Pipeline> = OnceLock::new();
+    PIPELINE.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("{}-pipeline", env!("CARGO_CRATE_NAME")));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (dataset, latents, checkpoint) =
+            (dir.join("ds"), dir.join("latents"), dir.join("model"));
+        ok(plannable()
+            .args(["collect", "--tasks", "reach", "--mode", "expert"])
+            .args(["--episodes", "5", "--max-steps", "24", "--seed-base", "0"])
+            .arg("--out")
+            .arg(&dataset));
+        ok(plannable()
+            .args(["encode", "--encoder", "pixels", "--tokens", "2x4x4"])
+            .arg("--dataset")
+            .arg(&dataset)
+            .arg("--out")
+            .arg(&latents));
+        let train = ok(plannable()
+            .args(["train", "--epochs", "2", "--h-train", "2"])
+            .args(["--width", "32", "--depth", "1", "--heads", "2"])
+            .arg("--latents")
+            .arg(&latents)
+            .arg("--out")
+            .arg(&checkpoint));
+        Pipeline {
+            latents,
+            checkpoint,
+            train_stdout: String::from_utf8_lossy(&train.stdout).into_owned(),
+        }
+    })
+}
 
 /// The records of a results file by (task, episode); no episode may appear twice.
 pub fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
@@ -24,13 +118,4 @@ pub fn assert_same_outcomes(a: &Path, b: &Path) {
     for (k, ra) in &a {
         assert!(same_outcome(ra, &b[k]), "{k:?} differs");
     }
-}
-
-/// The `error:` line a refused command printed.
-pub fn error_line(out: &Output) -> String {
-    let text = String::from_utf8_lossy(&out.stderr).into_owned();
-    text.lines()
-        .find(|l| l.starts_with("error:"))
-        .unwrap_or_else(|| panic!("no error line in:\n{text}"))
-        .to_string()
 }
