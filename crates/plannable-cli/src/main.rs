@@ -95,10 +95,31 @@ fn main() -> std::process::ExitCode {
 
 #[cfg(test)]
 mod tests {
-    use clap::CommandFactory;
+    use clap::{CommandFactory, Parser};
 
     #[test]
     fn the_command_line_definition_is_consistent() {
         super::Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn every_default_value_parses() {
+        for line in [
+            "gate",
+            "collect --tasks reach --out d",
+            "encode --dataset d --out c",
+            "train --latents c --out m",
+            "plan sim --tasks reach --out r",
+            "plan model --tasks reach --checkpoint m --out r",
+            "bench sim",
+            "bench plan",
+            "bench control-step",
+            "bench encoder --encoder pixels",
+        ] {
+            let args = std::iter::once("plannable").chain(line.split(' '));
+            if let Err(e) = super::Cli::try_parse_from(args) {
+                panic!("{line}: {e}");
+            }
+        }
     }
 }

@@ -60,7 +60,7 @@ pub struct PlanBenchArgs {
         long,
         value_name = "N,...",
         value_delimiter = ',',
-        default_values_t = [1, 2],
+        default_value = "1,2",
         value_parser = at_least_one::<usize>
     )]
     jobs: Vec<usize>,

@@ -27,7 +27,7 @@ pub struct ControlStepArgs {
         long,
         value_name = "TOKENS,...",
         value_delimiter = ',',
-        default_values_t = [TokenSpec::Pooled, TokenSpec::Grid([2, 4, 4])]
+        default_value = "pooled,2x4x4"
     )]
     tokens: Vec<TokenSpec>,
     #[command(flatten)]
