@@ -5,11 +5,11 @@
 
 mod common;
 
-use common::{assert_same_outcomes, by_key, error_line, plannable, stderr, TINY_SEARCH};
-use plannable_results::episodes::read_records;
+use common::{
+    assert_same_outcomes, by_key, error_line, kill_after_episodes, plannable, stderr, TINY_SEARCH,
+};
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 /// `plan` with the tiny budget on reach and door-open, plus `extra`.
 fn plan(extra: &[&str], out: &Path) -> Command {
@@ -108,19 +108,7 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
 fn a_killed_run_resumes_with_every_episode_exactly_once() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r.jsonl");
-    let mut child = plan(&["--episodes", "6"], &out).spawn().unwrap();
-    let start = Instant::now();
-    while read_records(&out).map(|r| r.len()).unwrap_or(0) < 2 {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before the kill"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let partial = read_records(&out).unwrap().len();
+    let partial = kill_after_episodes(&mut plan(&["--episodes", "6"], &out), &out, 2);
     assert!((2..12).contains(&partial), "killed after {partial}");
     let rerun = plannable()
         .arg("plan")

@@ -8,13 +8,13 @@
 mod common;
 
 use common::{
-    assert_same_outcomes, by_key, error_line, ok, pipeline, plannable, stderr, TINY_SEARCH,
+    assert_same_outcomes, by_key, error_line, kill_after_episodes, ok, pipeline, plannable, stderr,
+    TINY_SEARCH,
 };
-use plannable_results::episodes::{read_records, same_outcome};
+use plannable_results::episodes::same_outcome;
 use plannable_results::EpisodeRecord;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 /// The tiny search with one libtorch thread per worker and 60-step
 /// episodes (reach's expert needs about 52).
@@ -102,21 +102,11 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
 
     // Killed after its first episode, then resumed: the same outcomes as the
     // reference run (so the same seed gives the same episodes).
-    let mut child = plan("reach", &["--episodes", "3"], &p("b"))
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while read_records(&p("b")).map(|r| r.len()).unwrap_or(0) < 1 {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before the kill"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let partial = read_records(&p("b")).unwrap().len();
+    let partial = kill_after_episodes(
+        &mut plan("reach", &["--episodes", "3"], &p("b")),
+        &p("b"),
+        1,
+    );
     assert!((1..3).contains(&partial), "killed after {partial}");
     // Resumed with the subcommand spelling: the same condition.
     let mut resume = plannable();

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 /// A fast search for the planner tests: 8 candidates x 2 blocks x 1
 /// iteration, 2 elites, on two workers.
@@ -100,6 +101,24 @@ pub fn pipeline() -> &'static Pipeline {
             train_stdout: String::from_utf8_lossy(&train.stdout).into_owned(),
         }
     })
+}
+
+/// Runs the planner command `cmd` until its results file `out` holds `n`
+/// episodes, kills it, and returns how many the file holds then.
+pub fn kill_after_episodes(cmd: &mut Command, out: &Path, n: usize) -> usize {
+    let mut child = cmd.spawn().unwrap();
+    let start = Instant::now();
+    while read_records(out).map(|r| r.len()).unwrap_or(0) < n {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before the kill"
+        );
+        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    read_records(out).unwrap().len()
 }
 
 /// The records of a results file by (task, episode); no episode may appear twice.
