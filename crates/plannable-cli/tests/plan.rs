@@ -1,28 +1,15 @@
-//! `plannable plan --critic sim` end to end on the real Meta-World with a
-//! tiny search budget: resume after a kill, shards + merge against one run,
+//! `plannable plan sim` (the default critic, spelled `plan --critic sim`
+//! and `plan` too) end to end on the real Meta-World with a tiny search
+//! budget: resume after a kill, shards + merge against one run,
 //! determinism, and the refusals of bad input.
 
 mod common;
 
-use common::{assert_same_outcomes, by_key, error_line};
-use plannable_results::episodes::read_records;
+use common::{
+    assert_same_outcomes, by_key, error_line, kill_after_episodes, plannable, stderr, TINY_SEARCH,
+};
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
-
-/// A fast condition: 8 candidates x 2 blocks x 1 iteration.
-const TINY: [&str; 10] = [
-    "--candidates",
-    "8",
-    "--elites",
-    "2",
-    "--iterations",
-    "1",
-    "--horizon",
-    "2",
-    "--jobs",
-    "2",
-];
 
 /// `plan` with the tiny budget on reach and door-open, plus `extra`.
 fn plan(extra: &[&str], out: &Path) -> Command {
@@ -30,9 +17,9 @@ fn plan(extra: &[&str], out: &Path) -> Command {
 }
 
 fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_plannable"));
+    let mut cmd = plannable();
     cmd.arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args(["--tasks", tasks])
         .args(extra)
         .arg("--out")
@@ -45,16 +32,25 @@ fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
 fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    for name in ["one", "two"] {
-        let out = plan(&["--episodes", "2"], &p(name)).output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+    // The same run in each spelling of the exact-dynamics critic.
+    for (name, critic) in [
+        ("one", None),
+        ("two", Some("sim")),
+        ("three", Some("--critic=sim")),
+    ] {
+        let mut cmd = plannable();
+        cmd.arg("plan").args(critic).args(TINY_SEARCH);
+        cmd.args(["--tasks", "reach,door-open", "--episodes", "2", "--out"]);
+        let out = cmd.arg(p(name)).output().unwrap();
+        assert!(out.status.success(), "{}", stderr(&out));
     }
     assert_eq!(by_key(&p("one")).len(), 4);
     assert_same_outcomes(&p("one"), &p("two"));
+    assert_same_outcomes(&p("one"), &p("three"));
+    assert_eq!(
+        by_key(&p("one")).values().next().unwrap().condition,
+        by_key(&p("three")).values().next().unwrap().condition
+    );
     let actions =
         |path: &Path| -> usize { by_key(path).values().map(|r| r.outcome.actions.len()).sum() };
     assert!(actions(&p("one")) > 0, "episodes execute actions");
@@ -66,38 +62,21 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         )
         .output()
         .unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        assert!(out.status.success(), "{}", stderr(&out));
     }
-    let merged = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let merged = plannable()
         .args(["merge", "--out"])
         .arg(p("merged"))
         .args([p("s0"), p("s1"), p("s2")])
         .output()
         .unwrap();
-    assert!(
-        merged.status.success(),
-        "{}",
-        String::from_utf8_lossy(&merged.stderr)
-    );
+    assert!(merged.status.success(), "{}", stderr(&merged));
     assert_same_outcomes(&p("one"), &p("merged"));
 
-    let cli = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_plannable"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
+    let cli = |args: &[&str]| plannable().args(args).output().unwrap();
     let one = p("one").display().to_string();
     let summary = cli(&["summary", &one, "--plot"]);
-    assert!(
-        summary.status.success(),
-        "{}",
-        String::from_utf8_lossy(&summary.stderr)
-    );
+    assert!(summary.status.success(), "{}", stderr(&summary));
     let table = String::from_utf8_lossy(&summary.stdout);
     assert!(
         table.contains("| reach |") && table.contains("| all |"),
@@ -107,11 +86,7 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         assert!(p(&format!("one.summary.{ext}")).is_file(), "summary.{ext}");
     }
     let cmp = cli(&["compare", &one, &p("two").display().to_string()]);
-    assert!(
-        cmp.status.success(),
-        "{}",
-        String::from_utf8_lossy(&cmp.stderr)
-    );
+    assert!(cmp.status.success(), "{}", stderr(&cmp));
     assert!(String::from_utf8_lossy(&cmp.stdout).contains("gains (B solved, A not): 0, losses: 0"));
 
     // Nothing in common with a run of other episodes: a clear refusal.
@@ -133,32 +108,16 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
 fn a_killed_run_resumes_with_every_episode_exactly_once() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("r.jsonl");
-    let mut child = plan(&["--episodes", "6"], &out).spawn().unwrap();
-    let start = Instant::now();
-    while read_records(&out).map(|r| r.len()).unwrap_or(0) < 2 {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before the kill"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let partial = read_records(&out).unwrap().len();
+    let partial = kill_after_episodes(&mut plan(&["--episodes", "6"], &out), &out, 2);
     assert!((2..12).contains(&partial), "killed after {partial}");
-    let rerun = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let rerun = plannable()
         .arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args(["--tasks", "reach,door-open", "--episodes", "6", "--resume"])
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        rerun.status.success(),
-        "{}",
-        String::from_utf8_lossy(&rerun.stderr)
-    );
+    assert!(rerun.status.success(), "{}", stderr(&rerun));
     assert_eq!(by_key(&out).len(), 12);
     let reference = dir.path().join("ref.jsonl");
     assert!(plan(&["--episodes", "6"], &reference)
@@ -179,9 +138,9 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
     let before = std::fs::read(&out).unwrap();
 
     // A results file of another condition (another lookahead) passed to --resume.
-    let other = Command::new(env!("CARGO_BIN_EXE_plannable"))
+    let other = plannable()
         .arg("plan")
-        .args(TINY)
+        .args(TINY_SEARCH)
         .args([
             "--episodes",
             "1",
@@ -222,6 +181,10 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
         .output()
         .unwrap();
     assert_eq!(critic.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&critic.stderr).contains("'oracle'"));
+    let line = error_line(&critic);
+    assert!(
+        line.contains("'oracle'") && line.contains("--critic"),
+        "{line}"
+    );
     assert!(!dir.path().join("s.jsonl").exists() && !dir.path().join("c.jsonl").exists());
 }

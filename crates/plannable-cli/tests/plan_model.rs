@@ -1,106 +1,28 @@
-//! `plannable plan --critic model` end to end on the real Meta-World: a tiny
-//! checkpoint made here (collect -> encode with `pixels` -> train), a tiny
-//! search budget and short episodes; determinism, resume after a kill,
-//! shards, summary and compare; the untrained control and the other
-//! targets and feedback modes; the control-step benchmark; and the
-//! refusals of bad input.
+//! `plannable plan model` (spelled `plan --critic model` too) end to end on
+//! the real Meta-World: the shared tiny checkpoint (collect -> encode with
+//! `pixels` -> train, `common::pipeline`), a tiny search budget and short
+//! episodes; determinism, resume after a kill, shards, summary and compare;
+//! the untrained control and the other targets and feedback modes; the
+//! control-step benchmark; and the refusals of bad input.
 
 mod common;
 
-use common::{assert_same_outcomes, by_key, error_line};
-use plannable_results::episodes::{read_records, same_outcome};
+use common::{
+    assert_same_outcomes, by_key, error_line, kill_after_episodes, ok, pipeline, plannable, stderr,
+    TINY_SEARCH,
+};
+use plannable_results::episodes::same_outcome;
 use plannable_results::EpisodeRecord;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::sync::OnceLock;
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::{Command, Stdio};
 
-/// A fast condition: 8 candidates x 2 blocks x 1 iteration, on two
-/// workers with one libtorch thread each, 60-step episodes (reach's expert
-/// needs about 52).
-const TINY: [&str; 14] = [
-    "--candidates",
-    "8",
-    "--elites",
-    "2",
-    "--iterations",
-    "1",
-    "--horizon",
-    "2",
-    "--jobs",
-    "2",
-    "--threads",
-    "1",
-    "--max-steps",
-    "60",
-];
+/// The tiny search with one libtorch thread per worker and 60-step
+/// episodes (reach's expert needs about 52).
+const LEARNED: [&str; 4] = ["--threads", "1", "--max-steps", "60"];
 
-fn plannable() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().unwrap();
-    assert!(out.status.success(), "{cmd:?}: {}", stderr(&out));
-    out
-}
-
-/// The checkpoint every test plans with: 5 collected reach episodes, their
-/// `pixels` 2x4x4 cache, a one-epoch predictor of width 32.
+/// The checkpoint every test plans with: the shared tiny pipeline's.
 fn checkpoint() -> &'static Path {
-    static CHECKPOINT: OnceLock<PathBuf> = OnceLock::new();
-    CHECKPOINT.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("plan_model");
-        let _ = std::fs::remove_dir_all(&dir);
-        let p = |n: &str| dir.join(n).display().to_string();
-        let (ds, latents, model) = (p("ds"), p("latents"), p("model"));
-        ok(plannable().args([
-            "collect",
-            "--tasks",
-            "reach",
-            "--episodes",
-            "5",
-            "--max-steps",
-            "24",
-            "--seed-base",
-            "0",
-            "--out",
-            &ds,
-        ]));
-        ok(plannable().args([
-            "encode",
-            "--encoder",
-            "pixels",
-            "--dataset",
-            &ds,
-            "--out",
-            &latents,
-            "--tokens",
-            "2x4x4",
-        ]));
-        ok(plannable().args([
-            "train",
-            "--latents",
-            &latents,
-            "--out",
-            &model,
-            "--epochs",
-            "1",
-            "--h-train",
-            "2",
-            "--width",
-            "32",
-            "--depth",
-            "1",
-            "--heads",
-            "2",
-        ]));
-        dir.join("model")
-    })
+    &pipeline().checkpoint
 }
 
 /// `plan --critic model` on the test checkpoint with the tiny budget, plus `extra`.
@@ -113,7 +35,8 @@ fn plan_with(spec: &std::ffi::OsStr, tasks: &str, extra: &[&str], out: &Path) ->
     let mut cmd = plannable();
     cmd.args(["plan", "--critic", "model", "--checkpoint"])
         .arg(spec)
-        .args(TINY)
+        .args(TINY_SEARCH)
+        .args(LEARNED)
         .args(["--tasks", tasks])
         .args(extra)
         .arg("--out")
@@ -179,27 +102,19 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
 
     // Killed after its first episode, then resumed: the same outcomes as the
     // reference run (so the same seed gives the same episodes).
-    let mut child = plan("reach", &["--episodes", "3"], &p("b"))
-        .spawn()
-        .unwrap();
-    let start = Instant::now();
-    while read_records(&p("b")).map(|r| r.len()).unwrap_or(0) < 1 {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before the kill"
-        );
-        assert!(start.elapsed() < Duration::from_secs(120), "no progress");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    let partial = read_records(&p("b")).unwrap().len();
+    let partial = kill_after_episodes(
+        &mut plan("reach", &["--episodes", "3"], &p("b")),
+        &p("b"),
+        1,
+    );
     assert!((1..3).contains(&partial), "killed after {partial}");
+    // Resumed with the subcommand spelling: the same condition.
     let mut resume = plannable();
     resume
-        .args(["plan", "--critic", "model", "--checkpoint"])
+        .args(["plan", "model", "--checkpoint"])
         .arg(checkpoint())
-        .args(TINY)
+        .args(TINY_SEARCH)
+        .args(LEARNED)
         .args(["--tasks", "reach", "--episodes", "3", "--resume"])
         .arg(p("b"));
     ok(&mut resume);
@@ -417,12 +332,19 @@ fn bad_inputs_are_refused_with_one_sentence() {
         e.contains("--goal-reset applies to --target goal-image"),
         "{e}"
     );
-    let e = refused(
-        plannable()
-            .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
-            .arg(p("r.jsonl")),
+    let missing = plannable()
+        .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
+        .arg(p("r.jsonl"))
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    let e = error_line(&missing);
+    assert!(e.contains("required arguments were not provided"), "{e}");
+    assert!(
+        stderr(&missing).contains("--checkpoint <DIR|random-init:DIR>"),
+        "{}",
+        stderr(&missing)
     );
-    assert!(e.contains("--critic model needs --checkpoint"), "{e}");
     let e = refused(
         plannable()
             .args([
@@ -437,6 +359,6 @@ fn bad_inputs_are_refused_with_one_sentence() {
             ])
             .arg(p("r.jsonl")),
     );
-    assert!(e.contains("--feedback apply to --critic model"), "{e}");
+    assert!(e.contains("unexpected argument '--feedback'"), "{e}");
     assert!(!p("r.jsonl").exists(), "a refused run writes nothing");
 }
