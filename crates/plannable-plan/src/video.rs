@@ -4,7 +4,8 @@
 //! Each video frame is one env step: the rendered `corner` camera on the
 //! left, the current target's demonstration frame on the right, and a
 //! caption strip below with the task, episode, control step, the chosen
-//! plan's score and the 7-d distances to the goal and to the target. The
+//! plan's score `J` and the 7-d distances to the goal and to the target (and
+//! which demonstration point is targeted). The
 //! caption is drawn with DejaVu Sans (Debian's `fonts-dejavu-core`). A video
 //! is written to `.NAME.partial` and renamed into place when ffmpeg has
 //! finished, so a half-written file never has the final name.
@@ -322,7 +323,7 @@ pub fn caption(
     distance_to_target: f64,
 ) -> String {
     format!(
-        "step {step}  score {:.4}  to goal {:.3} m  to target {:.3} m (demo point {})",
+        "step {step}  J {:.4}  goal {:.3} m  target {:.3} m (point {})",
         choice.score, distance_to_goal, distance_to_target, choice.located.target
     )
 }
