@@ -62,36 +62,6 @@ fn a_small_training_step_is_timed_and_changes_the_weights() {
     );
 }
 
-/// One CEM decision (100 candidates x K x 3 iterations) of the baseline, for
-/// K = 5 and 30, pooled 1024-d and 32x1024-d latents, one JSON line each.
-/// `PLANNABLE_BENCH_DEVICE` picks the device (default cpu),
-/// `PLANNABLE_BENCH_THREADS` libtorch's threads (default libtorch's),
-/// `PLANNABLE_BENCH_REPEATS` the timed decisions per case (default 5). Run with
-/// `cargo test --release -p plannable-model --test bench -- --ignored --nocapture`.
-#[test]
-#[ignore = "a benchmark: minutes on a CPU"]
-fn cem_decision_timing() {
-    let device = std::env::var("PLANNABLE_BENCH_DEVICE").unwrap_or_else(|_| "cpu".into());
-    let device = plannable_model::parse_device(&device).unwrap();
-    let env = |name: &str| {
-        std::env::var(name)
-            .ok()
-            .map(|v| v.parse::<usize>().unwrap())
-    };
-    if let Some(threads) = env("PLANNABLE_BENCH_THREADS") {
-        tch::set_num_threads(threads as i32);
-    }
-    let repeats = env("PLANNABLE_BENCH_REPEATS").unwrap_or(5);
-    for tokens in [1, 32] {
-        let cfg = PredictorConfig::baseline(1024, tokens);
-        let ckpt = Checkpoint::random_init(cfg, 0, device).unwrap();
-        for horizon in [5, 30] {
-            let timing = time_decision(&ckpt.predictor, 4, horizon, 100, 3, repeats);
-            println!("{}", serde_json::to_string(&timing).unwrap());
-        }
-    }
-}
-
 /// The PyTorch reference (`bench/predictor_reference.py` in the project's
 /// `.venv`) computes the Rust predictor's rollout from the same weights, and
 /// every case gets a time on both sides.
@@ -113,6 +83,10 @@ fn the_pytorch_reference_is_the_same_model_and_every_case_is_timed() {
     .unwrap();
     assert_eq!(report.decisions.len(), 4);
     assert_eq!(report.training.len(), 2);
+    assert!(
+        !report.checks.is_empty(),
+        "the same-model check ran for no case"
+    );
     for c in &report.checks {
         assert_eq!(c.horizon, 6);
         assert!(c.max_abs > 0.1, "{c:?}");
