@@ -10,22 +10,9 @@ use plannable_results::episodes::read_records;
 use plannable_results::EpisodeRecord;
 use plannable_sim::{Env, MetaWorld, PythonEnv, Task};
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn plannable() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-}
-
-fn ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("the binary runs");
-    assert!(
-        out.status.success(),
-        "{:?} failed:\n{}",
-        cmd,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+mod common;
+use common::{ok, plannable, train_tiny};
 
 /// Collect (6 expert + 6 random reach episodes), encode as `state`, train a
 /// small predictor; returns the checkpoint folder.
@@ -59,21 +46,7 @@ fn state_checkpoint(dir: &Path) -> String {
         String::from_utf8_lossy(&encoded.stderr).contains("privileged state"),
         "the encode stage names the control as privileged state"
     );
-    ok(plannable().args([
-        "train",
-        "--latents",
-        &p("latents"),
-        "--out",
-        &p("model"),
-        "--width",
-        "32",
-        "--depth",
-        "1",
-        "--heads",
-        "2",
-        "--epochs",
-        "8",
-    ]));
+    train_tiny(&dir.join("latents"), &dir.join("model"), &["--epochs", "8"]);
     p("model")
 }
 

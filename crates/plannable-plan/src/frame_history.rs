@@ -79,18 +79,20 @@ impl FrameHistory {
     }
 }
 
+/// A 256x256 frame whose every byte is `value` (for tests).
+#[cfg(test)]
+pub(crate) fn uniform_frame(value: u8) -> Frame {
+    Frame {
+        width: FRAME_SIZE as u32,
+        height: FRAME_SIZE as u32,
+        rgb: vec![value; FRAME_SIZE * FRAME_SIZE * 3],
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::uniform_frame as frame;
     use super::*;
-
-    /// A 256x256 frame whose every byte is `value`.
-    fn frame(value: u8) -> Frame {
-        Frame {
-            width: FRAME_SIZE as u32,
-            height: FRAME_SIZE as u32,
-            rgb: vec![value; FRAME_SIZE * FRAME_SIZE * 3],
-        }
-    }
 
     /// The first byte of each of the 16 frames of a `[1, 16, ...]` history.
     fn frame_values(h: &Tensor) -> Vec<u8> {

@@ -373,14 +373,7 @@ fn draw_text(rgb: &mut [u8], font: &FontVec, text: &str, x: usize, y: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn frame(value: u8) -> Frame {
-        Frame {
-            width: FRAME_SIZE as u32,
-            height: FRAME_SIZE as u32,
-            rgb: vec![value; FRAME_SIZE * FRAME_SIZE * 3],
-        }
-    }
+    use crate::frame_history::uniform_frame as frame;
 
     /// Decodes `path` with ffmpeg to raw RGB and counts the frames.
     fn decoded_frames(path: &Path) -> usize {

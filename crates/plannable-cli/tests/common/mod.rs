@@ -88,19 +88,25 @@ pub fn pipeline() -> &'static Pipeline {
             .arg(&dataset)
             .arg("--out")
             .arg(&latents));
-        let train = ok(plannable()
-            .args(["train", "--epochs", "2", "--h-train", "2"])
-            .args(["--width", "32", "--depth", "1", "--heads", "2"])
-            .arg("--latents")
-            .arg(&latents)
-            .arg("--out")
-            .arg(&checkpoint));
+        let train = train_tiny(&latents, &checkpoint, &["--epochs", "2", "--h-train", "2"]);
         Pipeline {
             latents,
             checkpoint,
             train_stdout: String::from_utf8_lossy(&train.stdout).into_owned(),
         }
     })
+}
+
+/// Trains a predictor of width 32, one block and two heads on `latents` into
+/// `out`, with `extra` flags; it must succeed.
+pub fn train_tiny(latents: &Path, out: &Path, extra: &[&str]) -> Output {
+    ok(plannable()
+        .args(["train", "--width", "32", "--depth", "1", "--heads", "2"])
+        .args(extra)
+        .arg("--latents")
+        .arg(latents)
+        .arg("--out")
+        .arg(out))
 }
 
 /// Runs the planner command `cmd` until its results file `out` holds `n`
