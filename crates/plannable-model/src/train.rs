@@ -426,7 +426,7 @@ fn rollout(predictor: &Predictor, b: &WindowBatch) -> Tensor {
 /// Mean validation losses of the model and of the no-motion baseline.
 fn validate(predictor: &Predictor, windows: &Windows, chunk: usize) -> (f64, f64) {
     tch::no_grad(|| {
-        let (mut model, mut still) = (0.0, 0.0);
+        let (mut model, mut no_motion) = (0.0, 0.0);
         let all: Vec<usize> = (0..windows.len()).collect();
         for indices in all.chunks(chunk) {
             let b = windows.batch(indices, predictor.device());
@@ -434,12 +434,12 @@ fn validate(predictor: &Predictor, windows: &Windows, chunk: usize) -> (f64, f64
                 .sum(None)
                 .double_value(&[]);
             let last = b.history_latents.select(1, -1).unsqueeze(1);
-            still += window_losses(&last.expand_as(&b.targets), &b.targets)
+            no_motion += window_losses(&last.expand_as(&b.targets), &b.targets)
                 .sum(None)
                 .double_value(&[]);
         }
         let n = windows.len() as f64;
-        (model / n, still / n)
+        (model / n, no_motion / n)
     })
 }
 
@@ -602,7 +602,7 @@ impl Run<'_> {
     ) -> Result<EpochRecord, TrainError> {
         let started = Instant::now();
         let (train_loss, lr) = self.train_epoch(epoch, order, monitor)?;
-        let (val_loss, still) = validate(&self.checkpoint.predictor, &self.val, self.cfg.batch);
+        let (val_loss, no_motion) = validate(&self.checkpoint.predictor, &self.val, self.cfg.batch);
         if !val_loss.is_finite() {
             return Err(TrainError::NonFinite {
                 phase: "validation",
@@ -617,7 +617,7 @@ impl Run<'_> {
             self.progress.best_epoch = epoch;
             self.progress.best_val_loss = val_loss;
             self.progress.stale = 0;
-            self.save_best(still)?;
+            self.save_best(no_motion)?;
         } else {
             self.progress.stale += 1;
         }
@@ -628,7 +628,7 @@ impl Run<'_> {
             epoch,
             train_loss,
             val_loss,
-            no_motion_val_loss: still,
+            no_motion_val_loss: no_motion,
             best_val_loss: self.progress.best_val_loss,
             improved,
             lr,

@@ -7,7 +7,7 @@
 //!
 //! **Feedback**: with [`Feedback::Mpc`] the real observation is encoded
 //! every `observe_every` control steps and the predictor's imagined state
-//! is appended in between; with [`Feedback::None`] only the first
+//! is appended in between; with [`Feedback::Imagination`] only the first
 //! observation is encoded. Frames are rendered only for the histories that
 //! will be encoded.
 //!
@@ -54,8 +54,17 @@ pub enum Feedback {
         value(help = "MPC: encode the real observation (every N control steps)")
     )]
     Mpc,
-    /// Pure imagination: only the first observation is encoded.
-    None,
+    /// Pure imagination: only the first observation is encoded (spelled
+    /// `none` on the command line and in results files).
+    #[serde(rename = "none")]
+    #[cfg_attr(
+        feature = "clap",
+        value(
+            name = "none",
+            help = "pure imagination: encode only the first observation"
+        )
+    )]
+    Imagination,
 }
 
 /// The learned critic's settings beyond the search and the target.
@@ -78,7 +87,7 @@ impl ModelLoopConfig {
                 "0: observations come every N >= 1 control steps",
             ));
         }
-        if self.feedback == Feedback::None && self.observe_every != 1 {
+        if self.feedback == Feedback::Imagination && self.observe_every != 1 {
             return Err(InvalidSetting::new(
                 "observe_every",
                 format!(
@@ -431,7 +440,7 @@ mod tests {
         let every = |c: &ModelLoopConfig| (0..12).filter(|&t| c.observes(t)).collect::<Vec<_>>();
         assert_eq!(every(&cfg(Feedback::Mpc, 1)), (0..12).collect::<Vec<_>>());
         assert_eq!(every(&cfg(Feedback::Mpc, 5)), vec![0, 5, 10]);
-        assert_eq!(every(&cfg(Feedback::None, 1)), vec![0]);
+        assert_eq!(every(&cfg(Feedback::Imagination, 1)), vec![0]);
     }
 
     #[test]
@@ -443,7 +452,7 @@ mod tests {
             cfg(Feedback::Mpc, 2),
             cfg(Feedback::Mpc, 10),
             cfg(Feedback::Mpc, 25),
-            cfg(Feedback::None, 1),
+            cfg(Feedback::Imagination, 1),
         ] {
             let mut rendered = vec![0usize];
             for t in 0..60 {
@@ -474,7 +483,7 @@ mod tests {
         let err = cfg(Feedback::Mpc, 0).validate().unwrap_err();
         assert_eq!(err.setting, "observe_every");
         assert!(err.reason.starts_with("0:"), "{err}");
-        let err = cfg(Feedback::None, 5).validate().unwrap_err();
+        let err = cfg(Feedback::Imagination, 5).validate().unwrap_err();
         assert_eq!(err.setting, "observe_every");
         assert!(err.reason.contains("MPC feedback"), "{err}");
         assert!(cfg(Feedback::Mpc, 5).validate().is_ok());

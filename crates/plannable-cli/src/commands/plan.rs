@@ -317,7 +317,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
         )
     })?;
     let checkpoint = checkpoint.to_path_buf();
-    if m.feedback == Feedback::None && m.observe_every.is_some() {
+    if m.feedback == Feedback::Imagination && m.observe_every.is_some() {
         return Err(UsageError(
             "--observe-every applies to --feedback mpc; --feedback none observes only the first state"
                 .into(),
@@ -379,7 +379,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
         &wm.checkpoint_sha256[..12],
         match condition.model_loop.feedback {
             Feedback::Mpc => format!("MPC every {}", condition.model_loop.observe_every),
-            Feedback::None => "no feedback".to_string(),
+            Feedback::Imagination => "no feedback".to_string(),
         },
         format_args!(", {threads} libtorch threads per job"),
     );
