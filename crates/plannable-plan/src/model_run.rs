@@ -8,12 +8,12 @@
 //! claiming all of them.
 
 use crate::closed_loop::PlanEpisode;
-use crate::model_planner::{run_model_episode, ModelLoopConfig, ModelPlanError};
-use crate::run::{run_condition, PlanReport, PlanSettings, RunScope};
+use crate::model_planner::{run_model_episode, ModelLoopConfig};
+use crate::run::{run_condition, PlanError, PlanReport, PlanSettings, RunScope};
 use crate::world_model::{LiveWorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
+use plannable_results::Condition;
 use plannable_results::EpisodeOutcome;
-use plannable_results::{Condition, ResultsError};
-use plannable_sim::{JobError, PythonEnv, SimError};
+use plannable_sim::PythonEnv;
 use serde::Serialize;
 use std::cell::RefCell;
 use std::path::Path;
@@ -31,42 +31,6 @@ pub struct ModelCondition {
     /// Search, target and episodes.
     #[serde(flatten)]
     pub plan: PlanSettings,
-}
-
-/// What can stop a learned-model run.
-#[derive(Debug, thiserror::Error)]
-pub enum ModelRunError {
-    /// An episode failed.
-    #[error(transparent)]
-    Plan(#[from] ModelPlanError),
-    /// A worker could not load the world model.
-    #[error(transparent)]
-    WorldModel(#[from] WorldModelError),
-    /// The results file could not be used.
-    #[error(transparent)]
-    Results(#[from] ResultsError),
-}
-
-impl plannable_core::Classify for ModelRunError {
-    fn is_input_error(&self) -> bool {
-        match self {
-            ModelRunError::Plan(e) => e.is_input_error(),
-            ModelRunError::WorldModel(e) => e.is_input_error(),
-            ModelRunError::Results(e) => e.is_input_error(),
-        }
-    }
-}
-
-impl From<SimError> for ModelRunError {
-    fn from(e: SimError) -> Self {
-        ModelRunError::Plan(e.into())
-    }
-}
-
-impl JobError for ModelRunError {
-    fn worker_died(&self) -> bool {
-        matches!(self, ModelRunError::Plan(ModelPlanError::Sim(e)) if e.worker_died())
-    }
 }
 
 thread_local! {
@@ -122,7 +86,7 @@ pub fn run_model_condition(
     condition: &ModelCondition,
     out: &Path,
     on_episode: impl FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
-) -> Result<PlanReport, ModelRunError> {
+) -> Result<PlanReport, PlanError> {
     let plan = &condition.plan;
     run_condition(
         python,

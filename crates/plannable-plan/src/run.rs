@@ -5,9 +5,11 @@
 
 use crate::cem::CemConfig;
 use crate::closed_loop::{LoopConfig, PlanEpisode};
+use crate::model_planner::ModelPlanError;
 use crate::sim_planner::run_sim_episode;
 use crate::targets::TargetSpec;
 use crate::video::{VideoError, VideoSettings};
+use crate::world_model::WorldModelError;
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, ResultsError, ResultsFile, Shard};
 use plannable_sim::{
@@ -88,7 +90,7 @@ impl RunScope {
     }
 }
 
-/// What can stop a planning run.
+/// What can stop a planning run, with either critic.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
     /// The simulator failed (after one retry for a dead worker).
@@ -100,6 +102,12 @@ pub enum PlanError {
     /// An episode's video could not be written.
     #[error(transparent)]
     Video(#[from] VideoError),
+    /// A learned-model episode failed.
+    #[error(transparent)]
+    Episode(#[from] ModelPlanError),
+    /// A worker could not load the world model.
+    #[error(transparent)]
+    WorldModel(#[from] WorldModelError),
 }
 
 impl plannable_core::Classify for PlanError {
@@ -108,13 +116,18 @@ impl plannable_core::Classify for PlanError {
             PlanError::Sim(e) => e.is_input_error(),
             PlanError::Results(e) => e.is_input_error(),
             PlanError::Video(e) => e.is_input_error(),
+            PlanError::Episode(e) => e.is_input_error(),
+            PlanError::WorldModel(e) => e.is_input_error(),
         }
     }
 }
 
 impl JobError for PlanError {
     fn worker_died(&self) -> bool {
-        matches!(self, PlanError::Sim(e) if e.worker_died())
+        match self {
+            PlanError::Sim(e) | PlanError::Episode(ModelPlanError::Sim(e)) => e.worker_died(),
+            _ => false,
+        }
     }
 }
 
