@@ -1,5 +1,6 @@
 //! The vocabulary every plannable crate shares, with no heavy dependency:
-//! the protocol's fixed sizes ([`protocol`]), how an error is classified for
+//! the protocol's fixed sizes ([`protocol`]), the distance inside the score
+//! ([`distance::Distance`]), how an error is classified for
 //! the exit status ([`Classify`]), durable file writes ([`fsutil`]), the
 //! seeded random streams every draw comes from ([`seeding`]) and how the
 //! project's Python modules are started ([`python`]).
@@ -11,6 +12,7 @@
 
 #![deny(missing_docs)]
 
+pub mod distance;
 pub mod fsutil;
 pub mod protocol;
 pub mod python;

@@ -6,6 +6,10 @@
 //!   [`EpisodeRecord`] (an [`EpisodeOutcome`] under its [`Condition`]) per
 //!   line, keyed by (condition, task, episode), with resume ([`ResultsFile`]),
 //!   shards ([`Shard`]) and [`merge`];
+//! - [`diagnostics`]: the settings, records and curves of the offline
+//!   diagnostics (the plannable range, action identification, the
+//!   prediction-error probe), one generic [`diagnostics::curve::Curve`] for
+//!   all three;
 //! - [`stats`]: Wilson intervals, the exact McNemar and sign tests and the
 //!   task bootstrap of PROTOCOL.md section 8.
 //!
@@ -17,6 +21,7 @@
 
 #![deny(missing_docs)]
 
+pub mod diagnostics;
 pub mod episodes;
 pub mod stats;
 
