@@ -39,11 +39,11 @@ use tch::Tensor;
 
 use crate::episodes::{expert_episodes, ExpertEpisode};
 use crate::error::DiagError;
+use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
 use crate::range::aggregate::task_weighted_mean;
 use crate::range::candidates::{uniform_alternatives, WindowKey};
 use crate::range::windows::{target_exists, window_starts, DEFAULT_FRACTIONS};
-use crate::range::Imaginer;
 use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
 
 /// How a candidate's imagined future is compared with the real one.

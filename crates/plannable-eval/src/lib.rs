@@ -8,7 +8,7 @@
 //! Each diagnostic measures [`measured::MeasuredModel`]s (checkpoints opened
 //! through `plannable_model::TrainedModel`, or the untrained control) at the
 //! successful expert episodes of the cache ([`episodes`]) through the
-//! [`range::Imaginer`] trait, so an oracle can stand in for a model in
+//! [`imagine::Imaginer`] trait, so an oracle can stand in for a model in
 //! tests. Errors are [`error::DiagError`].
 
 #![warn(missing_docs)]
@@ -16,6 +16,7 @@
 pub mod episodes;
 pub mod error;
 pub mod identify;
+pub mod imagine;
 pub mod measured;
 pub mod probe;
 pub mod range;

@@ -8,7 +8,7 @@ use plannable_core::protocol::BLOCK_DIM;
 use tch::Tensor;
 
 use crate::episodes::ExpertEpisode;
-use crate::range::Imaginer;
+use crate::imagine::Imaginer;
 
 /// One window to imagine: its start block and rollout horizon.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

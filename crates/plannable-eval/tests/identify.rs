@@ -14,8 +14,8 @@ use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::ExpertEpisode;
 use plannable_eval::identify::{run_identify, IdentifyConfig, IdentifyResult, Protocol};
+use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::{load_models, ModelInfo};
-use plannable_eval::range::Imaginer;
 use plannable_model::Standardiser;
 use tch::{Device, Tensor};
 

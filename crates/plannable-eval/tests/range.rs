@@ -11,8 +11,9 @@ use common::{Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::expert_episodes;
+use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::load_models;
-use plannable_eval::range::{run_range, Horizons, Imaginer, RangeConfig};
+use plannable_eval::range::{run_range, Horizons, RangeConfig};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;

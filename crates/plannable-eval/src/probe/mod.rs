@@ -29,9 +29,9 @@ use tch::{Device, Kind, Tensor};
 
 use crate::episodes::ExpertEpisode;
 use crate::error::DiagError;
+use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
 use crate::range::aggregate::task_weighted_mean;
-use crate::range::Imaginer;
 use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
 use linalg::RidgeDecoder;
 use rows::{object_position, training_rows};

@@ -3,8 +3,8 @@
 
 use plannable_data::latents::LatentCache;
 use plannable_eval::episodes::ExpertEpisode;
+use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::ModelInfo;
-use plannable_eval::range::Imaginer;
 use plannable_model::{PredictorConfig, Standardiser};
 use tch::{Device, Kind, Tensor};
 
