@@ -216,85 +216,64 @@ fn bad_input_is_refused_in_one_sentence() {
     let p = pipeline();
     let out = p.dir.path().join("refused");
     let out = out.to_str().unwrap();
-    let cache = p.path("latents");
-    let model = p.path("model");
-    let line = input_error(&[
-        "probe",
-        "--checkpoint",
-        &model,
-        "--cache",
-        &cache,
-        "--out",
-        out,
-        "--lookahead",
-        "500",
-    ]);
-    assert!(
-        line.contains("--lookahead") && line.contains("longer than every validation episode"),
-        "{line}"
-    );
-    let line = input_error(&[
-        "identify",
-        "--checkpoint",
-        &model,
-        "--cache",
-        &cache,
-        "--out",
-        out,
-        "--lookahead",
-        "1,x",
-    ]);
-    assert!(line.contains("--lookahead"), "{line}");
-    let line = input_error(&[
-        "identify",
-        "--checkpoint",
-        &model,
-        "--cache",
-        &cache,
-        "--out",
-        out,
-        "--alternatives",
-        "0",
-    ]);
-    assert!(line.contains("--alternatives"), "{line}");
-
-    let line = input_error(&[
-        "probe",
-        "--checkpoint",
-        &model,
-        "--cache",
-        "/nonexistent/cache",
-        "--out",
-        out,
-    ]);
-    assert!(line.contains("/nonexistent/cache/manifest.json"), "{line}");
-
+    let (cache, model) = (p.path("latents"), p.path("model"));
     // A cache of random episodes only, whose objects never move.
     let random: PathBuf = p.dir.path().join("random-walk");
     write_random_walk_cache(&random, &[30, 30, 30, 30, 30], "random", 1, 4).unwrap();
     let random = random.to_str().unwrap();
-    let line = input_error(&[
-        "identify",
-        "--checkpoint",
-        "random-init",
-        "--cache",
-        random,
-        "--out",
-        out,
-    ]);
-    assert!(line.contains("no successful expert episode"), "{line}");
-    let line = input_error(&[
-        "probe",
-        "--checkpoint",
-        "random-init",
-        "--cache",
-        random,
-        "--out",
-        out,
-    ]);
+    let refused = |command: &str, checkpoint: &str, cache: &str, extra: &[&str]| {
+        let mut args = vec![
+            command,
+            "--checkpoint",
+            checkpoint,
+            "--cache",
+            cache,
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        input_error(&args)
+    };
+    let cases = [
+        (
+            refused("probe", &model, &cache, &["--lookahead", "500"]),
+            "--lookahead 500 is longer than every validation episode",
+        ),
+        (
+            refused("probe", &model, &cache, &["--min-displacement=-1"]),
+            "--min-displacement -1 is not a displacement in mm",
+        ),
+        (
+            refused("identify", &model, &cache, &["--lookahead", "1,x"]),
+            "'x' for '--lookahead <LOOKAHEAD>'",
+        ),
+        (
+            refused("identify", &model, &cache, &["--alternatives", "0"]),
+            "--alternatives must be at least 1",
+        ),
+        (
+            refused("probe", &model, "/nonexistent/cache", &[]),
+            "/nonexistent/cache/manifest.json",
+        ),
+        (
+            refused("identify", "random-init", random, &[]),
+            "no successful expert episode",
+        ),
+        (
+            refused("probe", "random-init", random, &[]),
+            "no validation transition moves the object more than 5 mm",
+        ),
+    ];
+    for (line, expected) in &cases {
+        assert!(line.contains(expected), "expected `{expected}` in: {line}");
+    }
+    // The library's refusal names no flag; the command line adds the one to change.
     assert!(
-        line.contains("no validation transition moves the object more than 5 mm"),
-        "{line}"
+        cases[6]
+            .0
+            .ends_with("; lower --min-displacement to count smaller motions"),
+        "{}",
+        cases[6].0
     );
     assert!(
         !Path::new(out).exists(),

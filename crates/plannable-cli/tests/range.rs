@@ -1,7 +1,8 @@
 //! `plannable range` through the binary on synthetic latent caches (no
 //! simulator needed: the measurement reads only a cache and checkpoints):
 //! the result folder, several models on one table, determinism, and the
-//! refusals of bad input; `plannable report` indexing a range folder.
+//! refusals of bad input (settings named by their flags); `plannable
+//! report` indexing a range folder.
 
 use plannable_data::synthetic::write_random_walk_cache;
 use std::path::Path;
@@ -123,11 +124,19 @@ fn a_horizon_sweep_draws_the_family_of_curves() {
         "1,5",
         "--candidates",
         "10",
+        "--score",
+        "sqeuclidean",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(out.join("horizon_sweep.svg").is_file());
     let svg = std::fs::read_to_string(out.join("horizon_sweep.svg")).unwrap();
     assert!(svg.contains("random-init, K=20"), "one curve per horizon");
+    // `--score`, the flag's old name, still sets the distance.
+    let md = std::fs::read_to_string(out.join("range.md")).unwrap();
+    assert!(
+        md.contains("min over the rollout of squared-euclidean"),
+        "{md}"
+    );
 }
 
 #[test]
@@ -142,61 +151,83 @@ fn bad_inputs_are_refused_with_one_sentence() {
     let other_ckpt = dir.path().join("other-ckpt");
     train(&other, &other_ckpt);
     let out = dir.path().join("out");
-    let range = |cache: &Path, extra: &[&str]| {
+    let range = |cache: &Path, checkpoint: &str, extra: &[&str]| {
         let mut args = vec!["range", "--cache", path(cache), "--out", path(&out)];
+        args.extend_from_slice(&["--checkpoint", checkpoint]);
         args.extend_from_slice(extra);
         plannable(&args)
     };
+    let untrained = |extra: &[&str]| range(&cache, "random-init", extra);
+    let both = format!("random-init,{}", path(&other_ckpt));
     let cases: Vec<(Output, &str)> = vec![
         (
-            range(&random, &["--checkpoint", "random-init"]),
+            range(&random, "random-init", &[]),
             "no successful expert episode",
         ),
         (
-            range(
-                &cache,
-                &["--checkpoint", "random-init", "--lookahead", "15,20"],
-            ),
-            "every lookahead is longer than every expert episode",
+            untrained(&["--lookahead", "15,20"]),
+            "--lookahead 15,20 is longer than every expert episode",
         ),
         (
-            range(
-                &cache,
-                &["--checkpoint", "random-init", "--thresholds", "10,150"],
-            ),
-            "(0, 100]",
+            untrained(&["--thresholds", "10,150"]),
+            "--thresholds 150 is not a percentile in (0, 100]",
+        ),
+        (range(&cache, &both, &[]), "latent_dim"),
+        (
+            untrained(&["--horizon", "0"]),
+            "--horizon must list positive rollout horizons",
         ),
         (
-            range(
-                &cache,
-                &[
-                    "--checkpoint",
-                    &format!("random-init,{}", path(&other_ckpt)),
-                ],
-            ),
-            "latent_dim",
+            untrained(&["--horizon", "20"]),
+            "--horizon 20 leaves no window",
         ),
         (
-            range(&cache, &["--checkpoint", "random-init", "--horizon", "0"]),
-            "--horizon",
+            untrained(&["--alternatives", "perturbed:0"]),
+            "--alternatives perturbed:0 needs a noise std SIGMA > 0",
         ),
         (
-            range(
-                &cache,
-                &["--checkpoint", "random-init", "--alternatives", "perturbed"],
-            ),
-            "perturbed:SIGMA",
+            untrained(&["--distance", "cosine", "--candidates", "0"]),
+            "--candidates must be at least 1",
         ),
-        (
-            range(&cache, &["--checkpoint", "/nonexistent"]),
-            "/nonexistent",
-        ),
+        (range(&cache, "/nonexistent", &[]), "/nonexistent"),
     ];
     for (o, expected) in cases {
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{err}");
         assert!(err.contains(expected), "expected `{expected}` in: {err}");
         assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
+    }
+    // Values the command line cannot parse are refused by clap, which names
+    // the flag and adds its pointer to --help.
+    let unparsed = [
+        (
+            untrained(&["--alternatives", "perturbed"]),
+            "'perturbed' for '--alternatives <ALTERNATIVES>': expected `random` or \
+             `perturbed:SIGMA`",
+        ),
+        (
+            untrained(&["--horizon", "5,x"]),
+            "'5,x' for '--horizon <HORIZON>': expected `matched` or a list like 5,10,20",
+        ),
+        (
+            untrained(&["--lookahead", "1,x"]),
+            "'x' for '--lookahead <LOOKAHEAD>'",
+        ),
+        (
+            untrained(&["--distance", "l1"]),
+            "[possible values: cosine, squared-euclidean]",
+        ),
+    ];
+    for (o, expected) in unparsed {
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.starts_with("error: invalid value"), "{err}");
+        assert!(err.contains(expected), "expected `{expected}` in: {err}");
+        assert!(
+            err.trim_end()
+                .ends_with("\n\nFor more information, try '--help'."),
+            "{err}"
+        );
     }
 }
 

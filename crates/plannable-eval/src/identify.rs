@@ -32,194 +32,24 @@
 
 use std::time::Instant;
 
+use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
 use plannable_model::{score, Distance};
-use serde::Serialize;
+use plannable_results::diagnostics::curve::{curve_of, tasks_of};
+use plannable_results::diagnostics::identify::{
+    IdentifyConfig, IdentifyCurve, IdentifyFindings, IdentifyKey, IdentifyPoint, IdentifyRecord,
+    IdentifyResult, Protocol,
+};
+use plannable_results::diagnostics::{increasing, list};
 use tch::Tensor;
 
 use crate::episodes::{expert_episodes, ExpertEpisode};
 use crate::error::DiagError;
 use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
-use crate::range::aggregate::task_weighted_mean;
 use crate::range::candidates::{uniform_alternatives, WindowKey};
-use crate::range::windows::{target_exists, window_starts, DEFAULT_FRACTIONS};
+use crate::range::windows::{target_exists, window_starts};
 use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
-
-/// How a candidate's imagined future is compared with the real one.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Protocol {
-    /// `K = L`: the imagined state `L` against the real state `L`.
-    Unrolled,
-    /// A fixed rollout horizon: the closest of its imagined states to the
-    /// real state `L` ahead.
-    Fixed,
-}
-
-/// Every setting of an identification measurement; the default is the protocol's.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct IdentifyConfig {
-    /// The target lookaheads `L`.
-    pub lookaheads: Vec<usize>,
-    /// How many uniform alternatives `M` the recorded sequence competes with.
-    pub alternatives: usize,
-    /// The rollout horizon `K` of the fixed protocol.
-    pub fixed_horizon: usize,
-    /// The episode fractions where windows start.
-    pub fractions: Vec<f64>,
-    /// The seed of the alternatives.
-    pub seed: u64,
-}
-
-impl Default for IdentifyConfig {
-    fn default() -> IdentifyConfig {
-        IdentifyConfig {
-            lookaheads: vec![1, 2, 3, 5, 10, 15, 20],
-            alternatives: 15,
-            fixed_horizon: 5,
-            fractions: DEFAULT_FRACTIONS.to_vec(),
-            seed: 0,
-        }
-    }
-}
-
-impl IdentifyConfig {
-    fn validate(&self) -> Result<(), DiagError> {
-        let input = |m: &str| Err(DiagError::Input(m.into()));
-        if self.lookaheads.is_empty() || self.lookaheads.contains(&0) {
-            return input("--lookahead: give positive lookaheads, e.g. 1,2,3,5,10,15,20");
-        }
-        if self.alternatives == 0 {
-            return input("--alternatives: at least one alternative is needed");
-        }
-        if self.fixed_horizon == 0 {
-            return input("--fixed-horizon: give a positive rollout horizon, e.g. 5");
-        }
-        Ok(())
-    }
-
-    /// The lookaheads in increasing order, once each.
-    fn sorted_lookaheads(&self) -> Vec<usize> {
-        let mut l = self.lookaheads.clone();
-        l.sort_unstable();
-        l.dedup();
-        l
-    }
-
-    /// The rollout horizon of `protocol` at lookahead `l`.
-    pub fn horizon(&self, protocol: Protocol, l: usize) -> usize {
-        match protocol {
-            Protocol::Unrolled => l,
-            Protocol::Fixed => self.fixed_horizon,
-        }
-    }
-
-    /// The chance rate of identification, `1 / (M + 1)`.
-    pub fn chance(&self) -> f64 {
-        1.0 / (self.alternatives + 1) as f64
-    }
-}
-
-/// One window at one lookahead under one protocol.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct IdentifyRecord {
-    /// The model's label.
-    pub model: String,
-    /// The protocol.
-    pub protocol: Protocol,
-    /// The rollout horizon `K` (`L` when unrolled).
-    pub horizon: usize,
-    /// The task.
-    pub task: String,
-    /// The dataset's episode index.
-    pub episode_index: u64,
-    /// The window's start block `t`.
-    pub start: usize,
-    /// The episode's length in blocks.
-    pub blocks: usize,
-    /// The target lookahead `L`.
-    pub lookahead: usize,
-    /// The recorded sequence's mean squared distance to the real state `L` ahead.
-    pub recorded_mse: f64,
-    /// The closest alternative's.
-    pub best_alternative_mse: f64,
-    /// `1 +` the number of alternatives at most as far as the recorded
-    /// sequence (ties rank ahead of it).
-    pub rank: usize,
-    /// Whether the recorded sequence ranks first (`rank == 1`).
-    pub identified: bool,
-}
-
-/// One point of an identification curve.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct IdentifyPoint {
-    /// The target lookahead `L`.
-    pub lookahead: usize,
-    /// The top-1 identification rate (`None` without a valid window).
-    pub rate: Option<f64>,
-    /// Valid windows.
-    pub windows: usize,
-    /// Tasks with a valid window.
-    pub tasks: usize,
-}
-
-/// One task's identification curve.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TaskIdentify {
-    /// The task.
-    pub task: String,
-    /// By lookahead.
-    pub points: Vec<IdentifyPoint>,
-}
-
-/// The identification curve of one model under one protocol.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct IdentifyCurve {
-    /// The model's label.
-    pub model: String,
-    /// The protocol.
-    pub protocol: Protocol,
-    /// The rollout horizon `K` (`None` for `K = L`).
-    pub horizon: Option<usize>,
-    /// Over tasks with equal weight.
-    pub points: Vec<IdentifyPoint>,
-    /// Per task.
-    pub tasks: Vec<TaskIdentify>,
-}
-
-impl IdentifyCurve {
-    /// `model, unrolled (K=L)` or `model, fixed (K=5)`.
-    pub fn label(&self) -> String {
-        match self.horizon {
-            None => format!("{}, unrolled (K=L)", self.model),
-            Some(k) => format!("{}, fixed (K={k})", self.model),
-        }
-    }
-}
-
-/// Everything an identification measurement produced.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct IdentifyResult {
-    /// The settings.
-    pub config: IdentifyConfig,
-    /// The models measured.
-    pub models: Vec<ModelInfo>,
-    /// The encoder of the evaluated cache.
-    pub encoder: String,
-    /// Whether that encoder is pretrained.
-    pub pretrained: bool,
-    /// The cache's token reduction.
-    pub tokens: String,
-    /// The chance rate `1 / (M + 1)`.
-    pub chance: f64,
-    /// Per model: unrolled, then fixed.
-    pub curves: Vec<IdentifyCurve>,
-    /// Every window's measurements.
-    pub windows: Vec<IdentifyRecord>,
-    /// Wall time, seconds.
-    pub seconds: f64,
-}
 
 /// Measures action identification for every model on the expert episodes of
 /// `cache`, calling `on_progress(done, total)` after each model's episode.
@@ -228,10 +58,10 @@ pub fn run_identify<M: Imaginer>(
     models: &[M],
     cfg: &IdentifyConfig,
     mut on_progress: impl FnMut(usize, usize),
-) -> Result<IdentifyResult, DiagError> {
+) -> Result<IdentifyResult<ModelInfo>, DiagError> {
     cfg.validate()?;
     let started = Instant::now();
-    let lookaheads = cfg.sorted_lookaheads();
+    let lookaheads = increasing(&cfg.lookaheads);
     let mut curves = Vec::new();
     let mut records = Vec::new();
     for (m, model) in models.iter().enumerate() {
@@ -242,10 +72,10 @@ pub fn run_identify<M: Imaginer>(
             on_progress(m * episodes.len() + e + 1, models.len() * episodes.len());
         }
         if model_records.is_empty() {
-            return Err(no_window(cache, &episodes, model.history()));
+            return Err(no_window(cfg, cache, &episodes, model.history()).into());
         }
         for protocol in [Protocol::Unrolled, Protocol::Fixed] {
-            curves.push(curve_of(
+            curves.push(curve_of_protocol(
                 &model.info().label,
                 protocol,
                 cfg,
@@ -261,25 +91,37 @@ pub fn run_identify<M: Imaginer>(
         encoder: cache.manifest.encoder.clone(),
         pretrained: cache.manifest.pretrained,
         tokens: cache.manifest.tokens.clone(),
-        chance: cfg.chance(),
-        curves,
-        windows: records,
+        findings: IdentifyFindings {
+            chance: cfg.chance(),
+            curves,
+            windows: records,
+        },
         seconds: started.elapsed().as_secs_f64(),
     })
 }
 
-fn no_window(cache: &LatentCache, episodes: &[ExpertEpisode], history: usize) -> DiagError {
+/// The lookaheads leave no window in any expert episode.
+fn no_window(
+    cfg: &IdentifyConfig,
+    cache: &LatentCache,
+    episodes: &[ExpertEpisode],
+    history: usize,
+) -> InvalidSetting {
     let longest = episodes
         .iter()
         .map(ExpertEpisode::blocks)
         .max()
         .unwrap_or(0);
-    DiagError::Input(format!(
-        "--lookahead: no expert episode of {} has a window for any lookahead (a window needs \
-         the {history}-state history and the rollout strictly inside the episode; the longest \
-         has {longest} control steps); use shorter lookaheads",
-        cache.dir.display()
-    ))
+    InvalidSetting::new(
+        "lookaheads",
+        format!(
+            "{} leaves no window in any expert episode of {} (a window needs the \
+             {history}-state history and the rollout strictly inside the episode; the longest \
+             has {longest} control steps)",
+            list(&cfg.lookaheads),
+            cache.dir.display()
+        ),
+    )
 }
 
 /// The lookaheads each protocol measures at window `t` of an `n`-block
@@ -376,56 +218,30 @@ fn mean_squared_distances(steps: &Tensor, target: &Tensor) -> Vec<f64> {
         .collect()
 }
 
-fn point_of(lookahead: usize, records: &[&IdentifyRecord]) -> IdentifyPoint {
-    let (_, counts, rate) = task_weighted_mean(
-        records
-            .iter()
-            .map(|r| (r.task.as_str(), f64::from(u8::from(r.identified)))),
-    );
-    IdentifyPoint {
-        lookahead,
-        rate,
-        windows: records.len(),
-        tasks: counts.len(),
-    }
-}
-
-fn curve_of(
+/// The curve of `protocol` over one model's `records`, with a task curve
+/// for every task measured under either protocol.
+fn curve_of_protocol(
     label: &str,
     protocol: Protocol,
     cfg: &IdentifyConfig,
     lookaheads: &[usize],
     records: &[IdentifyRecord],
 ) -> IdentifyCurve {
+    let all: Vec<&IdentifyRecord> = records.iter().collect();
+    let tasks = tasks_of(&all).into_iter().map(|t| (t, ())).collect();
     let of_protocol: Vec<&IdentifyRecord> =
-        records.iter().filter(|r| r.protocol == protocol).collect();
-    let points_for = |task: Option<&str>| -> Vec<IdentifyPoint> {
-        lookaheads
-            .iter()
-            .map(|&l| {
-                let at: Vec<&IdentifyRecord> = of_protocol
-                    .iter()
-                    .copied()
-                    .filter(|r| r.lookahead == l && task.is_none_or(|t| r.task == t))
-                    .collect();
-                point_of(l, &at)
-            })
-            .collect()
-    };
-    let mut tasks: Vec<&str> = records.iter().map(|r| r.task.as_str()).collect();
-    tasks.sort_unstable();
-    tasks.dedup();
-    IdentifyCurve {
+        all.into_iter().filter(|r| r.protocol == protocol).collect();
+    let key = IdentifyKey {
         model: label.to_string(),
         protocol,
         horizon: (protocol == Protocol::Fixed).then_some(cfg.fixed_horizon),
-        points: points_for(None),
-        tasks: tasks
-            .into_iter()
-            .map(|task| TaskIdentify {
-                task: task.to_string(),
-                points: points_for(Some(task)),
-            })
-            .collect(),
-    }
+    };
+    curve_of(
+        key,
+        lookaheads,
+        tasks,
+        &of_protocol,
+        IdentifyPoint::of,
+        |_| (),
+    )
 }

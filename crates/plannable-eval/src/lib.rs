@@ -9,7 +9,9 @@
 //! through `plannable_model::TrainedModel`, or the untrained control) at the
 //! successful expert episodes of the cache ([`episodes`]) through the
 //! [`imagine::Imaginer`] trait, so an oracle can stand in for a model in
-//! tests. Errors are [`error::DiagError`].
+//! tests. The settings and results are the torch-free types of
+//! `plannable_results::diagnostics`, which this crate fills and
+//! `plannable-report` draws. Errors are [`error::DiagError`].
 
 #![warn(missing_docs)]
 

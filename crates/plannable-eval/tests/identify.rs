@@ -9,25 +9,27 @@ mod common;
 use plannable_core::Classify;
 use std::path::Path;
 
-use common::{Oracle, SERIAL};
+use common::{refused_setting, Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::ExpertEpisode;
-use plannable_eval::identify::{run_identify, IdentifyConfig, IdentifyResult, Protocol};
+use plannable_eval::identify::run_identify;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_model::Standardiser;
+use plannable_results::diagnostics::identify::{IdentifyConfig, IdentifyResult, Protocol};
 use tch::{Device, Tensor};
 
 fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
     write_random_walk_cache(dir, lengths, mode, 2, 3).unwrap()
 }
 
-fn rates(result: &IdentifyResult, protocol: Protocol) -> Vec<(usize, Option<f64>)> {
+fn rates(result: &IdentifyResult<ModelInfo>, protocol: Protocol) -> Vec<(usize, Option<f64>)> {
     let curve = result
+        .findings
         .curves
         .iter()
-        .find(|c| c.protocol == protocol)
+        .find(|c| c.key.protocol == protocol)
         .unwrap();
     curve.points.iter().map(|p| (p.lookahead, p.rate)).collect()
 }
@@ -45,7 +47,7 @@ fn an_oracle_identifies_the_recorded_sequence_at_every_lookahead_when_unrolled()
         |_, _| {},
     )
     .unwrap();
-    assert_eq!(result.chance, 1.0 / 16.0);
+    assert_eq!(result.findings.chance, 1.0 / 16.0);
     for (l, rate) in rates(&result, Protocol::Unrolled) {
         assert_eq!(rate, Some(1.0), "unrolled, L = {l}");
     }
@@ -56,15 +58,16 @@ fn an_oracle_identifies_the_recorded_sequence_at_every_lookahead_when_unrolled()
         }
     }
     assert!(result
+        .findings
         .windows
         .iter()
         .filter(|w| w.protocol == Protocol::Unrolled)
         .all(|w| w.identified && w.rank == 1 && w.recorded_mse == 0.0));
     // Two tasks, equal weight; per-task curves too.
-    let curve = &result.curves[0];
+    let curve = &result.findings.curves[0];
     assert_eq!(curve.tasks.len(), 2);
-    assert_eq!(curve.label(), "oracle, unrolled (K=L)");
-    assert_eq!(result.curves[1].label(), "oracle, fixed (K=5)");
+    assert_eq!(curve.key.label(), "oracle, unrolled (K=L)");
+    assert_eq!(result.findings.curves[1].key.label(), "oracle, fixed (K=5)");
 }
 
 /// Imagines the same future (the real next state) for every candidate.
@@ -103,8 +106,13 @@ fn ties_count_as_failures() {
     .unwrap();
     // At L = 1 the shared future is exactly the target: distance 0 for all
     // sixteen candidates, and still no identification.
-    assert!(result.windows.iter().all(|w| !w.identified && w.rank == 16));
     assert!(result
+        .findings
+        .windows
+        .iter()
+        .all(|w| !w.identified && w.rank == 16));
+    assert!(result
+        .findings
         .windows
         .iter()
         .filter(|w| w.lookahead == 1)
@@ -131,6 +139,7 @@ fn windows_follow_the_range_rules_for_each_protocol() {
     .unwrap();
     let starts = |protocol: Protocol, l: usize| -> Vec<usize> {
         result
+            .findings
             .windows
             .iter()
             .filter(|w| w.protocol == protocol && w.lookahead == l)
@@ -146,7 +155,7 @@ fn windows_follow_the_range_rules_for_each_protocol() {
     assert_eq!(starts(Protocol::Fixed, 1), vec![3, 8, 12, 16]);
     assert_eq!(starts(Protocol::Fixed, 10), vec![3, 8, 12]);
     assert_eq!(starts(Protocol::Fixed, 20), vec![3]);
-    assert!(result.windows.iter().all(|w| w.horizon
+    assert!(result.findings.windows.iter().all(|w| w.horizon
         == if w.protocol == Protocol::Fixed {
             5
         } else {
@@ -163,15 +172,23 @@ fn a_random_init_predictor_is_measured_deterministically_from_one_rollout_per_wi
     let run = |cfg: &IdentifyConfig| run_identify(&cache, &models, cfg, |_, _| {}).unwrap();
     let cfg = IdentifyConfig::default();
     let (a, b) = (run(&cfg), run(&cfg));
-    assert_eq!(a.windows, b.windows);
-    assert!(a.windows.iter().all(|w| (1..=16).contains(&w.rank)));
+    assert_eq!(a.findings.windows, b.findings.windows);
+    assert!(a
+        .findings
+        .windows
+        .iter()
+        .all(|w| (1..=16).contains(&w.rank)));
     // Another seed draws other alternatives.
     let other = run(&IdentifyConfig {
         seed: 1,
         ..cfg.clone()
     });
-    let best = |r: &IdentifyResult| -> Vec<f64> {
-        r.windows.iter().map(|w| w.best_alternative_mse).collect()
+    let best = |r: &IdentifyResult<ModelInfo>| -> Vec<f64> {
+        r.findings
+            .windows
+            .iter()
+            .map(|w| w.best_alternative_mse)
+            .collect()
     };
     assert_ne!(best(&a), best(&other));
     // The window's long rollout serves L = 3 exactly as a rollout of 3
@@ -181,8 +198,9 @@ fn a_random_init_predictor_is_measured_deterministically_from_one_rollout_per_wi
         fixed_horizon: 3,
         ..cfg
     });
-    let unrolled_at_3 = |r: &IdentifyResult| -> Vec<(usize, usize, f64)> {
-        r.windows
+    let unrolled_at_3 = |r: &IdentifyResult<ModelInfo>| -> Vec<(usize, usize, f64)> {
+        r.findings
+            .windows
             .iter()
             .filter(|w| w.protocol == Protocol::Unrolled && w.lookahead == 3)
             .map(|w| (w.start, w.rank, w.recorded_mse))
@@ -214,40 +232,38 @@ fn refusals_name_the_problem() {
         lookaheads: vec![15, 20],
         ..cfg.clone()
     };
-    let err = run_identify(&short, &[Oracle::new(&short)], &too_far, |_, _| {})
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("--lookahead") && err.contains("12 control steps"),
-        "{err}"
+    let (setting, err) = refused_setting(
+        run_identify(&short, &[Oracle::new(&short)], &too_far, |_, _| {}).unwrap_err(),
     );
+    assert_eq!(setting, "lookaheads");
+    assert!(err.contains("12 control steps"), "{err}");
 
-    for (bad, flag) in [
+    for (bad, key) in [
         (
             IdentifyConfig {
                 alternatives: 0,
                 ..cfg.clone()
             },
-            "--alternatives",
+            "alternatives",
         ),
         (
             IdentifyConfig {
                 lookaheads: vec![0, 1],
                 ..cfg.clone()
             },
-            "--lookahead",
+            "lookaheads",
         ),
         (
             IdentifyConfig {
                 fixed_horizon: 0,
                 ..cfg.clone()
             },
-            "--fixed-horizon",
+            "fixed_horizon",
         ),
     ] {
-        let err = run_identify(&short, &[Oracle::new(&short)], &bad, |_, _| {})
-            .unwrap_err()
-            .to_string();
-        assert!(err.starts_with(flag), "{err}");
+        let (setting, err) = refused_setting(
+            run_identify(&short, &[Oracle::new(&short)], &bad, |_, _| {}).unwrap_err(),
+        );
+        assert_eq!(setting, key, "{err}");
     }
 }

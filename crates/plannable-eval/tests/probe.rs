@@ -12,7 +12,7 @@ use plannable_core::Classify;
 use std::path::Path;
 use std::process::Command;
 
-use common::{Oracle, SERIAL};
+use common::{refused_setting, Oracle, SERIAL};
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{EpisodeEntry, LatentCache, LatentCacheWriter, LatentEpisode, Split};
 use plannable_data::synthetic::synthetic_manifest;
@@ -21,9 +21,10 @@ use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::probe::linalg::RidgeDecoder;
 use plannable_eval::probe::rows::training_rows;
-use plannable_eval::probe::{run_probe, Estimate, ProbeConfig, ProbeResult};
+use plannable_eval::probe::run_probe;
 use plannable_eval::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
 use plannable_model::Standardiser;
+use plannable_results::diagnostics::probe::{ErrorCurve, Estimate, ProbeConfig, ProbeResult};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tch::{Device, Kind, Tensor};
@@ -114,18 +115,16 @@ fn moving_cache(dir: &Path) -> LatentCache {
     write_cache(dir, &motions)
 }
 
-fn curve<'a>(
-    result: &'a ProbeResult,
-    estimate: &Estimate,
-) -> &'a plannable_eval::probe::ErrorCurve {
+fn curve<'a>(result: &'a ProbeResult<ModelInfo>, estimate: &Estimate) -> &'a ErrorCurve {
     result
+        .findings
         .curves
         .iter()
-        .find(|c| c.estimate == *estimate)
+        .find(|c| c.key.estimate == *estimate)
         .unwrap()
 }
 
-fn errors(result: &ProbeResult, estimate: &Estimate) -> Vec<(usize, Option<f64>)> {
+fn errors(result: &ProbeResult<ModelInfo>, estimate: &Estimate) -> Vec<(usize, Option<f64>)> {
     curve(result, estimate)
         .points
         .iter()
@@ -187,15 +186,15 @@ fn baselines_and_an_oracle_on_constant_velocity_motion() {
         mean.iter().all(|(_, e)| e.is_none_or(|e| e > 10.0)),
         "{mean:?}"
     );
-    let d = &result.decoders[0];
+    let d = &result.findings.decoders[0];
     assert_eq!(
         (d.rows, d.available_rows, d.features, d.components),
         (8 * 41, 8 * 41, TOKENS * DIM, TOKENS * DIM)
     );
     assert!(d.fit_error_mm < 1.0, "{d:?}");
     // 1 model (imagined) + 1 decoder floor + 3 baselines.
-    assert_eq!(result.curves.len(), 5);
-    assert!(result.curves.iter().all(|c| c.tasks.len() == 2));
+    assert_eq!(result.findings.curves.len(), 5);
+    assert!(result.findings.curves.iter().all(|c| c.tasks.len() == 2));
 }
 
 /// Imagines every candidate standing still at the window's start.
@@ -285,19 +284,24 @@ fn windows_grouped_by_horizon_are_imagined_as_one_at_a_time() {
     };
     let run = || run_probe(&cache, &models, &cfg, Device::Cpu, |_, _| {}).unwrap();
     let first = run();
-    assert_eq!(first.transitions, run().transitions);
+    assert_eq!(first.findings.transitions, run().findings.transitions);
     assert!(first
+        .findings
         .transitions
         .iter()
         .all(|r| r.models.iter().all(|m| m.imagined_mm.is_finite())));
-    assert_eq!(first.decoders.len(), 1);
-    assert_eq!(first.decoders[0].models, vec!["random-init", "twin"]);
+    assert_eq!(first.findings.decoders.len(), 1);
+    assert_eq!(
+        first.findings.decoders[0].models,
+        vec!["random-init", "twin"]
+    );
     let floors = first
+        .findings
         .curves
         .iter()
-        .filter(|c| matches!(c.estimate, Estimate::DecoderFloor { .. }))
+        .filter(|c| matches!(c.key.estimate, Estimate::DecoderFloor { .. }))
         .count();
-    assert_eq!((first.curves.len(), floors), (2 + 1 + 3, 1));
+    assert_eq!((first.findings.curves.len(), floors), (2 + 1 + 3, 1));
 }
 
 #[test]
@@ -324,30 +328,31 @@ fn the_decoder_rows_are_a_deterministic_sample_of_the_training_split() {
 fn refusals_name_the_problem() {
     let dir = tempfile::tempdir().unwrap();
     let moving = moving_cache(&dir.path().join("moving"));
+    let refusal = |cache: &LatentCache, cfg: &ProbeConfig| {
+        run_probe(cache, &[Oracle::new(cache)], cfg, Device::Cpu, |_, _| {}).unwrap_err()
+    };
     let run = |cache: &LatentCache, cfg: &ProbeConfig| {
-        let err = run_probe(cache, &[Oracle::new(cache)], cfg, Device::Cpu, |_, _| {}).unwrap_err();
+        let err = refusal(cache, cfg);
         assert!(err.is_input_error(), "{err}");
         err.to_string()
     };
-    let err = run(
+    let (setting, err) = refused_setting(refusal(
         &moving,
         &ProbeConfig {
             lookaheads: vec![31, 40],
             ..ProbeConfig::default()
         },
-    );
-    assert!(
-        err.starts_with("--lookahead") && err.contains("the longest has 30 control steps"),
-        "{err}"
-    );
-    let err = run(
+    ));
+    assert_eq!(setting, "lookaheads");
+    assert!(err.contains("the longest has 30 control steps"), "{err}");
+    let (setting, _) = refused_setting(refusal(
         &moving,
         &ProbeConfig {
             max_components: 0,
             ..ProbeConfig::default()
         },
-    );
-    assert!(err.starts_with("--max-components"), "{err}");
+    ));
+    assert_eq!(setting, "max_components");
 
     let still = |split: Split| Motion {
         task: "task-a",

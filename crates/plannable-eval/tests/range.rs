@@ -7,13 +7,14 @@ use std::path::Path;
 
 mod common;
 
-use common::{Oracle, SERIAL};
+use common::{refused_setting, Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::expert_episodes;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::load_models;
-use plannable_eval::range::{run_range, Horizons, RangeConfig};
+use plannable_eval::range::run_range;
+use plannable_results::diagnostics::range::{Horizons, RangeConfig};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;
@@ -34,7 +35,7 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
         ..RangeConfig::default()
     };
     let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
-    let curve = &result.curves[0];
+    let curve = &result.findings.curves[0];
     for p in &curve.points {
         if p.lookahead <= 5 {
             assert_eq!(p.percentile, Some(0.0), "L = {}: {p:?}", p.lookahead);
@@ -42,13 +43,14 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
     }
     // Every window at L <= K is at 0, not just the average.
     assert!(result
+        .findings
         .windows
         .iter()
         .filter(|w| w.lookahead <= 5)
         .all(|w| w.scores.percentile == 0.0));
     // 1, 2, 3 and 5 pass; beyond K the oracle's last true state only
     // approaches the target, so the farthest lookahead fails.
-    let p10 = curve.ranges.iter().find(|r| r.threshold == 10.0).unwrap();
+    let p10 = curve.reading.at(10.0).unwrap();
     assert!(p10.lookahead >= 5 && !p10.censored, "{:?}", curve.points);
     assert_eq!(curve.tasks.len(), 2);
 }
@@ -67,7 +69,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
     )
     .unwrap();
     let count = |l: usize| {
-        result.curves[0]
+        result.findings.curves[0]
             .points
             .iter()
             .find(|p| p.lookahead == l)
@@ -84,7 +86,10 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
         ..RangeConfig::default()
     };
     let result = run_range(&cache, &[Oracle::new(&cache)], &fixed, |_, _| {}).unwrap();
-    assert!(result.curves[0].points.iter().all(|p| p.windows == 1));
+    assert!(result.findings.curves[0]
+        .points
+        .iter()
+        .all(|p| p.windows == 1));
 }
 
 #[test]
@@ -100,6 +105,7 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
     let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
     let windows_of = |k: usize| -> Vec<(u64, usize, usize)> {
         result
+            .findings
             .windows
             .iter()
             .filter(|w| w.horizon == k)
@@ -109,9 +115,13 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
     assert!(!windows_of(20).is_empty());
     assert_eq!(windows_of(5), windows_of(20));
     assert_eq!(windows_of(10), windows_of(20));
-    assert_eq!(result.curves.len(), 3);
+    assert_eq!(result.findings.curves.len(), 3);
     // Every window satisfies the strict rule for the largest K.
-    assert!(result.windows.iter().all(|w| w.start + 20 < w.blocks));
+    assert!(result
+        .findings
+        .windows
+        .iter()
+        .all(|w| w.start + 20 < w.blocks));
 }
 
 #[test]
@@ -126,7 +136,10 @@ fn a_random_init_predictor_is_measured_deterministically() {
     };
     let run = || {
         let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
-        run_range(&cache, &models, &cfg, |_, _| {}).unwrap().windows
+        run_range(&cache, &models, &cfg, |_, _| {})
+            .unwrap()
+            .findings
+            .windows
     };
     let (a, b) = (run(), run());
     assert_eq!(a, b);
@@ -156,25 +169,31 @@ fn refusals_name_the_problem() {
         lookaheads: vec![15, 20],
         ..RangeConfig::default()
     };
-    let err = run_range(&short, &[Oracle::new(&short)], &too_far, |_, _| {})
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("--lookahead") && err.contains("12 control steps"),
-        "{err}"
+    let (setting, err) = refused_setting(
+        run_range(&short, &[Oracle::new(&short)], &too_far, |_, _| {}).unwrap_err(),
     );
+    assert_eq!(setting, "lookaheads");
+    assert!(err.contains("12 control steps"), "{err}");
 
     let bad_threshold = RangeConfig {
         thresholds: vec![10.0, 0.0],
         ..RangeConfig::default()
     };
-    let err = run_range(&short, &[Oracle::new(&short)], &bad_threshold, |_, _| {})
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("--thresholds") && err.contains("(0, 100]"),
-        "{err}"
+    let (setting, err) = refused_setting(
+        run_range(&short, &[Oracle::new(&short)], &bad_threshold, |_, _| {}).unwrap_err(),
     );
+    assert_eq!(setting, "thresholds");
+    assert!(err.contains("(0, 100]"), "{err}");
+
+    let too_long = RangeConfig {
+        horizons: Horizons::List(vec![12]),
+        ..RangeConfig::default()
+    };
+    let (setting, err) = refused_setting(
+        run_range(&short, &[Oracle::new(&short)], &too_long, |_, _| {}).unwrap_err(),
+    );
+    assert_eq!(setting, "horizons");
+    assert!(err.contains("12 leaves no window"), "{err}");
 
     let err = load_models(
         &["a=random-init".into(), "a=random-init".into()],

@@ -3,38 +3,8 @@
 //! the flattened tokens of a state, or the squared Euclidean distance. Lower
 //! is better. Shared by the planner's learned critic and the offline range.
 
-use serde::{Deserialize, Serialize};
+pub use plannable_core::distance::Distance;
 use tch::{Kind, Tensor};
-
-/// The distance between an imagined state and the target.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Distance {
-    /// `1 - cos` over the flattened state (the protocol's default).
-    #[default]
-    Cosine,
-    /// Squared Euclidean distance over the flattened state.
-    SquaredEuclidean,
-}
-
-impl Distance {
-    /// Parses `cosine` or `squared-euclidean` (also `sqeuclidean`).
-    pub fn parse(text: &str) -> Option<Distance> {
-        match text {
-            "cosine" => Some(Distance::Cosine),
-            "squared-euclidean" | "sqeuclidean" => Some(Distance::SquaredEuclidean),
-            _ => None,
-        }
-    }
-
-    /// The name [`Distance::parse`] reads.
-    pub fn name(self) -> &'static str {
-        match self {
-            Distance::Cosine => "cosine",
-            Distance::SquaredEuclidean => "squared-euclidean",
-        }
-    }
-}
 
 /// Per-step distances of imagined states to targets: `imagined`
 /// `[B, K, N, D]` against `target` `[N, D]` (one target for all) or
@@ -83,13 +53,5 @@ mod tests {
         let j: Vec<f32> =
             Vec::try_from(score(&imagined, &target, Distance::SquaredEuclidean)).unwrap();
         assert_eq!(j, vec![1.0, 25.0]);
-    }
-
-    #[test]
-    fn distance_names_round_trip() {
-        for d in [Distance::Cosine, Distance::SquaredEuclidean] {
-            assert_eq!(Distance::parse(d.name()), Some(d));
-        }
-        assert_eq!(Distance::parse("l1"), None);
     }
 }

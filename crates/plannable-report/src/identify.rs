@@ -1,6 +1,5 @@
 //! The tables and figure of an action-identification measurement
-//! ([`plannable_eval::identify::IdentifyResult`]), and the result folder
-//! that holds them.
+//! ([`IdentifyResult`]), and the result folder that holds them.
 //!
 //! The folder: `manifest.json` (what was measured, with the inputs'
 //! identities), `identify.json` (every curve, task curve and window),
@@ -11,54 +10,29 @@
 
 use std::path::{Path, PathBuf};
 
-use plannable_eval::identify::{IdentifyCurve, IdentifyPoint, IdentifyResult, Protocol};
+use plannable_results::diagnostics::identify::IdentifyResult;
+use serde::Serialize;
 
+use crate::diagnostic::{self, encoder_label, long_table, lookaheads, shown_cells};
 use crate::line_chart::{LineChart, Series};
-use crate::result_folder::{cell, encoder_label, write_figure, ResultFiles};
+use crate::result_folder::{pretty, ResultFiles};
 use crate::table::Table;
-
-fn protocol_name(protocol: Protocol) -> &'static str {
-    match protocol {
-        Protocol::Unrolled => "unrolled",
-        Protocol::Fixed => "fixed",
-    }
-}
-
-fn horizon_cell(curve: &IdentifyCurve) -> String {
-    curve.horizon.map_or_else(|| "L".into(), |k| k.to_string())
-}
-
-/// A rate in percent with one decimal, `-` without windows.
-fn percent(point: Option<&IdentifyPoint>) -> String {
-    cell(point.and_then(|p| p.rate).map(|r| 100.0 * r), 1)
-}
-
-fn point_at(points: &[IdentifyPoint], lookahead: usize) -> Option<&IdentifyPoint> {
-    points.iter().find(|p| p.lookahead == lookahead)
-}
-
-fn lookaheads(result: &IdentifyResult) -> Vec<usize> {
-    result
-        .curves
-        .first()
-        .map(|c| c.points.iter().map(|p| p.lookahead).collect())
-        .unwrap_or_default()
-}
 
 /// One row per model and protocol: the top-1 identification rate (%) at
 /// every lookahead.
-pub fn identify_table(result: &IdentifyResult) -> Table {
-    let ls = lookaheads(result);
+pub fn identify_table<M>(result: &IdentifyResult<M>) -> Table {
+    let curves = &result.findings.curves;
+    let ls = lookaheads(curves);
     let mut header: Vec<String> = vec!["model".into(), "protocol".into(), "K".into()];
     header.extend(ls.iter().map(|l| format!("L={l}")));
     let mut table = Table::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
-    for curve in &result.curves {
+    for curve in curves {
         let mut row = vec![
-            curve.model.clone(),
-            protocol_name(curve.protocol).into(),
-            horizon_cell(curve),
+            curve.key.model.clone(),
+            curve.key.protocol.name().into(),
+            curve.key.horizon_cell(),
         ];
-        row.extend(ls.iter().map(|&l| percent(point_at(&curve.points, l))));
+        row.extend(shown_cells(&curve.points, &ls));
         table.push(row);
     }
     table
@@ -66,67 +40,20 @@ pub fn identify_table(result: &IdentifyResult) -> Table {
 
 /// One row per model, protocol and task: the rate (%) and the number of
 /// windows at every lookahead.
-pub fn task_table(result: &IdentifyResult) -> Table {
-    let ls = lookaheads(result);
-    let mut header: Vec<String> = vec!["model".into(), "protocol".into(), "task".into()];
-    header.extend(ls.iter().map(|l| format!("L={l} (windows)")));
-    let mut table = Table::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
-    for curve in &result.curves {
-        for task in &curve.tasks {
-            let mut row = vec![
-                curve.model.clone(),
-                protocol_name(curve.protocol).into(),
-                task.task.clone(),
-            ];
-            row.extend(ls.iter().map(|&l| {
-                let p = point_at(&task.points, l);
-                format!("{} ({})", percent(p), p.map_or(0, |p| p.windows))
-            }));
-            table.push(row);
-        }
-    }
-    table
-}
-
-/// Every curve point, aggregate (`task` = `all`) and per task, in long form.
-pub fn long_table(result: &IdentifyResult) -> Table {
-    let mut table = Table::new(&[
-        "model",
-        "protocol",
-        "horizon",
-        "task",
-        "lookahead",
-        "rate",
-        "windows",
-        "tasks",
-    ]);
-    let mut push = |curve: &IdentifyCurve, task: &str, p: &IdentifyPoint| {
-        table.push(vec![
-            curve.model.clone(),
-            protocol_name(curve.protocol).into(),
-            horizon_cell(curve),
-            task.to_string(),
-            p.lookahead.to_string(),
-            cell(p.rate, 6),
-            p.windows.to_string(),
-            p.tasks.to_string(),
-        ]);
-    };
-    for curve in &result.curves {
-        for p in &curve.points {
-            push(curve, "all", p);
-        }
-        for task in &curve.tasks {
-            for p in &task.points {
-                push(curve, &task.task, p);
-            }
-        }
-    }
-    table
+pub fn task_table<M>(result: &IdentifyResult<M>) -> Table {
+    let curves = &result.findings.curves;
+    let columns = ["model", "protocol", "task"].map(String::from).to_vec();
+    diagnostic::task_table(curves, &lookaheads(curves), columns, |curve, task| {
+        vec![
+            curve.key.model.clone(),
+            curve.key.protocol.name().into(),
+            task.task.clone(),
+        ]
+    })
 }
 
 /// One row per window, protocol and lookahead.
-pub fn windows_table(result: &IdentifyResult) -> Table {
+pub fn windows_table<M>(result: &IdentifyResult<M>) -> Table {
     let mut table = Table::new(&[
         "model",
         "protocol",
@@ -141,10 +68,10 @@ pub fn windows_table(result: &IdentifyResult) -> Table {
         "rank",
         "identified",
     ]);
-    for w in &result.windows {
+    for w in &result.findings.windows {
         table.push(vec![
             w.model.clone(),
-            protocol_name(w.protocol).into(),
+            w.protocol.name().into(),
             w.horizon.to_string(),
             w.task.clone(),
             w.episode_index.to_string(),
@@ -162,13 +89,13 @@ pub fn windows_table(result: &IdentifyResult) -> Table {
 
 /// The identification rate by lookahead, one line per model and protocol,
 /// with the chance line `1 / (M + 1)` dashed.
-pub fn identification_chart(result: &IdentifyResult) -> LineChart {
-    let ls = lookaheads(result);
-    let mut series: Vec<Series> = result
-        .curves
+pub fn identification_chart<M>(result: &IdentifyResult<M>) -> LineChart {
+    let curves = &result.findings.curves;
+    let ls = lookaheads(curves);
+    let mut series: Vec<Series> = curves
         .iter()
         .map(|c| Series {
-            label: c.label(),
+            label: c.key.label(),
             points: c
                 .points
                 .iter()
@@ -178,7 +105,7 @@ pub fn identification_chart(result: &IdentifyResult) -> LineChart {
         })
         .collect();
     if let (Some(lo), Some(hi)) = (ls.first(), ls.last()) {
-        let chance = 100.0 * result.chance;
+        let chance = 100.0 * result.findings.chance;
         series.push(Series {
             label: format!("chance (1/{})", result.config.alternatives + 1),
             points: vec![(*lo as f64, chance), (*hi as f64, chance)],
@@ -188,7 +115,7 @@ pub fn identification_chart(result: &IdentifyResult) -> LineChart {
     LineChart {
         title: format!(
             "Action identification by target lookahead ({})",
-            encoder_label(&result.encoder, result.pretrained, &result.tokens)
+            encoder_label(result)
         ),
         x_label: "target lookahead L (control steps)".into(),
         y_label: "recorded sequence ranked first (%)".into(),
@@ -198,57 +125,58 @@ pub fn identification_chart(result: &IdentifyResult) -> LineChart {
 }
 
 /// The Markdown report: what was measured, then the rate and per-task tables.
-pub fn markdown(result: &IdentifyResult) -> String {
+pub fn markdown<M>(result: &IdentifyResult<M>) -> String {
     let c = &result.config;
-    format!(
-        "# Action identification\n\n\
-         Encoder: {}. At each window the recorded action sequence competes with {} \
-         alternatives uniform in [-1, 1] (seed {}); each is imagined from the real history and \
-         compared with the real encoded state L control steps ahead by the mean squared \
-         distance over the standardised latent. Unrolled: K = L, the imagined state L. Fixed: \
-         a {}-step rollout, the closest of its imagined states (the goal moves with L). A \
-         window counts as identified only if the recorded sequence is strictly closer than \
-         every alternative (ties fail); chance {:.2}%. Rates in percent, tasks weighted \
-         equally.\n\n## Identification rate (%)\n\n{}\n## Per task\n\n{}",
-        encoder_label(&result.encoder, result.pretrained, &result.tokens),
+    let prose = format!(
+        "At each window the recorded action sequence competes with {} alternatives uniform in \
+         [-1, 1] (seed {}); each is imagined from the real history and compared with the real \
+         encoded state L control steps ahead by the mean squared distance over the \
+         standardised latent. Unrolled: K = L, the imagined state L. Fixed: a {}-step rollout, \
+         the closest of its imagined states (the goal moves with L). A window counts as \
+         identified only if the recorded sequence is strictly closer than every alternative \
+         (ties fail); chance {:.2}%. Rates in percent, tasks weighted equally.",
         c.alternatives,
         c.seed,
         c.fixed_horizon,
-        100.0 * result.chance,
-        identify_table(result).to_markdown(),
-        task_table(result).to_markdown(),
-    )
+        100.0 * result.findings.chance,
+    );
+    let sections = [
+        ("Identification rate (%)", identify_table(result)),
+        ("Per task", task_table(result)),
+    ];
+    diagnostic::markdown(result, "Action identification", &prose, &sections)
 }
 
 /// Writes the result folder (see the module documentation) into `dir`,
 /// `manifest` as its `manifest.json`; returns the files written.
-pub fn write_identify_report(
-    result: &IdentifyResult,
+pub fn write_identify_report<M: Serialize>(
+    result: &IdentifyResult<M>,
     manifest: &serde_json::Value,
     dir: &Path,
 ) -> std::io::Result<Vec<PathBuf>> {
-    let mut written = ResultFiles {
-        manifest,
-        name: "identify",
-        result,
-        markdown: markdown(result),
-        long: long_table(result),
-        rows: ("windows", windows_table(result)),
-    }
-    .write(dir)?;
-    write_figure(
+    ResultFiles {
         dir,
-        "identification_by_lookahead",
-        &identification_chart(result).to_svg(),
-        &mut written,
-    )?;
-    Ok(written)
+        name: "identify",
+        manifest: Some(manifest),
+        markdown: markdown(result),
+        long: long_table(&result.findings.curves),
+        json: pretty(result),
+        rows: Some(("windows", windows_table(result))),
+        figures: vec![(
+            "identification_by_lookahead",
+            identification_chart(result).to_svg(),
+        )],
+    }
+    .write()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use plannable_eval::identify::{IdentifyConfig, TaskIdentify};
+    use plannable_results::diagnostics::curve::TaskCurve;
+    use plannable_results::diagnostics::identify::{
+        IdentifyConfig, IdentifyCurve, IdentifyFindings, IdentifyKey, IdentifyPoint, Protocol,
+    };
 
     fn curve(protocol: Protocol, horizon: Option<usize>, rates: [Option<f64>; 2]) -> IdentifyCurve {
         let points: Vec<IdentifyPoint> = [1, 20]
@@ -262,30 +190,37 @@ mod tests {
             })
             .collect();
         IdentifyCurve {
-            model: "m".into(),
-            protocol,
-            horizon,
-            tasks: vec![TaskIdentify {
+            key: IdentifyKey {
+                model: "m".into(),
+                protocol,
+                horizon,
+            },
+            reading: (),
+            tasks: vec![TaskCurve {
                 task: "reach".into(),
+                facts: (),
                 points: points.clone(),
+                reading: (),
             }],
             points,
         }
     }
 
-    fn result() -> IdentifyResult {
+    fn result() -> IdentifyResult<()> {
         IdentifyResult {
             config: IdentifyConfig::default(),
             models: vec![],
             encoder: "pixels".into(),
             pretrained: false,
             tokens: "2x4x4".into(),
-            chance: 1.0 / 16.0,
-            curves: vec![
-                curve(Protocol::Unrolled, None, [Some(1.0), Some(0.25)]),
-                curve(Protocol::Fixed, Some(5), [Some(0.5), None]),
-            ],
-            windows: vec![],
+            findings: IdentifyFindings {
+                chance: 1.0 / 16.0,
+                curves: vec![
+                    curve(Protocol::Unrolled, None, [Some(1.0), Some(0.25)]),
+                    curve(Protocol::Fixed, Some(5), [Some(0.5), None]),
+                ],
+                windows: vec![],
+            },
             seconds: 0.0,
         }
     }
@@ -296,9 +231,22 @@ mod tests {
         let md = identify_table(&r).to_markdown();
         assert!(md.contains("| m | unrolled | L | 100.0 | 25.0 |"), "{md}");
         assert!(md.contains("| m | fixed | 5 | 50.0 | - |"), "{md}");
-        assert!(task_table(&r).to_markdown().contains("- (0)"));
+        let tasks = task_table(&r).to_markdown();
+        assert!(
+            tasks.contains("| m | unrolled | reach | 100.0 (4) | 25.0 (4) |")
+                && tasks.contains("| m | fixed | reach | 50.0 (4) | - (0) |"),
+            "{tasks}"
+        );
         // Long form: 2 curves x 2 lookaheads x (all + 1 task).
-        assert_eq!(long_table(&r).rows.len(), 8);
+        let long = long_table(&r.findings.curves);
+        assert_eq!(long.rows.len(), 8);
+        assert_eq!(
+            long.to_csv().lines().take(2).collect::<Vec<_>>(),
+            [
+                "model,protocol,horizon,task,lookahead,rate,windows,tasks",
+                "m,unrolled,L,all,1,1.000000,4,1"
+            ]
+        );
         assert!(markdown(&r).contains("chance 6.25%"));
     }
 

@@ -1,11 +1,16 @@
 //! The report room of plannable: summaries of results files with Wilson
 //! intervals ([`summary`]), paired comparisons ([`compare`]), tables
-//! ([`table`]), figures ([`chart`], [`line_chart`]) and the result folder of
-//! a plannable-range measurement ([`range`]), and one HTML page for a folder of
-//! results ([`html`]).
+//! ([`table`]), figures ([`chart`], [`line_chart`]), the result folders of
+//! the offline diagnostics ([`range`], [`identify`], [`probe`], sharing
+//! [`diagnostic`]) written like every result ([`result_folder`]), and one
+//! HTML page for a folder of results ([`html`]).
+//!
+//! It draws the torch-free results of `plannable_results` (the diagnostics'
+//! curves included) and does not link libtorch.
 
 pub mod chart;
 pub mod compare;
+pub mod diagnostic;
 pub mod html;
 pub mod identify;
 pub mod line_chart;

@@ -1,6 +1,5 @@
 //! The tables and figures of a plannable-range measurement
-//! ([`plannable_eval::range::RangeResult`]), and the result folder that
-//! holds them.
+//! ([`RangeResult`]), and the result folder that holds them.
 //!
 //! The folder: `manifest.json` (what was measured, with the inputs'
 //! identities), `range.json` (every curve, task curve and window), `range.md`
@@ -12,98 +11,80 @@
 
 use std::path::{Path, PathBuf};
 
-use plannable_eval::range::{Curve, CurvePoint, RangeResult};
+use plannable_results::diagnostics::curve::cell;
+use plannable_results::diagnostics::range::{Horizons, PercentilePoint, RangeCurve, RangeResult};
+use serde::Serialize;
 
+use crate::diagnostic::{self, encoder_label, long_table, shown_cells};
 use crate::line_chart::{LineChart, Series};
-use crate::result_folder::{cell, encoder_label, write_figure, ResultFiles};
+use crate::result_folder::{pretty, ResultFiles};
 use crate::table::Table;
 
-fn several_horizons(result: &RangeResult) -> bool {
-    let mut ks: Vec<Option<usize>> = result.curves.iter().map(|c| c.horizon).collect();
+fn several_horizons<M>(result: &RangeResult<M>) -> bool {
+    let mut ks: Vec<Option<usize>> = result
+        .findings
+        .curves
+        .iter()
+        .map(|c| c.key.horizon)
+        .collect();
     ks.dedup();
     ks.len() > 1
 }
 
-fn horizon_cell(curve: &Curve) -> String {
-    curve.horizon.map_or_else(|| "L".into(), |k| k.to_string())
-}
-
 /// One row per model and horizon: the aggregate percentile at every
 /// lookahead and `P*` at every threshold.
-pub fn range_table(result: &RangeResult) -> Table {
+pub fn range_table<M>(result: &RangeResult<M>) -> Table {
     let lookaheads = &result.config.lookaheads;
     let mut header: Vec<String> = vec!["model".into(), "K".into()];
     header.extend(lookaheads.iter().map(|l| format!("L={l}")));
     header.extend(result.config.thresholds.iter().map(|t| format!("P*@{t}")));
     let mut table = Table::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
-    for curve in &result.curves {
-        let mut row = vec![curve.model.clone(), horizon_cell(curve)];
-        row.extend(
-            points_at(&curve.points, lookaheads).map(|p| cell(p.and_then(|p| p.percentile), 1)),
-        );
-        row.extend(curve.ranges.iter().map(|r| r.label()));
+    for curve in &result.findings.curves {
+        let mut row = vec![curve.key.model.clone(), curve.key.horizon_cell()];
+        row.extend(shown_cells(&curve.points, lookaheads));
+        row.extend(curve.reading.ranges.iter().map(|r| r.label()));
         table.push(row);
     }
     table
 }
 
-fn points_at<'a>(
-    points: &'a [CurvePoint],
-    lookaheads: &'a [usize],
-) -> impl Iterator<Item = Option<&'a CurvePoint>> + 'a {
-    lookaheads
-        .iter()
-        .map(move |l| points.iter().find(|p| p.lookahead == *l))
-}
-
 /// One row per model, horizon and task: the task's length, its `P*` at the
 /// middle threshold (10 by default) and its percentile (valid windows) at
 /// every lookahead.
-pub fn task_table(result: &RangeResult) -> Table {
-    let lookaheads = &result.config.lookaheads;
+pub fn task_table<M>(result: &RangeResult<M>) -> Table {
     let threshold = middle_threshold(result);
-    let mut header: Vec<String> = vec![
-        "model".into(),
-        "K".into(),
-        "task".into(),
-        "expert blocks".into(),
-        format!("P*@{threshold}"),
-    ];
-    header.extend(lookaheads.iter().map(|l| format!("L={l} (windows)")));
-    let mut table = Table::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
-    for curve in &result.curves {
-        for task in &curve.tasks {
-            let range = task
-                .ranges
-                .iter()
-                .find(|r| r.threshold == threshold)
-                .map_or_else(|| "-".into(), |r| r.label());
-            let mut row = vec![
-                curve.model.clone(),
-                horizon_cell(curve),
+    let columns = ["model", "K", "task", "expert blocks"]
+        .map(String::from)
+        .into_iter()
+        .chain([format!("P*@{threshold}")])
+        .collect();
+    diagnostic::task_table(
+        &result.findings.curves,
+        &result.config.lookaheads,
+        columns,
+        |curve, task| {
+            vec![
+                curve.key.model.clone(),
+                curve.key.horizon_cell(),
                 task.task.clone(),
-                format!("{:.1}", task.expert_blocks),
-                range,
-            ];
-            row.extend(points_at(&task.points, lookaheads).map(|p| match p {
-                Some(p) if p.windows > 0 => format!("{} ({})", cell(p.percentile, 1), p.windows),
-                _ => "- (0)".into(),
-            }));
-            table.push(row);
-        }
-    }
-    table
+                format!("{:.1}", task.facts.expert_blocks),
+                task.reading
+                    .at(threshold)
+                    .map_or_else(|| "-".into(), |r| r.label()),
+            ]
+        },
+    )
 }
 
 /// The threshold of the per-task columns and figures: the middle one given
 /// (10 for the protocol's 5, 10, 20).
-fn middle_threshold(result: &RangeResult) -> f64 {
+fn middle_threshold<M>(result: &RangeResult<M>) -> f64 {
     let t = &result.config.thresholds;
     t[t.len() / 2]
 }
 
 /// One row per model, horizon and lookahead: dispersion, contrast, windows, tasks.
-pub fn dispersion_table(result: &RangeResult) -> Table {
+pub fn dispersion_table<M>(result: &RangeResult<M>) -> Table {
     let mut table = Table::new(&[
         "model",
         "K",
@@ -114,11 +95,11 @@ pub fn dispersion_table(result: &RangeResult) -> Table {
         "windows",
         "tasks",
     ]);
-    for curve in &result.curves {
+    for curve in &result.findings.curves {
         for p in &curve.points {
             table.push(vec![
-                curve.model.clone(),
-                horizon_cell(curve),
+                curve.key.model.clone(),
+                curve.key.horizon_cell(),
                 p.lookahead.to_string(),
                 cell(p.percentile, 1),
                 cell(p.dispersion, 4),
@@ -131,47 +112,8 @@ pub fn dispersion_table(result: &RangeResult) -> Table {
     table
 }
 
-/// Every curve point, aggregate (`task` = `all`) and per task, in long form.
-pub fn long_table(result: &RangeResult) -> Table {
-    let mut table = Table::new(&[
-        "model",
-        "horizon",
-        "task",
-        "lookahead",
-        "percentile",
-        "dispersion",
-        "contrast",
-        "windows",
-        "tasks",
-    ]);
-    let mut push = |curve: &Curve, task: &str, p: &CurvePoint| {
-        table.push(vec![
-            curve.model.clone(),
-            horizon_cell(curve),
-            task.to_string(),
-            p.lookahead.to_string(),
-            cell(p.percentile, 4),
-            cell(p.dispersion, 6),
-            cell(p.contrast, 6),
-            p.windows.to_string(),
-            p.tasks.to_string(),
-        ]);
-    };
-    for curve in &result.curves {
-        for p in &curve.points {
-            push(curve, "all", p);
-        }
-        for task in &curve.tasks {
-            for p in &task.points {
-                push(curve, &task.task, p);
-            }
-        }
-    }
-    table
-}
-
 /// One row per window and lookahead.
-pub fn windows_table(result: &RangeResult) -> Table {
+pub fn windows_table<M>(result: &RangeResult<M>) -> Table {
     let mut table = Table::new(&[
         "model",
         "horizon",
@@ -187,7 +129,7 @@ pub fn windows_table(result: &RangeResult) -> Table {
         "dispersion",
         "contrast",
     ]);
-    for w in &result.windows {
+    for w in &result.findings.windows {
         let s = &w.scores;
         table.push(vec![
             w.model.clone(),
@@ -208,7 +150,7 @@ pub fn windows_table(result: &RangeResult) -> Table {
     table
 }
 
-fn series_of(curve: &Curve, label: String, f: fn(&CurvePoint) -> Option<f64>) -> Series {
+fn series_of(curve: &RangeCurve, label: String, f: fn(&PercentilePoint) -> Option<f64>) -> Series {
     Series {
         label,
         points: curve
@@ -220,7 +162,7 @@ fn series_of(curve: &Curve, label: String, f: fn(&CurvePoint) -> Option<f64>) ->
     }
 }
 
-fn threshold_line(result: &RangeResult, threshold: f64) -> Series {
+fn threshold_line<M>(result: &RangeResult<M>, threshold: f64) -> Series {
     let (lo, hi) = result
         .config
         .lookaheads
@@ -235,19 +177,19 @@ fn threshold_line(result: &RangeResult, threshold: f64) -> Series {
 
 /// The expert percentile by lookahead, one line per model (at the first
 /// horizon measured), with the `P*` threshold line; lower is better.
-pub fn percentile_chart(result: &RangeResult) -> LineChart {
-    let first = result.curves.first().and_then(|c| c.horizon);
-    let mut series: Vec<Series> = result
-        .curves
+pub fn percentile_chart<M>(result: &RangeResult<M>) -> LineChart {
+    let curves = &result.findings.curves;
+    let first = curves.first().and_then(|c| c.key.horizon);
+    let mut series: Vec<Series> = curves
         .iter()
-        .filter(|c| c.horizon == first)
-        .map(|c| series_of(c, c.label(false), |p| p.percentile))
+        .filter(|c| c.key.horizon == first)
+        .map(|c| series_of(c, c.key.label(false), |p| p.percentile))
         .collect();
     series.push(threshold_line(result, middle_threshold(result)));
     LineChart {
         title: format!(
             "Expert percentile by target lookahead ({}, K = {})",
-            encoder(result),
+            encoder_label(result),
             first.map_or_else(|| "L".into(), |k| k.to_string())
         ),
         x_label: "target lookahead L (control steps)".into(),
@@ -258,17 +200,18 @@ pub fn percentile_chart(result: &RangeResult) -> LineChart {
 }
 
 /// Every model at every horizon: the K-sweep family of curves.
-pub fn horizon_sweep_chart(result: &RangeResult) -> LineChart {
+pub fn horizon_sweep_chart<M>(result: &RangeResult<M>) -> LineChart {
     let mut series: Vec<Series> = result
+        .findings
         .curves
         .iter()
-        .map(|c| series_of(c, c.label(true), |p| p.percentile))
+        .map(|c| series_of(c, c.key.label(true), |p| p.percentile))
         .collect();
     series.push(threshold_line(result, middle_threshold(result)));
     LineChart {
         title: format!(
             "Expert percentile by rollout horizon K ({})",
-            encoder(result)
+            encoder_label(result)
         ),
         x_label: "target lookahead L (control steps)".into(),
         y_label: "expert percentile (lower is better)".into(),
@@ -278,16 +221,20 @@ pub fn horizon_sweep_chart(result: &RangeResult) -> LineChart {
 }
 
 /// The score dispersion by lookahead, one line per curve.
-pub fn dispersion_chart(result: &RangeResult) -> LineChart {
+pub fn dispersion_chart<M>(result: &RangeResult<M>) -> LineChart {
     let several = several_horizons(result);
     LineChart {
-        title: format!("Score dispersion by target lookahead ({})", encoder(result)),
+        title: format!(
+            "Score dispersion by target lookahead ({})",
+            encoder_label(result)
+        ),
         x_label: "target lookahead L (control steps)".into(),
         y_label: "(mean - min) / mean of the candidates' J".into(),
         series: result
+            .findings
             .curves
             .iter()
-            .map(|c| series_of(c, c.label(several), |p| p.dispersion))
+            .map(|c| series_of(c, c.key.label(several), |p| p.dispersion))
             .collect(),
         log_y: false,
     }
@@ -295,21 +242,21 @@ pub fn dispersion_chart(result: &RangeResult) -> LineChart {
 
 /// Each task's `P*` (middle threshold, first horizon) against its expert
 /// episode length, one point per task and model.
-pub fn task_length_chart(result: &RangeResult) -> LineChart {
+pub fn task_length_chart<M>(result: &RangeResult<M>) -> LineChart {
     let threshold = middle_threshold(result);
-    let first = result.curves.first().and_then(|c| c.horizon);
-    let series = result
-        .curves
+    let curves = &result.findings.curves;
+    let first = curves.first().and_then(|c| c.key.horizon);
+    let series = curves
         .iter()
-        .filter(|c| c.horizon == first)
+        .filter(|c| c.key.horizon == first)
         .map(|c| Series {
-            label: c.label(false),
+            label: c.key.label(false),
             points: c
                 .tasks
                 .iter()
                 .filter_map(|t| {
-                    let r = t.ranges.iter().find(|r| r.threshold == threshold)?;
-                    Some((t.expert_blocks, r.lookahead as f64))
+                    let r = t.reading.at(threshold)?;
+                    Some((t.facts.expert_blocks, r.lookahead as f64))
                 })
                 .collect(),
             dashed: false,
@@ -324,33 +271,25 @@ pub fn task_length_chart(result: &RangeResult) -> LineChart {
     }
 }
 
-/// The evaluated cache's encoder, as titles name it.
-fn encoder(result: &RangeResult) -> String {
-    encoder_label(&result.encoder, result.pretrained, &result.tokens)
-}
-
 /// The Markdown report: settings, then the range, per-task and dispersion tables.
-pub fn markdown(result: &RangeResult) -> String {
+pub fn markdown<M>(result: &RangeResult<M>) -> String {
     let c = &result.config;
     let horizons = match &c.horizons {
-        plannable_eval::range::Horizons::List(ks) => ks
+        Horizons::List(ks) => ks
             .iter()
             .map(usize::to_string)
             .collect::<Vec<_>>()
             .join(", "),
-        plannable_eval::range::Horizons::Matched => "K = L".into(),
+        Horizons::Matched => "K = L".into(),
     };
-    format!(
-        "# Plannable range\n\n\
-         Encoder: {}. Alternatives: {} x {}; rollout horizon K: {horizons}; score J: min over \
-         the rollout of {}; windows: {}; seed {}. Expert percentile: the share of alternatives \
-         scoring strictly better than the expert (lower is better, chance 50). P*: the largest \
+    let prose = format!(
+        "Alternatives: {} x {}; rollout horizon K: {horizons}; score J: min over the rollout of \
+         {}; windows: {}; seed {}. Expert percentile: the share of alternatives scoring \
+         strictly better than the expert (lower is better, chance 50). P*: the largest \
          lookahead whose task-averaged percentile is at most the threshold (`>= L`: the \
-         farthest lookahead passed, right-censored).\n\n\
-         ## Range\n\n{}\n## Per task\n\n{}\n## Dispersion and contrast\n\n{}",
-        encoder(result),
+         farthest lookahead passed, right-censored).",
         c.candidates,
-        c.alternatives.label(),
+        c.alternatives,
         c.distance.name(),
         if c.fixed_windows {
             "the same at every lookahead"
@@ -358,53 +297,48 @@ pub fn markdown(result: &RangeResult) -> String {
             "every valid window at each lookahead"
         },
         c.seed,
-        range_table(result).to_markdown(),
-        task_table(result).to_markdown(),
-        dispersion_table(result).to_markdown(),
-    )
+    );
+    let sections = [
+        ("Range", range_table(result)),
+        ("Per task", task_table(result)),
+        ("Dispersion and contrast", dispersion_table(result)),
+    ];
+    diagnostic::markdown(result, "Plannable range", &prose, &sections)
 }
 
 /// Writes the result folder (see the module documentation) into `dir`,
 /// `manifest` as its `manifest.json`; returns the files written.
-pub fn write_range_report(
-    result: &RangeResult,
+pub fn write_range_report<M: Serialize>(
+    result: &RangeResult<M>,
     manifest: &serde_json::Value,
     dir: &Path,
 ) -> std::io::Result<Vec<PathBuf>> {
-    let mut written = ResultFiles {
-        manifest,
-        name: "range",
-        result,
-        markdown: markdown(result),
-        long: long_table(result),
-        rows: ("windows", windows_table(result)),
-    }
-    .write(dir)?;
-    write_figure(
-        dir,
-        "percentile_by_lookahead",
-        &percentile_chart(result).to_svg_with_y(0.0, 100.0),
-        &mut written,
-    )?;
-    write_figure(
-        dir,
-        "range_vs_task_length",
-        &task_length_chart(result).to_scatter_svg(),
-        &mut written,
-    )?;
-    write_figure(
-        dir,
-        "dispersion_by_lookahead",
-        &dispersion_chart(result).to_svg(),
-        &mut written,
-    )?;
+    let mut figures = vec![
+        (
+            "percentile_by_lookahead",
+            percentile_chart(result).to_svg_with_y(0.0, 100.0),
+        ),
+        (
+            "range_vs_task_length",
+            task_length_chart(result).to_scatter_svg(),
+        ),
+        ("dispersion_by_lookahead", dispersion_chart(result).to_svg()),
+    ];
     if several_horizons(result) {
-        write_figure(
-            dir,
+        figures.push((
             "horizon_sweep",
-            &horizon_sweep_chart(result).to_svg_with_y(0.0, 100.0),
-            &mut written,
-        )?;
+            horizon_sweep_chart(result).to_svg_with_y(0.0, 100.0),
+        ));
     }
-    Ok(written)
+    ResultFiles {
+        dir,
+        name: "range",
+        manifest: Some(manifest),
+        markdown: markdown(result),
+        long: long_table(&result.findings.curves),
+        json: pretty(result),
+        rows: Some(("windows", windows_table(result))),
+        figures,
+    }
+    .write()
 }

@@ -1,7 +1,7 @@
-//! What every diagnostic's result folder is written with: its
-//! `manifest.json`, atomic text files collected into the list of files
-//! written, figures as SVG plus PNG, pretty JSON, and the cells and labels
-//! its tables share.
+//! How results reach disk: a diagnostic's `manifest.json`, and the files
+//! every result is written as ([`ResultFiles`]): its Markdown tables, its
+//! long CSV, its JSON, the per-row CSV of a diagnostic and the figures (SVG
+//! plus PNG), each written atomically and listed in the files written.
 
 use std::path::{Path, PathBuf};
 
@@ -37,94 +37,72 @@ pub fn diagnostic_manifest(
     }))
 }
 
-/// What every diagnostic's folder holds besides its figures.
-pub struct ResultFiles<'a, R: Serialize> {
-    /// The `manifest.json` content.
-    pub manifest: &'a serde_json::Value,
-    /// The files' stem: `NAME.json`, `NAME.md`, `NAME.csv`.
+/// The files of one result, in `dir`: `NAME.md`, `NAME.csv` and `NAME.json`,
+/// then, for a diagnostic, its `manifest.json` and per-row CSV, and any
+/// figures.
+pub struct ResultFiles<'a> {
+    /// The folder the files go into.
+    pub dir: &'a Path,
+    /// The stem of the main files.
     pub name: &'a str,
-    /// The whole result, as `NAME.json`.
-    pub result: &'a R,
+    /// The `manifest.json` content (a diagnostic's; none for a summary).
+    pub manifest: Option<&'a serde_json::Value>,
     /// The tables, as `NAME.md`.
     pub markdown: String,
-    /// The curves in long form, as `NAME.csv`.
+    /// The main table in long form, as `NAME.csv`.
     pub long: Table,
-    /// The stem and table of the per-row file (windows, transitions).
-    pub rows: (&'a str, Table),
+    /// The whole result as JSON text, as `NAME.json`.
+    pub json: String,
+    /// The stem and table of the per-row file (a diagnostic's windows or
+    /// transitions).
+    pub rows: Option<(&'a str, Table)>,
+    /// Each figure's stem and SVG, written as `STEM.svg` and `STEM.png`.
+    pub figures: Vec<(&'a str, String)>,
 }
 
-impl<R: Serialize> ResultFiles<'_, R> {
-    /// Creates `dir` and writes `manifest.json`, `NAME.json`, `NAME.md`,
-    /// `NAME.csv` and the rows' CSV; returns the files written, for the
-    /// figures to be added to.
-    pub fn write(&self, dir: &Path) -> std::io::Result<Vec<PathBuf>> {
-        std::fs::create_dir_all(dir)?;
+impl ResultFiles<'_> {
+    /// Writes `manifest.json` (if any), `NAME.md`, `NAME.csv`, `NAME.json`,
+    /// the rows' CSV (if any) and the figures; returns the files written.
+    pub fn write(&self) -> std::io::Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(self.dir)?;
         let mut written = Vec::new();
-        let name = self.name;
-        write_text(
-            dir.join("manifest.json"),
-            &pretty(self.manifest),
-            &mut written,
-        )?;
-        write_text(
-            dir.join(format!("{name}.json")),
-            &pretty(self.result),
-            &mut written,
-        )?;
-        write_text(dir.join(format!("{name}.md")), &self.markdown, &mut written)?;
-        write_text(
-            dir.join(format!("{name}.csv")),
-            &self.long.to_csv(),
-            &mut written,
-        )?;
-        let (rows_name, rows) = &self.rows;
-        write_text(
-            dir.join(format!("{rows_name}.csv")),
-            &rows.to_csv(),
-            &mut written,
-        )?;
+        let file = |ext: &str| self.dir.join(format!("{}.{ext}", self.name));
+        if let Some(manifest) = self.manifest {
+            write_text(
+                self.dir.join("manifest.json"),
+                &pretty(manifest),
+                &mut written,
+            )?;
+        }
+        write_text(file("md"), &self.markdown, &mut written)?;
+        write_text(file("csv"), &self.long.to_csv(), &mut written)?;
+        write_text(file("json"), &self.json, &mut written)?;
+        if let Some((rows_name, rows)) = &self.rows {
+            write_text(
+                self.dir.join(format!("{rows_name}.csv")),
+                &rows.to_csv(),
+                &mut written,
+            )?;
+        }
+        for (stem, svg) in &self.figures {
+            let path = self.dir.join(format!("{stem}.svg"));
+            write_text(path.clone(), svg, &mut written)?;
+            written.push(svg_to_png(&path)?);
+        }
         Ok(written)
     }
 }
 
 /// Writes `text` to `path` atomically and records it in `written`.
-pub fn write_text(path: PathBuf, text: &str, written: &mut Vec<PathBuf>) -> std::io::Result<()> {
+fn write_text(path: PathBuf, text: &str, written: &mut Vec<PathBuf>) -> std::io::Result<()> {
     write_atomic(&path, text.as_bytes())?;
     written.push(path);
     Ok(())
 }
 
-/// Writes `DIR/NAME.svg` and its PNG rendering, recording both in `written`.
-pub fn write_figure(
-    dir: &Path,
-    name: &str,
-    svg: &str,
-    written: &mut Vec<PathBuf>,
-) -> std::io::Result<()> {
-    let path = dir.join(format!("{name}.svg"));
-    write_text(path.clone(), svg, written)?;
-    written.push(svg_to_png(&path)?);
-    Ok(())
-}
-
-/// Pretty JSON with a final newline.
+/// Pretty JSON with a final newline (a diagnostic's JSON files).
 pub fn pretty<T: serde::Serialize>(value: &T) -> String {
     serde_json::to_string_pretty(value).expect("results serialise") + "\n"
-}
-
-/// A value with `digits` decimals, or `-` where there is none.
-pub fn cell(value: Option<f64>, digits: usize) -> String {
-    value.map_or_else(|| "-".into(), |v| format!("{v:.digits$}"))
-}
-
-/// The encoder of a cache as titles name it, flagged when it is not a
-/// pretrained encoder: `pixels (not pretrained), 2x4x4`.
-pub fn encoder_label(encoder: &str, pretrained: bool, tokens: &str) -> String {
-    if pretrained {
-        format!("{encoder}, {tokens}")
-    } else {
-        format!("{encoder} (not pretrained), {tokens}")
-    }
 }
 
 #[cfg(test)]
@@ -132,13 +110,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn cells_and_labels() {
-        assert_eq!(cell(Some(1.234_56), 2), "1.23");
-        assert_eq!(cell(None, 2), "-");
+    fn writes_the_files_it_lists_in_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut long = Table::new(&["a"]);
+        long.push(vec!["1".into()]);
+        let manifest = serde_json::json!({"command": "x"});
+        let files = ResultFiles {
+            dir: &dir.path().join("out"),
+            name: "x",
+            manifest: Some(&manifest),
+            markdown: "# x\n".into(),
+            long: long.clone(),
+            json: "{}".into(),
+            rows: Some(("rows", long)),
+            figures: vec![],
+        };
+        let written = files.write().unwrap();
+        let names: Vec<String> = written
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
         assert_eq!(
-            encoder_label("pixels", false, "2x4x4"),
-            "pixels (not pretrained), 2x4x4"
+            names,
+            ["manifest.json", "x.md", "x.csv", "x.json", "rows.csv"]
         );
-        assert_eq!(encoder_label("vjepa2", true, "pooled"), "vjepa2, pooled");
+        let read = |f: &str| std::fs::read_to_string(dir.path().join("out").join(f)).unwrap();
+        assert_eq!(read("x.csv"), "a\n1\n");
+        assert_eq!(read("x.json"), "{}");
+        assert_eq!(read("manifest.json"), "{\n  \"command\": \"x\"\n}\n");
     }
 }

@@ -1,16 +1,23 @@
 //! What the offline diagnostics (`range`, `identify`, `probe`) share on the
 //! command line: the models, the cache, the result folder, the seed and the
-//! device, loaded the same way; their lookahead lists; their progress bars.
+//! device, opened the same way; the run around a measurement (its progress
+//! bar, then the result folder with its manifest); and how a refused setting
+//! names its flag.
+
+use std::path::{Path, PathBuf};
 
 use clap::Args;
 use indicatif::ProgressBar;
+use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
-use plannable_eval::measured::{load_models, MeasuredModel};
-use plannable_eval::range::parse_positive_list;
+use plannable_eval::error::DiagError;
+use plannable_eval::measured::{load_models, MeasuredModel, ModelInfo};
 use plannable_model::parse_device;
-use std::path::PathBuf;
+use plannable_report::result_folder::diagnostic_manifest;
+use plannable_results::diagnostics::DiagnosticResult;
+use serde::Serialize;
 
-use crate::exit::{CliResult, UsageError, WithContext};
+use crate::exit::{flag, CliResult, Failure, UsageError, WithContext};
 use crate::progress;
 
 /// The inputs of a diagnostic.
@@ -46,26 +53,118 @@ pub struct DiagnosticInputs {
 }
 
 impl DiagnosticInputs {
-    /// Opens the cache and loads every model onto the device (at least one).
-    pub fn load(&self) -> CliResult<(LatentCache, Vec<MeasuredModel>)> {
+    /// Opens the cache and loads every model onto the device (at least one)
+    /// for the diagnostic `command`.
+    pub fn open(&self, command: &'static str) -> CliResult<DiagnosticRun> {
         let device = parse_device(&self.device).context("--device")?;
         let cache = LatentCache::open(&self.cache)?;
-        let models = load_models(&self.checkpoints, &cache, self.init_seed, device)?;
-        Ok((cache, models))
+        let models =
+            load_models(&self.checkpoints, &cache, self.init_seed, device).map_err(failure)?;
+        Ok(DiagnosticRun {
+            command,
+            cache,
+            models,
+            bar: progress::bar(0, command),
+        })
     }
 }
 
-/// Parses `--lookahead`, a list of positive integers.
-pub fn lookaheads(text: &str) -> Result<Vec<usize>, UsageError> {
-    parse_positive_list(text).map_err(|e| UsageError(format!("--lookahead: {e}")))
+/// A diagnostic's result with the models it measured.
+pub type Measured<C, F> = DiagnosticResult<C, F, ModelInfo>;
+
+/// A diagnostic under way: its cache and models, opened, and its progress bar.
+pub struct DiagnosticRun {
+    command: &'static str,
+    /// The evaluated cache.
+    pub cache: LatentCache,
+    /// The models measured.
+    pub models: Vec<MeasuredModel>,
+    bar: ProgressBar,
 }
 
-/// A progress bar named `what` and the `(done, total)` callback that drives it.
-pub fn progress_bar(what: &str) -> (ProgressBar, impl FnMut(usize, usize)) {
-    let bar = progress::bar(0, what);
-    let driven = bar.clone();
-    (bar, move |done: usize, total: usize| {
-        driven.set_length(total as u64);
-        driven.set_position(done as u64);
+impl DiagnosticRun {
+    /// The `(done, total)` callback that drives the progress bar.
+    pub fn progress(&self) -> impl FnMut(usize, usize) + '_ {
+        |done: usize, total: usize| {
+            self.bar.set_length(total as u64);
+            self.bar.set_position(done as u64);
+        }
+    }
+
+    /// Ends the run with what it `measured`: clears the progress bar and
+    /// `write`s the result folder into `dir` with its manifest; returns the
+    /// result and how many files were written.
+    pub fn finish<C: Serialize, F>(
+        self,
+        measured: Result<Measured<C, F>, DiagError>,
+        dir: &Path,
+        write: impl FnOnce(&Measured<C, F>, &serde_json::Value, &Path) -> std::io::Result<Vec<PathBuf>>,
+    ) -> CliResult<(Measured<C, F>, usize)> {
+        self.bar.finish_and_clear();
+        let result = measured.map_err(failure)?;
+        let manifest = diagnostic_manifest(
+            self.command,
+            &result.config,
+            &self.cache,
+            &result.models,
+            result.seconds,
+        )?;
+        let written = write(&result, &manifest, dir)?;
+        Ok((result, written.len()))
+    }
+}
+
+/// A refused setting as the user gave it: the configuration key becomes the
+/// diagnostic's flag (`lookaheads` is `--lookahead`, `min_displacement_mm`
+/// is `--min-displacement`).
+pub fn flagged(setting: InvalidSetting) -> UsageError {
+    let key = match setting.setting {
+        "lookaheads" => "lookahead",
+        "horizons" => "horizon",
+        "min_displacement_mm" => "min_displacement",
+        key => key,
+    };
+    flag(InvalidSetting {
+        setting: key,
+        ..setting
     })
+}
+
+/// A diagnostic's failure as the user sees it: a refused setting names its
+/// flag, and a probe that finds no moving object says which flag lowers the
+/// bar.
+fn failure(e: DiagError) -> Failure {
+    match e {
+        DiagError::Setting(setting) => flagged(setting).into(),
+        e @ DiagError::NoMovingObject { .. } => {
+            Failure::from(e).hint("lower --min-displacement to count smaller motions")
+        }
+        e => e.into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settings_are_named_by_their_flags() {
+        let refused = |key| flagged(InvalidSetting::new(key, "is wrong")).0;
+        assert_eq!(refused("lookaheads"), "--lookahead is wrong");
+        assert_eq!(refused("horizons"), "--horizon is wrong");
+        assert_eq!(
+            refused("min_displacement_mm"),
+            "--min-displacement is wrong"
+        );
+        assert_eq!(refused("fixed_horizon"), "--fixed-horizon is wrong");
+        let f = failure(DiagError::Setting(InvalidSetting::new("max_rows", "is 0")));
+        assert_eq!(f.message(), "--max-rows is 0");
+        let f = failure(DiagError::NoMovingObject {
+            cache: PathBuf::from("c"),
+            min_displacement_mm: 5.0,
+        });
+        assert!(f
+            .message()
+            .ends_with("; lower --min-displacement to count smaller motions"));
+    }
 }

@@ -2,14 +2,13 @@
 //! expert episodes of a latent cache.
 
 use clap::Args;
-use plannable_eval::range::candidates::Alternatives;
-use plannable_eval::range::{run_range, Horizons, RangeConfig};
+use plannable_eval::range::run_range;
 use plannable_model::Distance;
 use plannable_report::range::{range_table, write_range_report};
-use plannable_report::result_folder::diagnostic_manifest;
+use plannable_results::diagnostics::range::{Alternatives, Horizons, RangeConfig};
 
-use super::diagnostic::{lookaheads, progress_bar, DiagnosticInputs};
-use crate::exit::{CliResult, UsageError};
+use super::diagnostic::{flagged, DiagnosticInputs};
+use crate::exit::CliResult;
 
 /// Arguments of `plannable range`.
 #[derive(Args)]
@@ -17,69 +16,116 @@ pub struct RangeArgs {
     #[command(flatten)]
     inputs: DiagnosticInputs,
     /// Target lookaheads L (control steps).
-    #[arg(long, default_value = "1,2,3,5,10,20")]
-    lookahead: String,
+    #[arg(long, value_delimiter = ',', default_values_t = RangeConfig::default().lookaheads)]
+    lookahead: Vec<usize>,
     /// Rollout horizons K: one (5), a sweep on matched windows (5,10,20,30),
     /// or `matched` for K = L.
-    #[arg(long, default_value = "5")]
-    horizon: String,
+    #[arg(long, value_parser = horizons, default_value_t = RangeConfig::default().horizons)]
+    horizon: Horizons,
     /// Alternatives to the expert: `random` (standard Gaussian, clipped) or
     /// `perturbed:SIGMA` (the expert's blocks plus noise).
-    #[arg(long, default_value = "random")]
-    alternatives: String,
+    #[arg(
+        long,
+        value_parser = alternatives,
+        default_value_t = RangeConfig::default().alternatives
+    )]
+    alternatives: Alternatives,
     /// How many alternatives M per window.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = RangeConfig::default().candidates)]
     candidates: usize,
-    /// The distance inside J: cosine or squared-euclidean.
-    #[arg(long, default_value = "cosine")]
-    score: String,
+    /// The distance inside J.
+    #[arg(
+        long,
+        value_enum,
+        alias = "score",
+        default_value_t = RangeConfig::default().distance
+    )]
+    distance: Distance,
     /// Use the same windows at every lookahead (those reaching the farthest target).
     #[arg(long)]
     fixed_windows: bool,
     /// Percentile thresholds P* is read at, each in (0, 100].
-    #[arg(long, default_value = "5,10,20", value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', default_values_t = RangeConfig::default().thresholds)]
     thresholds: Vec<f64>,
 }
 
+/// `matched`, or a comma-separated list of rollout horizons.
+fn horizons(text: &str) -> Result<Horizons, String> {
+    if text == "matched" {
+        return Ok(Horizons::Matched);
+    }
+    text.split(',')
+        .map(|k| k.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map(Horizons::List)
+        .map_err(|_| "expected `matched` or a list like 5,10,20".into())
+}
+
+/// `random` or `perturbed:SIGMA`.
+fn alternatives(text: &str) -> Result<Alternatives, String> {
+    if text == "random" {
+        return Ok(Alternatives::Random);
+    }
+    text.strip_prefix("perturbed:")
+        .and_then(|s| s.parse::<f64>().ok())
+        .map(|sigma| Alternatives::Perturbed { sigma })
+        .ok_or_else(|| "expected `random` or `perturbed:SIGMA` (e.g. perturbed:0.25)".into())
+}
+
 impl RangeArgs {
-    fn config(&self) -> Result<RangeConfig, UsageError> {
-        let lookaheads = lookaheads(&self.lookahead)?;
-        let distance = Distance::parse(&self.score).ok_or_else(|| {
-            UsageError(format!(
-                "--score: expected cosine or squared-euclidean, got `{}`",
-                self.score
-            ))
-        })?;
-        Ok(RangeConfig {
-            lookaheads,
-            horizons: Horizons::parse(&self.horizon).map_err(UsageError)?,
-            alternatives: Alternatives::parse(&self.alternatives).map_err(UsageError)?,
+    fn config(&self) -> RangeConfig {
+        RangeConfig {
+            lookaheads: self.lookahead.clone(),
+            horizons: self.horizon.clone(),
+            alternatives: self.alternatives,
             candidates: self.candidates,
-            distance,
+            distance: self.distance,
             fixed_windows: self.fixed_windows,
             thresholds: self.thresholds.clone(),
             seed: self.inputs.seed,
             ..RangeConfig::default()
-        })
+        }
     }
 }
 
 /// Measures, prints the range table and writes the result folder.
 pub fn run(args: RangeArgs) -> CliResult {
-    let cfg = args.config()?;
-    let (cache, models) = args.inputs.load()?;
-    let (bar, on_progress) = progress_bar("range");
-    let result = run_range(&cache, &models, &cfg, on_progress)?;
-    bar.finish_and_clear();
-    let manifest = diagnostic_manifest("range", &cfg, &cache, &result.models, result.seconds)?;
-    let written = write_range_report(&result, &manifest, &args.inputs.out)?;
+    let cfg = args.config();
+    cfg.validate().map_err(flagged)?;
+    let run = args.inputs.open("range")?;
+    let measured = run_range(&run.cache, &run.models, &cfg, run.progress());
+    let (result, files) = run.finish(measured, &args.inputs.out, write_range_report)?;
     print!("{}", range_table(&result).to_markdown());
     println!(
-        "{} windows x lookaheads in {:.1} s; wrote {} files to {}",
-        result.windows.len(),
+        "{} windows x lookaheads in {:.1} s; wrote {files} files to {}",
+        result.findings.windows.len(),
         result.seconds,
-        written.len(),
         args.inputs.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn horizons_and_alternatives_read_what_they_print() {
+        for h in [Horizons::List(vec![5, 10, 20]), Horizons::Matched] {
+            assert_eq!(horizons(&h.to_string()), Ok(h));
+        }
+        assert_eq!(horizons("5, 10"), Ok(Horizons::List(vec![5, 10])));
+        for bad in ["", "5,x", "match"] {
+            assert!(horizons(bad).is_err(), "{bad}");
+        }
+        for a in [
+            Alternatives::Random,
+            Alternatives::Perturbed { sigma: 0.25 },
+        ] {
+            assert_eq!(alternatives(&a.to_string()), Ok(a));
+        }
+        for bad in ["perturbed", "perturbed:x", "gauss"] {
+            assert!(alternatives(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -5,8 +5,9 @@
 //! ridge alpha 1.0) is fitted from a model's standardised latents, flattened
 //! over tokens, to the object position, on at most 8000 states of the
 //! training split ([`rows`]); models that standardise latents alike (the
-//! usual case: the statistics of one training cache) share one decoder. On every validation transition
-//! (expert and random episodes) whose object moves more than 5 mm between
+//! usual case: the statistics of one training cache) share one decoder. On
+//! every validation transition (expert and random episodes) whose object
+//! moves more than 5 mm between
 //! `t` and `t + L` ([`transitions`]), the predictor rolls the recorded
 //! blocks `t .. t + L - 1` out from the real history (all starts of an
 //! episode in a few batches, [`crate::rollouts`]); the
@@ -23,15 +24,20 @@ pub mod transitions;
 
 use std::time::Instant;
 
-use plannable_data::latents::{LatentCache, LatentEpisode, Split};
-use serde::Serialize;
+use plannable_core::InvalidSetting;
+use plannable_data::latents::{EpisodeEntry, LatentCache, LatentEpisode, Split};
+use plannable_results::diagnostics::curve::{curve_of, tasks_of};
+use plannable_results::diagnostics::probe::{
+    DecoderInfo, ErrorCurve, ErrorPoint, Estimate, ModelErrors, ProbeConfig, ProbeFindings,
+    ProbeKey, ProbeResult, TransitionRecord,
+};
+use plannable_results::diagnostics::{increasing, list};
 use tch::{Device, Kind, Tensor};
 
 use crate::episodes::ExpertEpisode;
 use crate::error::DiagError;
 use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
-use crate::range::aggregate::task_weighted_mean;
 use crate::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
 use linalg::RidgeDecoder;
 use rows::{object_position, training_rows};
@@ -39,239 +45,6 @@ use transitions::{baseline_errors, distance_mm, transitions, Transition};
 
 /// Start states imagined in one batch.
 const REPLAY_BATCH: usize = 64;
-
-/// Every setting of a probe measurement; the default is the protocol's.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ProbeConfig {
-    /// The target lookaheads `L`.
-    pub lookaheads: Vec<usize>,
-    /// The most training states the decoder is fitted on.
-    pub max_rows: usize,
-    /// The most principal components it keeps.
-    pub max_components: usize,
-    /// The ridge penalty.
-    pub alpha: f64,
-    /// A transition counts only if the object moves more than this (mm).
-    pub min_displacement_mm: f64,
-    /// The seed of the decoder's row sample.
-    pub seed: u64,
-}
-
-impl Default for ProbeConfig {
-    fn default() -> ProbeConfig {
-        ProbeConfig {
-            lookaheads: vec![1, 2, 3, 5, 10, 20],
-            max_rows: 8000,
-            max_components: 512,
-            alpha: 1.0,
-            min_displacement_mm: 5.0,
-            seed: 0,
-        }
-    }
-}
-
-impl ProbeConfig {
-    fn validate(&self) -> Result<(), DiagError> {
-        let input = |m: &str| Err(DiagError::Input(m.into()));
-        if self.lookaheads.is_empty() || self.lookaheads.contains(&0) {
-            return input("--lookahead: give positive lookaheads, e.g. 1,2,3,5,10,20");
-        }
-        if self.max_rows == 0 {
-            return input("--max-rows: the decoder needs at least one training row");
-        }
-        if self.max_components == 0 {
-            return input("--max-components: keep at least one principal component");
-        }
-        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return input("--alpha: the ridge penalty must be a finite number >= 0");
-        }
-        if !(self.min_displacement_mm.is_finite() && self.min_displacement_mm >= 0.0) {
-            return input("--min-displacement: give a displacement in mm >= 0, e.g. 5");
-        }
-        Ok(())
-    }
-
-    fn sorted_lookaheads(&self) -> Vec<usize> {
-        let mut l = self.lookaheads.clone();
-        l.sort_unstable();
-        l.dedup();
-        l
-    }
-}
-
-/// What predicts the object position at `t + L`.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-#[serde(tag = "kind", rename_all = "kebab-case")]
-pub enum Estimate {
-    /// The decoder applied to the model's imagined state `t + L`.
-    Imagined {
-        /// The model's label.
-        model: String,
-    },
-    /// The decoder applied to the real state `t + L` (its own floor).
-    DecoderFloor {
-        /// The models whose decoder it is (models standardising latents
-        /// alike share one).
-        models: Vec<String>,
-    },
-    /// `p_t`.
-    NoMotion,
-    /// `p_t + L (p_t - p_{t-1})`.
-    ConstantVelocity,
-    /// The training rows' mean position.
-    TrainingMean,
-}
-
-impl Estimate {
-    /// The label on tables and figures.
-    pub fn label(&self) -> String {
-        match self {
-            Estimate::Imagined { model } => format!("{model}: imagined state, decoded"),
-            Estimate::DecoderFloor { models } => {
-                format!("{}: real state, decoded (decoder floor)", models.join(", "))
-            }
-            Estimate::NoMotion => "no-motion baseline".into(),
-            Estimate::ConstantVelocity => "constant-velocity baseline".into(),
-            Estimate::TrainingMean => "predict-the-mean baseline".into(),
-        }
-    }
-
-    /// Whether this is a reference rather than a model's prediction.
-    pub fn is_reference(&self) -> bool {
-        !matches!(self, Estimate::Imagined { .. })
-    }
-
-    /// This estimate's error on a transition.
-    pub fn error_mm(&self, r: &TransitionRecord) -> f64 {
-        let of = |model: &str| {
-            r.models
-                .iter()
-                .find(|m| m.model == model)
-                .expect("every model measures every transition")
-        };
-        match self {
-            Estimate::Imagined { model } => of(model).imagined_mm,
-            Estimate::DecoderFloor { models } => of(&models[0]).decoder_floor_mm,
-            Estimate::NoMotion => r.no_motion_mm,
-            Estimate::ConstantVelocity => r.constant_velocity_mm,
-            Estimate::TrainingMean => r.training_mean_mm,
-        }
-    }
-}
-
-/// One model's errors on one transition.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ModelErrors {
-    /// The model's label.
-    pub model: String,
-    /// The decoded imagined state's error, mm.
-    pub imagined_mm: f64,
-    /// The decoded real state's error, mm.
-    pub decoder_floor_mm: f64,
-}
-
-/// One validation transition's errors.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TransitionRecord {
-    /// The task.
-    pub task: String,
-    /// Expert or random.
-    pub mode: String,
-    /// The dataset's episode index.
-    pub episode_index: u64,
-    /// The start state `t`.
-    pub start: usize,
-    /// The target lookahead `L`.
-    pub lookahead: usize,
-    /// How far the object moves from `t` to `t + L`, mm.
-    pub displacement_mm: f64,
-    /// The no-motion baseline's error, mm.
-    pub no_motion_mm: f64,
-    /// The constant-velocity baseline's error, mm.
-    pub constant_velocity_mm: f64,
-    /// The predict-the-mean baseline's error, mm.
-    pub training_mean_mm: f64,
-    /// Per model, in the order measured.
-    pub models: Vec<ModelErrors>,
-}
-
-/// One point of an error curve.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ErrorPoint {
-    /// The target lookahead `L`.
-    pub lookahead: usize,
-    /// The mean Euclidean error in mm (`None` without a transition).
-    pub error_mm: Option<f64>,
-    /// Transitions measured.
-    pub transitions: usize,
-    /// Tasks with a transition.
-    pub tasks: usize,
-}
-
-/// One task's error curve.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TaskErrors {
-    /// The task.
-    pub task: String,
-    /// By lookahead.
-    pub points: Vec<ErrorPoint>,
-}
-
-/// One estimate's error by lookahead.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ErrorCurve {
-    /// What predicts.
-    pub estimate: Estimate,
-    /// Its label.
-    pub label: String,
-    /// Over tasks with equal weight.
-    pub points: Vec<ErrorPoint>,
-    /// Per task.
-    pub tasks: Vec<TaskErrors>,
-}
-
-/// A fitted decoder.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct DecoderInfo {
-    /// The models whose standardised latents it reads (models with the same
-    /// standardisation share one decoder).
-    pub models: Vec<String>,
-    /// The training states it was fitted on.
-    pub rows: usize,
-    /// The training states there were to draw from.
-    pub available_rows: usize,
-    /// Input features (tokens x width).
-    pub features: usize,
-    /// Principal components kept.
-    pub components: usize,
-    /// Its mean Euclidean error on its own fitting rows, mm.
-    pub fit_error_mm: f64,
-}
-
-/// Everything a probe measurement produced.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ProbeResult {
-    /// The settings.
-    pub config: ProbeConfig,
-    /// The models measured.
-    pub models: Vec<ModelInfo>,
-    /// The encoder of the evaluated cache.
-    pub encoder: String,
-    /// Whether that encoder is pretrained.
-    pub pretrained: bool,
-    /// The cache's token reduction.
-    pub tokens: String,
-    /// The decoders, one per distinct standardisation of the models.
-    pub decoders: Vec<DecoderInfo>,
-    /// The predict-the-mean baseline's position (metres).
-    pub training_mean_position: [f64; 3],
-    /// Per model its imagined curve, per decoder its floor, then the baselines.
-    pub curves: Vec<ErrorCurve>,
-    /// Every measured transition.
-    pub transitions: Vec<TransitionRecord>,
-    /// Wall time, seconds.
-    pub seconds: f64,
-}
 
 /// Measures the probe for every model on `cache`, the linear algebra on
 /// `device`, calling `on_progress(done, total)` after each validation episode.
@@ -281,10 +54,10 @@ pub fn run_probe<M: Imaginer>(
     cfg: &ProbeConfig,
     device: Device,
     mut on_progress: impl FnMut(usize, usize),
-) -> Result<ProbeResult, DiagError> {
+) -> Result<ProbeResult<ModelInfo>, DiagError> {
     cfg.validate()?;
     let started = Instant::now();
-    let lookaheads = cfg.sorted_lookaheads();
+    let lookaheads = increasing(&cfg.lookaheads);
     let validation: Vec<_> = cache
         .index
         .iter()
@@ -330,13 +103,10 @@ pub fn run_probe<M: Imaginer>(
         on_progress(i + 1, validation.len());
     }
     if records.is_empty() {
-        return Err(DiagError::Input(format!(
-            "{}: no validation transition moves the object more than {} mm within any \
-             --lookahead; the probe needs validation episodes in which the object moves \
-             (or a lower --min-displacement)",
-            cache.dir.display(),
-            cfg.min_displacement_mm
-        )));
+        return Err(DiagError::NoMovingObject {
+            cache: cache.dir.clone(),
+            min_displacement_mm: cfg.min_displacement_mm,
+        });
     }
     let mut estimates: Vec<Estimate> = models
         .iter()
@@ -354,7 +124,7 @@ pub fn run_probe<M: Imaginer>(
     ]);
     let curves = estimates
         .into_iter()
-        .map(|e| curve_of(e, &lookaheads, &records))
+        .map(|e| estimate_curve(e, &lookaheads, &records))
         .collect();
     Ok(ProbeResult {
         config: cfg.clone(),
@@ -362,10 +132,12 @@ pub fn run_probe<M: Imaginer>(
         encoder: cache.manifest.encoder.clone(),
         pretrained: cache.manifest.pretrained,
         tokens: cache.manifest.tokens.clone(),
-        decoders: decoder_info,
-        training_mean_position: training_mean,
-        curves,
-        transitions: records,
+        findings: ProbeFindings {
+            decoders: decoder_info,
+            training_mean_position: training_mean,
+            curves,
+            transitions: records,
+        },
         seconds: started.elapsed().as_secs_f64(),
     })
 }
@@ -373,22 +145,25 @@ pub fn run_probe<M: Imaginer>(
 /// Refuses a cache without validation episodes, or lookaheads longer than all of them.
 fn check_validation(
     cache: &LatentCache,
-    validation: &[&plannable_data::latents::EpisodeEntry],
+    validation: &[&EpisodeEntry],
     lookaheads: &[usize],
 ) -> Result<(), DiagError> {
     let Some(longest) = validation.iter().map(|e| e.states - 1).max() else {
-        return Err(DiagError::Input(format!(
-            "{}: the latent cache has no validation episode (every fifth episode of a task \
-             validates); collect at least 5 episodes of a task",
-            cache.dir.display()
-        )));
+        return Err(DiagError::NoValidationEpisode {
+            cache: cache.dir.clone(),
+        });
     };
     if lookaheads[0] > longest {
-        return Err(DiagError::Input(format!(
-            "--lookahead: every lookahead is longer than every validation episode of {} \
-             (the longest has {longest} control steps)",
-            cache.dir.display()
-        )));
+        return Err(InvalidSetting::new(
+            "lookaheads",
+            format!(
+                "{} is longer than every validation episode of {} (the longest has {longest} \
+                 control steps)",
+                list(lookaheads),
+                cache.dir.display()
+            ),
+        )
+        .into());
     }
     Ok(())
 }
@@ -528,46 +303,25 @@ fn model_errors(
         .collect()
 }
 
-fn point_of(lookahead: usize, estimate: &Estimate, records: &[&TransitionRecord]) -> ErrorPoint {
-    let (_, counts, error_mm) = task_weighted_mean(
-        records
-            .iter()
-            .map(|r| (r.task.as_str(), estimate.error_mm(r))),
-    );
-    ErrorPoint {
-        lookahead,
-        error_mm,
-        transitions: records.len(),
-        tasks: counts.len(),
-    }
-}
-
-fn curve_of(estimate: Estimate, lookaheads: &[usize], records: &[TransitionRecord]) -> ErrorCurve {
-    let points_for = |task: Option<&str>| -> Vec<ErrorPoint> {
-        lookaheads
-            .iter()
-            .map(|&l| {
-                let at: Vec<&TransitionRecord> = records
-                    .iter()
-                    .filter(|r| r.lookahead == l && task.is_none_or(|t| r.task == t))
-                    .collect();
-                point_of(l, &estimate, &at)
-            })
-            .collect()
-    };
-    let mut tasks: Vec<&str> = records.iter().map(|r| r.task.as_str()).collect();
-    tasks.sort_unstable();
-    tasks.dedup();
-    ErrorCurve {
+/// The curve of `estimate` over the transitions, with a task curve for every
+/// task measured.
+fn estimate_curve(
+    estimate: Estimate,
+    lookaheads: &[usize],
+    records: &[TransitionRecord],
+) -> ErrorCurve {
+    let records: Vec<&TransitionRecord> = records.iter().collect();
+    let tasks = tasks_of(&records).into_iter().map(|t| (t, ())).collect();
+    let key = ProbeKey {
         label: estimate.label(),
-        points: points_for(None),
-        tasks: tasks
-            .into_iter()
-            .map(|task| TaskErrors {
-                task: task.to_string(),
-                points: points_for(Some(task)),
-            })
-            .collect(),
-        estimate,
-    }
+        estimate: estimate.clone(),
+    };
+    curve_of(
+        key,
+        lookaheads,
+        tasks,
+        &records,
+        |l, at| ErrorPoint::of(l, &estimate, at),
+        |_| (),
+    )
 }

@@ -63,10 +63,9 @@ pub fn training_rows(
         .collect();
     let available: usize = entries.iter().map(|e| e.states).sum();
     if available == 0 {
-        return Err(DiagError::Input(format!(
-            "{}: the training split holds no state to fit the decoder on",
-            cache.dir.display()
-        )));
+        return Err(DiagError::NoTrainingState {
+            cache: cache.dir.clone(),
+        });
     }
     let mut chosen: Vec<usize> = if available > max_rows {
         let mut rng = rng_for(seed, &["probe-decoder-rows"]);

@@ -12,51 +12,10 @@
 
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_core::seeding::rng_for;
+use plannable_results::diagnostics::range::Alternatives;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use serde::Serialize;
-
-/// How the alternatives are drawn.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
-pub enum Alternatives {
-    /// Standard Gaussian, clipped to [-1, 1].
-    Random,
-    /// The expert's blocks plus Gaussian noise of this std, clipped.
-    Perturbed {
-        /// The noise std.
-        sigma: f64,
-    },
-}
-
-impl Alternatives {
-    /// Parses `random` or `perturbed:SIGMA` (SIGMA > 0).
-    pub fn parse(text: &str) -> Result<Alternatives, String> {
-        if text == "random" {
-            return Ok(Alternatives::Random);
-        }
-        let sigma = text
-            .strip_prefix("perturbed:")
-            .and_then(|s| s.parse::<f64>().ok())
-            .filter(|s| s.is_finite() && *s > 0.0);
-        match sigma {
-            Some(sigma) => Ok(Alternatives::Perturbed { sigma }),
-            None => Err(format!(
-                "--alternatives: expected `random` or `perturbed:SIGMA` with SIGMA > 0 \
-                 (e.g. perturbed:0.25), got `{text}`"
-            )),
-        }
-    }
-
-    /// The label in tables: `random` or `perturbed:0.25`.
-    pub fn label(&self) -> String {
-        match self {
-            Alternatives::Random => "random".into(),
-            Alternatives::Perturbed { sigma } => format!("perturbed:{sigma}"),
-        }
-    }
-}
 
 /// Where a window is, for naming its random streams.
 #[derive(Clone, Copy, Debug)]
@@ -242,18 +201,6 @@ mod tests {
                 short[i * 5 * BLOCK_DIM..(i + 1) * 5 * BLOCK_DIM],
                 a[i * 10 * BLOCK_DIM..i * 10 * BLOCK_DIM + 5 * BLOCK_DIM]
             );
-        }
-    }
-
-    #[test]
-    fn alternatives_parse() {
-        assert_eq!(Alternatives::parse("random"), Ok(Alternatives::Random));
-        assert_eq!(
-            Alternatives::parse("perturbed:0.25"),
-            Ok(Alternatives::Perturbed { sigma: 0.25 })
-        );
-        for bad in ["perturbed", "perturbed:0", "perturbed:-1", "gauss"] {
-            assert!(Alternatives::parse(bad).is_err(), "{bad}");
         }
     }
 }

@@ -1,7 +1,7 @@
 //! What one window's scores say (PROTOCOL.md section 4): the expert
 //! percentile, the score dispersion and the expert-to-alternative contrast.
 
-use serde::Serialize;
+use plannable_results::diagnostics::range::WindowScores;
 
 /// The expert percentile `q = 100 / M * #{i : J(a_i) < J(a_expert)}` over the
 /// `M` alternatives' scores. Ties do not beat the expert; chance is 50; lower
@@ -10,25 +10,6 @@ pub fn expert_percentile(expert: f64, alternatives: &[f64]) -> f64 {
     assert!(!alternatives.is_empty(), "at least one alternative");
     let better = alternatives.iter().filter(|&&j| j < expert).count();
     100.0 * better as f64 / alternatives.len() as f64
-}
-
-/// One window's measurements at one lookahead.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct WindowScores {
-    /// The expert percentile.
-    pub percentile: f64,
-    /// The expert's score `J`.
-    pub expert_score: f64,
-    /// The alternatives' mean score.
-    pub alternative_mean: f64,
-    /// The lowest score of all candidates (expert included).
-    pub min_score: f64,
-    /// The relative spread `(mean - min) / mean` of all candidates' scores
-    /// (expert included): how much the scores separate candidates at all.
-    pub dispersion: f64,
-    /// `(mean of the alternatives - expert) / mean of the alternatives`:
-    /// positive when the expert scores better than the average alternative.
-    pub contrast: f64,
 }
 
 /// Measures a window from the expert's and the alternatives' scores.

@@ -12,9 +12,6 @@
 //! omitted, never clamped. With fixed windows, only windows valid for the
 //! largest `L` are kept, so every `L` averages over the same windows.
 
-/// The protocol's episode fractions.
-pub const DEFAULT_FRACTIONS: [f64; 5] = [0.15, 0.35, 0.50, 0.65, 0.85];
-
 /// The starting blocks `t` of an `n`-block episode's windows: one per
 /// distinct `floor(f * n)`, kept if the history fits (`t + 1 >= history`)
 /// and the longest rollout too (`t + max_horizon < n`), and, when
@@ -45,6 +42,7 @@ pub fn target_exists(t: usize, lookahead: usize, n: usize) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use plannable_results::diagnostics::range::DEFAULT_FRACTIONS;
 
     #[test]
     fn windows_sit_at_the_fractions() {

@@ -1,8 +1,10 @@
 //! Test doubles shared by the diagnostics' tests: an oracle world model that
-//! knows the recorded futures.
+//! knows the recorded futures; the setting a refusal names.
 
+use plannable_core::Classify;
 use plannable_data::latents::LatentCache;
 use plannable_eval::episodes::ExpertEpisode;
+use plannable_eval::error::DiagError;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::ModelInfo;
 use plannable_model::{PredictorConfig, Standardiser};
@@ -63,5 +65,20 @@ impl Imaginer for Oracle {
 
     fn standardiser(&self) -> &Standardiser {
         &self.standardiser
+    }
+}
+
+/// The configuration key of the setting a diagnostic refused, and the
+/// refusal's message, which names no command-line flag (the CLI adds those).
+pub fn refused_setting(err: DiagError) -> (&'static str, String) {
+    assert!(err.is_input_error(), "{err}");
+    let message = err.to_string();
+    assert!(
+        !message.contains("--"),
+        "a library error names a flag: {message}"
+    );
+    match err {
+        DiagError::Setting(s) => (s.setting, message),
+        other => panic!("not a refused setting: {other}"),
     }
 }
