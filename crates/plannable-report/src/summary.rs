@@ -1,6 +1,12 @@
 //! `plannable summary`: per-task and pooled success with Wilson 95%
-//! intervals, split by task group, for every condition in the given results.
+//! intervals, split by task group, for every condition in the given results,
+//! written as `PREFIX.md`, `PREFIX.csv`, `PREFIX.json` and, on request, the
+//! success chart ([`write_summary`]).
 
+use std::path::{Path, PathBuf};
+
+use crate::chart::success_chart;
+use crate::result_folder::ResultFiles;
 use crate::table::{pct, Table};
 use plannable_results::stats::SuccessRate;
 use plannable_results::EpisodeRecord;
@@ -148,6 +154,15 @@ impl Summary {
             .collect()
     }
 
+    /// The Markdown page: the table, then the legend of the conditions.
+    pub fn markdown(&self) -> String {
+        format!(
+            "{}\nConditions:\n{}",
+            self.table().to_markdown(),
+            self.legend()
+        )
+    }
+
     /// The per-task rows of one condition (no groups, no pooled row).
     pub fn task_rows(&self, condition: &str) -> Vec<&SuccessRow> {
         self.rows
@@ -157,6 +172,33 @@ impl Summary {
             })
             .collect()
     }
+}
+
+/// Writes `summary` beside `prefix`: `PREFIX.md` (the Markdown page),
+/// `PREFIX.csv` (the table), `PREFIX.json` (the rows and the conditions'
+/// settings) and, with `plot`, the success chart as `PREFIX.svg` and `.png`;
+/// returns the files written.
+pub fn write_summary(
+    summary: &Summary,
+    prefix: &Path,
+    plot: bool,
+) -> std::io::Result<Vec<PathBuf>> {
+    let name = prefix
+        .file_name()
+        .map(|n| n.to_string_lossy())
+        .unwrap_or_default();
+    let chart = || success_chart(summary, "Success per task (Wilson 95% intervals)");
+    ResultFiles {
+        dir: prefix.parent().unwrap_or(Path::new("")),
+        name: &name,
+        manifest: None,
+        markdown: summary.markdown(),
+        long: summary.table(),
+        json: serde_json::to_string_pretty(summary).expect("summaries serialise"),
+        rows: None,
+        figures: plot.then(|| (&*name, chart())).into_iter().collect(),
+    }
+    .write()
 }
 
 #[cfg(test)]
@@ -223,5 +265,24 @@ pub(crate) mod tests {
         );
         let md = s.table().to_markdown();
         assert!(md.contains("| a | all | 3/4 | 75.0 |"), "{md}");
+    }
+
+    #[test]
+    fn the_summary_is_written_beside_its_prefix() {
+        let dir = tempfile::tempdir().unwrap();
+        let s = summarise(&[record("a", "reach", 0, true, false)]);
+        let prefix = dir.path().join("run.summary");
+        let written = write_summary(&s, &prefix, false).unwrap();
+        let with = |ext: &str| dir.path().join(format!("run.summary.{ext}"));
+        assert_eq!(written, [with("md"), with("csv"), with("json")]);
+        let read = |ext: &str| std::fs::read_to_string(with(ext)).unwrap();
+        assert_eq!(read("md"), s.markdown());
+        assert!(
+            read("md").contains("\nConditions:\n- a: "),
+            "{}",
+            read("md")
+        );
+        assert_eq!(read("csv"), s.table().to_csv());
+        assert_eq!(read("json"), serde_json::to_string_pretty(&s).unwrap());
     }
 }

@@ -2,9 +2,7 @@
 
 use crate::exit::CliResult;
 use clap::Args;
-use plannable_core::fsutil::write_atomic;
-use plannable_report::chart::{success_chart, svg_to_png};
-use plannable_report::summary::summarise;
+use plannable_report::summary::{summarise, write_summary};
 use plannable_results::episodes::read_records;
 use std::path::PathBuf;
 
@@ -42,20 +40,8 @@ pub fn run(args: SummaryArgs) -> CliResult {
         .out
         .clone()
         .unwrap_or_else(|| args.inputs[0].with_extension("summary"));
-    let table = summary.table();
-    let markdown = format!("{}\nConditions:\n{}", table.to_markdown(), summary.legend());
-    print!("{markdown}");
-    let with_ext = |ext: &str| PathBuf::from(format!("{}.{ext}", prefix.display()));
-    write_atomic(&with_ext("md"), markdown.as_bytes())?;
-    write_atomic(&with_ext("csv"), table.to_csv().as_bytes())?;
-    crate::exit::write_json(&with_ext("json"), &summary)?;
-    let mut written = vec![with_ext("md"), with_ext("csv"), with_ext("json")];
-    if args.plot {
-        let svg = success_chart(&summary, "Success per task (Wilson 95% intervals)");
-        write_atomic(&with_ext("svg"), svg.as_bytes())?;
-        written.push(with_ext("svg"));
-        written.push(svg_to_png(&with_ext("svg"))?);
-    }
+    print!("{}", summary.markdown());
+    let written = write_summary(&summary, &prefix, args.plot)?;
     let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
     println!("wrote {}", names.join(", "));
     Ok(())
