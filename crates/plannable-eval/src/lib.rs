@@ -8,14 +8,17 @@
 //! Each diagnostic measures [`measured::MeasuredModel`]s (checkpoints opened
 //! through `plannable_model::TrainedModel`, or the untrained control) at the
 //! successful expert episodes of the cache ([`episodes`]) through the
-//! [`range::Imaginer`] trait, so an oracle can stand in for a model in
-//! tests. Errors are [`error::DiagError`].
+//! [`imagine::Imaginer`] trait, so an oracle can stand in for a model in
+//! tests. The settings and results are the torch-free types of
+//! `plannable_results::diagnostics`, which this crate fills and
+//! `plannable-report` draws. Errors are [`error::DiagError`].
 
 #![warn(missing_docs)]
 
 pub mod episodes;
 pub mod error;
 pub mod identify;
+pub mod imagine;
 pub mod measured;
 pub mod probe;
 pub mod range;

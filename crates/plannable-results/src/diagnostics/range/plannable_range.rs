@@ -1,9 +1,8 @@
-//! From windows to curves (PROTOCOL.md section 4): average within a task,
-//! then give every task equal weight; the plannable range `P*` at a
-//! threshold, right-censored when the farthest tested lookahead passes.
+//! The plannable range `P*` of a curve at a threshold (PROTOCOL.md section
+//! 4): the largest tested lookahead whose percentile is at most the
+//! threshold, right-censored when it is the farthest one tested.
 
 use serde::Serialize;
-use std::collections::BTreeMap;
 
 /// The plannable range at one threshold.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -54,37 +53,6 @@ pub fn plannable_range(curve: &[(usize, f64)], threshold: f64) -> PlannableRange
     }
 }
 
-/// Checks thresholds: each in (0, 100].
-pub fn check_thresholds(thresholds: &[f64]) -> Result<(), String> {
-    match thresholds.iter().find(|t| !(**t > 0.0 && **t <= 100.0)) {
-        Some(bad) => Err(format!(
-            "--thresholds: each threshold must be a percentile in (0, 100], got {bad}"
-        )),
-        None if thresholds.is_empty() => Err("--thresholds: give at least one threshold".into()),
-        None => Ok(()),
-    }
-}
-
-/// Mean of `values` by key, then the equal-weight mean over keys: returns
-/// `(per key mean, count per key, mean over keys)`.
-pub fn task_weighted_mean<'a>(
-    values: impl IntoIterator<Item = (&'a str, f64)>,
-) -> (BTreeMap<String, f64>, BTreeMap<String, usize>, Option<f64>) {
-    let mut sums: BTreeMap<String, (f64, usize)> = BTreeMap::new();
-    for (task, v) in values {
-        let e = sums.entry(task.to_string()).or_default();
-        e.0 += v;
-        e.1 += 1;
-    }
-    let means: BTreeMap<String, f64> = sums
-        .iter()
-        .map(|(t, (s, n))| (t.clone(), s / *n as f64))
-        .collect();
-    let counts = sums.iter().map(|(t, (_, n))| (t.clone(), *n)).collect();
-    let overall = (!means.is_empty()).then(|| means.values().sum::<f64>() / means.len() as f64);
-    (means, counts, overall)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,23 +98,5 @@ mod tests {
         let curve = [(1, 5.0), (2, 15.0), (3, 9.0), (5, 20.0)];
         let r = plannable_range(&curve, 10.0);
         assert_eq!((r.lookahead, r.censored), (3, false));
-    }
-
-    #[test]
-    fn thresholds_must_be_percentiles() {
-        assert!(check_thresholds(&[5.0, 10.0, 100.0]).is_ok());
-        for bad in [[0.0], [-1.0], [100.5], [f64::NAN]] {
-            assert!(check_thresholds(&bad).is_err(), "{bad:?}");
-        }
-        assert!(check_thresholds(&[]).is_err());
-    }
-
-    #[test]
-    fn tasks_get_equal_weight() {
-        let values = [("a", 0.0), ("a", 0.0), ("a", 0.0), ("b", 90.0)];
-        let (means, counts, overall) = task_weighted_mean(values.iter().map(|(t, v)| (*t, *v)));
-        assert_eq!(means["a"], 0.0);
-        assert_eq!(counts["a"], 3);
-        assert_eq!(overall, Some(45.0));
     }
 }
