@@ -265,7 +265,7 @@ fn live_encoder(
             spec.device,
         ));
     }
-    let encoder = load_encoder(spec, manifest)?;
+    let encoder = frame_encoder(spec, manifest)?;
     let tokens: TokenSpec = manifest
         .tokens
         .parse()
@@ -293,7 +293,7 @@ fn live_encoder(
 
 /// Loads the encoder `manifest` names and checks that it is the one (same
 /// weights, same preprocessing) the training cache was encoded with.
-fn load_encoder(
+fn frame_encoder(
     spec: &WorldModelSpec,
     manifest: &CacheManifest,
 ) -> Result<zoo::Loaded, WorldModelError> {

@@ -9,7 +9,7 @@ use crate::exit::{flag, CliResult, Failure, UsageError, WithContext};
 use crate::progress;
 use clap::{Args, Subcommand, ValueEnum};
 use plannable_core::protocol::{EPISODE_ENV_STEPS, EVAL_SEED_BASE};
-use plannable_model::{ModelSpec, PredictorChoice};
+use plannable_model::{Distance, ModelSpec, PredictorChoice};
 use plannable_plan::closed_loop::{LoopConfig, PlanEpisode};
 use plannable_plan::model_run::{
     identify_world_model, run_model_condition, threads_per_job, ModelCondition,
@@ -110,15 +110,6 @@ enum TargetKind {
     Subgoal,
     /// The final point of an expert rollout.
     GoalImage,
-}
-
-/// The score's distance.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum DistanceKind {
-    /// 1 - cosine similarity (the protocol's score).
-    Cosine,
-    /// Squared Euclidean distance.
-    SquaredEuclidean,
 }
 
 /// What both critics take: the episodes, the target, the search and the
@@ -266,7 +257,7 @@ struct ModelArgs {
     observe_every: Option<usize>,
     /// The score's distance between imagined and target latents.
     #[arg(long, value_enum)]
-    distance: Option<DistanceKind>,
+    distance: Option<Distance>,
     /// cpu, cuda or cuda:N (encoder and predictor).
     #[arg(long, default_value = "cpu")]
     device: String,
@@ -327,10 +318,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
     let model_loop = ModelLoopConfig {
         feedback: m.feedback,
         observe_every: m.observe_every.unwrap_or(1),
-        distance: match m.distance.unwrap_or(DistanceKind::Cosine) {
-            DistanceKind::Cosine => plannable_model::Distance::Cosine,
-            DistanceKind::SquaredEuclidean => plannable_model::Distance::SquaredEuclidean,
-        },
+        distance: m.distance.unwrap_or_default(),
     };
     model_loop.validate().map_err(flag)?;
     let device = plannable_model::parse_device(&m.device).context("--device")?;
