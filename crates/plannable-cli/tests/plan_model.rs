@@ -312,10 +312,7 @@ fn bad_inputs_are_refused_with_one_sentence() {
         checkpoint(),
         &["--feedback", "none", "--observe-every", "5"],
     ));
-    assert!(
-        e.contains("--observe-every 5 applies to MPC feedback"),
-        "{e}"
-    );
+    assert!(e.contains("applies to --feedback mpc"), "{e}");
     let e = refused(&mut with_checkpoint(
         checkpoint(),
         &["--target", "goal-image", "--goal-reset", "previous"],
