@@ -28,7 +28,8 @@ pub struct TrainArgs {
     /// Recursive rollout steps per window (H_train).
     #[arg(long, value_name = "H", default_value_t = TrainConfig::default().h_train)]
     h_train: usize,
-    /// The most epochs (early stopping with patience 3 may end sooner).
+    /// The most epochs (early stopping after --patience epochs without
+    /// improvement may end sooner).
     #[arg(long, value_name = "N", default_value_t = TrainConfig::default().epochs)]
     epochs: usize,
     /// Predictor width.
@@ -40,6 +41,22 @@ pub struct TrainArgs {
     /// Attention heads.
     #[arg(long, value_name = "N", default_value_t = TrainConfig::default().heads)]
     heads: usize,
+    /// Hidden width of each block's MLP as a multiple of the width.
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().mlp_ratio)]
+    mlp_ratio: usize,
+    /// Peak learning rate of AdamW (after the 5% linear warm-up; cosine decay to 1e-5).
+    #[arg(long, value_name = "LR", default_value_t = TrainConfig::default().lr)]
+    lr: f64,
+    /// AdamW weight decay.
+    #[arg(long, value_name = "W", default_value_t = TrainConfig::default().weight_decay)]
+    weight_decay: f64,
+    /// Windows per optimiser step (the effective batch), gathered as
+    /// micro-batches of at most 16 windows with gradient accumulation.
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().batch)]
+    batch: usize,
+    /// Validation epochs without improvement before stopping early.
+    #[arg(long, value_name = "N", default_value_t = TrainConfig::default().patience)]
+    patience: usize,
     /// Seed of the initial weights and the window order.
     #[arg(long, default_value_t = TrainConfig::default().seed)]
     seed: u64,
@@ -60,17 +77,7 @@ pub struct TrainArgs {
 /// Trains (or resumes), showing a progress bar and each epoch's losses
 /// beside the no-motion baseline, and reports where the outputs went.
 pub fn run(args: TrainArgs) -> CliResult {
-    let cfg = TrainConfig {
-        h_train: args.h_train,
-        epochs: args.epochs,
-        width: args.width,
-        depth: args.depth,
-        heads: args.heads,
-        seed: args.seed,
-        device: args.device,
-        threads: args.threads,
-        ..TrainConfig::default()
-    };
+    let cfg = train_config(&args);
     let mode = if args.resume {
         RunMode::Resume
     } else {
@@ -121,6 +128,28 @@ pub fn run(args: TrainArgs) -> CliResult {
         args.out.join("loss_curve.png").display()
     );
     Ok(())
+}
+
+/// The run's settings: the flags, the protocol's values for the rest; the
+/// micro-batch is the protocol's 16 windows or the whole batch when smaller.
+fn train_config(args: &TrainArgs) -> TrainConfig {
+    TrainConfig {
+        h_train: args.h_train,
+        epochs: args.epochs,
+        width: args.width,
+        depth: args.depth,
+        heads: args.heads,
+        mlp_ratio: args.mlp_ratio,
+        lr: args.lr,
+        weight_decay: args.weight_decay,
+        batch: args.batch,
+        micro_batch: TrainConfig::default().micro_batch.min(args.batch),
+        patience: args.patience,
+        seed: args.seed,
+        device: args.device.clone(),
+        threads: args.threads,
+        ..TrainConfig::default()
+    }
 }
 
 /// Prints the best validation loss against the no-motion baseline.
@@ -210,5 +239,51 @@ fn loss_curve(epochs: &[EpochRecord]) -> LineChart {
             }),
         ],
         log_y: true,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        train: TrainArgs,
+    }
+
+    fn parse(extra: &[&str]) -> TrainArgs {
+        let args = ["train", "--latents", "l", "--out", "o"];
+        Cli::parse_from(args.iter().chain(extra)).train
+    }
+
+    #[test]
+    fn the_optimiser_flags_default_to_the_protocol() {
+        assert_eq!(train_config(&parse(&[])), TrainConfig::default());
+        let a = parse(&[
+            "--lr",
+            "3e-4",
+            "--weight-decay",
+            "0",
+            "--batch",
+            "8",
+            "--mlp-ratio",
+            "2",
+            "--patience",
+            "5",
+        ]);
+        let c = train_config(&a);
+        assert_eq!(
+            (
+                c.lr,
+                c.weight_decay,
+                c.batch,
+                c.micro_batch,
+                c.mlp_ratio,
+                c.patience
+            ),
+            (3e-4, 0.0, 8, 8, 2, 5)
+        );
     }
 }
