@@ -152,11 +152,11 @@ impl LatentSource<'_> {
         }
     }
 
-    /// Whether the latents come from pretrained weights (neither the
-    /// weight-free `pixels` nor privileged state).
+    /// Whether the latents come from pretrained weights (neither a
+    /// weight-free encoder nor privileged state).
     pub fn pretrained(&self) -> bool {
         match self {
-            LatentSource::Encoder(e) => e.name() != "pixels",
+            LatentSource::Encoder(e) => !crate::zoo::is_weight_free(e.name()),
             LatentSource::State(_) => false,
         }
     }

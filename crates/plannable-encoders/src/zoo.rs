@@ -4,15 +4,26 @@
 //! (`vjepa2.1-vitl16-384`), which is how a cache or checkpoint finds its
 //! encoder again.
 
+use crate::pixels::{Thumbnail, THUMBNAIL_PREPROCESSING};
 use crate::stage::{sha256_file, LatentSource};
 use crate::state::PrivilegedState;
 use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, VideoPrism, Vjepa2, Vjepa21};
 use std::path::{Path, PathBuf};
 use tch::Device;
 
+/// The built-in encoders that need no weights folder (not pretrained:
+/// deterministic downsampled views of the frames).
+pub const WEIGHT_FREE: [&str; 2] = ["pixels", "thumbnail"];
+
+/// Whether `name` is one of the [`WEIGHT_FREE`] encoders.
+pub fn is_weight_free(name: &str) -> bool {
+    WEIGHT_FREE.contains(&name)
+}
+
 /// The encoders this build offers, as `--encoder` takes them.
-pub const AVAILABLE: [&str; 6] = [
+pub const AVAILABLE: [&str; 7] = [
     "pixels",
+    "thumbnail",
     "dinov2",
     "vjepa2",
     "vjepa2.1",
@@ -36,9 +47,12 @@ pub enum ZooError {
         /// Where such a folder comes from.
         source_hint: &'static str,
     },
-    /// `--weights` for the weight-free default.
-    #[error("the weight-free `pixels` encoder takes no weights folder")]
-    NoWeights,
+    /// A weights folder for a weight-free encoder.
+    #[error("the weight-free `{name}` encoder takes no weights folder")]
+    NoWeights {
+        /// The encoder.
+        name: String,
+    },
     /// Weights were given for privileged state.
     #[error(
         "`{name}` is the simulator's privileged state, not an encoder: it takes no weights folder"
@@ -140,14 +154,19 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
             .map_err(|source| ZooError::Hash { path: file, source })
     };
     match name {
-        "pixels" => match weights {
-            Some(_) => Err(ZooError::NoWeights),
-            None => Ok(Loaded {
-                encoder: Box::new(Pixels),
-                preprocessing: "history frames 7 and 15, area-averaged 256 -> 32 px, 8x8 grid of 4x4 patches, values in [0, 1]",
-                weights_sha256: None,
-            }),
-        },
+        _ if is_weight_free(name) && weights.is_some() => Err(ZooError::NoWeights {
+            name: name.to_string(),
+        }),
+        "pixels" => Ok(Loaded {
+            encoder: Box::new(Pixels),
+            preprocessing: "history frames 7 and 15, area-averaged 256 -> 32 px, 8x8 grid of 4x4 patches, values in [0, 1]",
+            weights_sha256: None,
+        }),
+        "thumbnail" => Ok(Loaded {
+            encoder: Box::new(Thumbnail::standard()),
+            preprocessing: THUMBNAIL_PREPROCESSING,
+            weights_sha256: None,
+        }),
         "dinov2" => {
             let dir = need("a download of facebook/dinov2-large or facebook/dinov2-with-registers-large")?;
             Ok(Loaded {
@@ -202,18 +221,29 @@ mod tests {
     fn names_and_weights_are_checked() {
         let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
         assert!(
-            err.contains("available: pixels, dinov2, vjepa2, vjepa2.1, videomaev2, videoprism"),
+            err.contains(
+                "available: pixels, thumbnail, dinov2, vjepa2, vjepa2.1, videomaev2, videoprism"
+            ),
             "{err}"
         );
         let err = load("dinov2", None, Device::Cpu).err().unwrap().to_string();
         assert!(err.contains("needs a weights folder"), "{err}");
-        assert!(matches!(
-            load("pixels", Some(Path::new("/x")), Device::Cpu),
-            Err(ZooError::NoWeights)
-        ));
+        for name in ["pixels", "thumbnail"] {
+            let err = load(name, Some(Path::new("/x")), Device::Cpu)
+                .err()
+                .unwrap();
+            assert!(matches!(err, ZooError::NoWeights { .. }), "{err}");
+            assert!(err.to_string().contains(&format!("`{name}`")), "{err}");
+            let loaded = load(name, None, Device::Cpu).unwrap();
+            assert_eq!(loaded.encoder.name(), name);
+            assert!(loaded.weights_sha256.is_none());
+        }
         assert_eq!(
-            load("pixels", None, Device::Cpu).unwrap().encoder.name(),
-            "pixels"
+            load("thumbnail", None, Device::Cpu)
+                .unwrap()
+                .encoder
+                .output_shape(),
+            ([1, 1, 1], 192)
         );
         let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
         let loaded = load("dinov2", Some(&fixtures.join("dinov2")), Device::Cpu).unwrap();

@@ -93,7 +93,7 @@ impl Drop for Scratch {
 /// Runs the benchmark and prints its table.
 pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
-    let needs_python = !args.no_reference || (args.weights.is_none() && args.encoder != "pixels");
+    let needs_python = !args.no_reference || (args.weights.is_none() && !zoo::is_weight_free(&args.encoder));
     let tools = if needs_python {
         Some(PythonTools {
             python: PythonEnv::discover(venv)?.python,
@@ -105,7 +105,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
     let mut scratch = None;
     let weights = match (&args.weights, &tools) {
         (Some(dir), _) => Some(dir.clone()),
-        (None, _) if args.encoder == "pixels" => None,
+        (None, _) if zoo::is_weight_free(&args.encoder) => None,
         (None, Some(tools)) => {
             let dir = std::env::temp_dir().join(format!(
                 "plannable-bench-{}-{}",
@@ -169,7 +169,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
             ReferenceTiming::Unavailable { unavailable } => reference_note = Some(unavailable),
         }
     }
-    let random = args.weights.is_none() && args.encoder != "pixels";
+    let random = args.weights.is_none() && !zoo::is_weight_free(&args.encoder);
     println!(
         "Encoder {name} ({t}x{h}x{w} tokens of {d} per history), batch {}, {} timed call(s) after one warm-up, device {}:",
         args.batch, args.repeats, args.device

@@ -5,7 +5,7 @@ use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::stage::{encode_dataset, EncodeConfig, LatentSource};
-use plannable_encoders::TokenSpec;
+use plannable_encoders::{zoo, TokenSpec};
 use std::path::PathBuf;
 
 /// Storage precision of the cache.
@@ -20,13 +20,16 @@ enum DtypeArg {
 /// Arguments of `plannable encode`.
 #[derive(Args)]
 pub struct EncodeArgs {
-    /// The encoder: `pixels` (built-in, weight-free, not pretrained), `dinov2`
+    /// The encoder: `thumbnail` (the built-in weight-free default, not
+    /// pretrained: the last frame at 8x8 RGB as one 192-d token, which keeps
+    /// where things are), `pixels` (built-in, weight-free: an 8x8 grid of
+    /// 4x4-pixel patches of two frames, for grid tokens such as 2x4x4), `dinov2`
     /// (with or without registers, by its config.json), `vjepa2`, `vjepa2.1`,
     /// `videomaev2` or `videoprism` (the last three from `plannable
     /// convert-weights` folders); or `state` / `state:obs`, the perfect-
     /// perception control: the simulator's privileged 7-d state (or full
     /// 39-d observation) as the latent, read from the dataset, not an encoder.
-    #[arg(long, default_value = "pixels")]
+    #[arg(long, default_value = "thumbnail")]
     encoder: String,
     /// The encoder's weights (a Hugging Face folder or a safetensors file).
     #[arg(long, value_name = "PATH")]
@@ -56,7 +59,7 @@ pub struct EncodeArgs {
 pub fn run(args: EncodeArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
     let source =
-        plannable_encoders::zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
+        zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
     let cfg = EncodeConfig {
         tokens: args.tokens,
         dtype: match args.dtype {
@@ -69,8 +72,9 @@ pub fn run(args: EncodeArgs) -> CliResult {
         preprocessing: source.preprocessing().to_string(),
     };
     match source.latent_source() {
-        LatentSource::Encoder(e) if e.name() == "pixels" => eprintln!(
-            "note: `pixels` is the built-in weight-free default, not a pretrained encoder"
+        LatentSource::Encoder(e) if zoo::is_weight_free(e.name()) => eprintln!(
+            "note: `{}` is a built-in weight-free encoder, not a pretrained one",
+            e.name()
         ),
         LatentSource::State(_) => eprintln!(
             "note: `{}` latents are the simulator's privileged state (the perfect-perception control), not an encoder",
