@@ -8,7 +8,7 @@ use plannable_bench::encoder::{
     prepare_random_weights, time_encode, time_reference, ReferenceTiming,
 };
 use plannable_encoders::python_tools::PythonTools;
-use plannable_encoders::HISTORY_FRAMES;
+use plannable_encoders::{zoo, HISTORY_FRAMES};
 use plannable_sim::PythonEnv;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -93,7 +93,8 @@ impl Drop for Scratch {
 /// Runs the benchmark and prints its table.
 pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
-    let needs_python = !args.no_reference || (args.weights.is_none() && !zoo::is_weight_free(&args.encoder));
+    let needs_python =
+        !args.no_reference || (args.weights.is_none() && !zoo::is_weight_free(&args.encoder));
     let tools = if needs_python {
         Some(PythonTools {
             python: PythonEnv::discover(venv)?.python,

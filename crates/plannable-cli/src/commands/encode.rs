@@ -58,8 +58,7 @@ pub struct EncodeArgs {
 /// Encodes and reports where the cache went.
 pub fn run(args: EncodeArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
-    let source =
-        zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
+    let source = zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
     let cfg = EncodeConfig {
         tokens: args.tokens,
         dtype: match args.dtype {
