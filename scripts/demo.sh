@@ -1,17 +1,22 @@
 #!/usr/bin/env bash
 # The main job on the built-in default, on a fresh machine with no weights and
 # no GPU (README command one, via `make demo`): the whole pipeline on two
-# tasks with the weight-free `pixels` encoder (not a pretrained encoder):
-# expert gate, a rendered expert + random collection (LeRobot v3), its latent
-# cache, a small predictor, its plannable range, action identification and
-# prediction error against the untrained control, a short closed-loop comparison (subgoals L = 5 against the goal
-# image) with the learned world model and with the exact-dynamics reference,
-# summaries, paired tests and one index.html linking every table and figure.
+# tasks, and the three-way decomposition of a closed-loop failure on the same
+# episodes: the exact-dynamics critic (true dynamics, true state), the learned
+# critic on privileged state (learned dynamics, true state: the
+# perfect-perception control) and the learned critic on the weight-free
+# visual default `thumbnail` (learned dynamics, visual latents; not a
+# pretrained encoder). Stages: expert gate, a rendered expert + random
+# collection (LeRobot v3), two latent caches, two small predictors, the
+# visual predictor's plannable range, action identification and prediction
+# error against the untrained control, closed loop at subgoal L = 5 for the
+# three critics and L = 20 for the state critic, one video per critic,
+# summaries with distance curves, paired tests and one index.html.
 # Every stage resumes: rerunning after an interruption continues.
 set -euo pipefail
 out=${1:-out/demo}
 bin=target/release/plannable
-tasks=${DEMO_TASKS:-reach,door-open}
+tasks=${DEMO_TASKS:-reach,drawer-close}
 mkdir -p "$out"
 start=$(date +%s)
 stage() { echo "== $1 ($(( $(date +%s) - start )) s)"; }
@@ -26,41 +31,45 @@ stage "3/9 collect expert + random episodes per task (rendered 256x256)"
 $bin collect --tasks "$tasks" --mode expert,random --episodes "${DEMO_EPISODES:-10}" \
   --random-episodes "${DEMO_RANDOM_EPISODES:-6}" --seed-base 0 --out "$out/dataset"
 
-stage "4/9 encode with the built-in pixels encoder (pooled)"
-$bin encode --encoder pixels --dataset "$out/dataset" --out "$out/latents-pixels" --tokens pooled
+stage "4/9 encode: the visual default thumbnail (not pretrained) and privileged state"
+$bin encode --encoder thumbnail --dataset "$out/dataset" --out "$out/latents-thumbnail"
+$bin encode --encoder state --dataset "$out/dataset" --out "$out/latents-state"
 
-stage "5/9 train a small predictor (width 128, 2 blocks, H_train 5)"
-$bin train --latents "$out/latents-pixels" --out "$out/predictor-pixels" --width 128 --depth 2 \
-  --heads 4 --epochs "${DEMO_EPOCHS:-10}" --resume
+stage "5/9 train a small predictor on each (width 128, 2 blocks, H_train 5)"
+for latent in thumbnail state; do
+  $bin train --latents "$out/latents-$latent" --out "$out/predictor-$latent" --width 128 \
+    --depth 2 --heads 4 --epochs "${DEMO_EPOCHS:-10}" --resume
+done
 
-stage "6/9 offline diagnostics, the trained predictor against the untrained control: range, identify, probe"
+stage "6/9 offline diagnostics of the thumbnail predictor against the untrained control: range, identify, probe"
 for diagnostic in range identify probe; do
-  $bin "$diagnostic" --checkpoint "trained=$out/predictor-pixels" --checkpoint random-init \
-    --cache "$out/latents-pixels" --out "$out/$diagnostic"
+  $bin "$diagnostic" --checkpoint "trained=$out/predictor-thumbnail" --checkpoint random-init \
+    --cache "$out/latents-thumbnail" --out "$out/$diagnostic"
 done
 
-plan_budget=(--candidates 100 --elites 10 --iterations 3 --horizon 5 --episodes "${DEMO_PLAN_EPISODES:-3}")
-for critic in model sim; do
-  stage "7/9 closed loop, ${critic} critic: subgoal L=5 vs goal image, CEM 100x5x3"
-  critic_args=(--critic "$critic")
-  if [ "$critic" = model ]; then critic_args+=(--checkpoint "$out/predictor-pixels"); fi
-  $bin plan "${critic_args[@]}" --tasks "$tasks" --target subgoal --lookahead 5 "${plan_budget[@]}" \
-    --out "$out/plan-$critic/subgoal-L5.jsonl"
-  $bin plan "${critic_args[@]}" --tasks "$tasks" --target goal-image "${plan_budget[@]}" \
-    --out "$out/plan-$critic/goal-image.jsonl"
+plan=(--tasks "$tasks" --target subgoal --candidates 100 --elites 10 --iterations 3 --horizon 5
+  --episodes "${DEMO_PLAN_EPISODES:-3}" --jobs 2 --video-episodes 1)
+stage "7/9 closed loop on the same episodes, subgoal L=5, CEM 100x5x3: exact, learned state, learned thumbnail"
+$bin plan sim "${plan[@]}" --lookahead 5 --video "$out/watch/exact" --out "$out/plan/exact-L5.jsonl"
+for latent in state thumbnail; do
+  $bin plan model --checkpoint "$out/predictor-$latent" "${plan[@]}" --lookahead 5 \
+    --video "$out/watch/$latent" --out "$out/plan/$latent-L5.jsonl"
 done
+stage "7/9 (cont.) the learned state critic at L=20"
+$bin plan model --checkpoint "$out/predictor-state" "${plan[@]}" --lookahead 20 \
+  --video "$out/watch/state-L20" --out "$out/plan/state-L20.jsonl"
 
-stage "8/9 summaries, figures and paired comparisons"
-for critic in model sim; do
-  $bin summary "$out/plan-$critic/subgoal-L5.jsonl" "$out/plan-$critic/goal-image.jsonl" --plot \
-    --out "$out/plan-$critic/summary"
-  $bin compare "$out/plan-$critic/goal-image.jsonl" "$out/plan-$critic/subgoal-L5.jsonl" \
-    --out "$out/plan-$critic/compare-goal-vs-L5.json"
+stage "8/9 summaries, distance curves and paired comparisons"
+$bin summary "$out"/plan/{exact-L5,state-L5,thumbnail-L5,state-L20}.jsonl --plot \
+  --out "$out/plan/summary"
+for latent in state thumbnail; do
+  $bin compare "$out/plan/exact-L5.jsonl" "$out/plan/$latent-L5.jsonl" \
+    --out "$out/plan/compare-exact-vs-$latent.json"
 done
-$bin summary "$out/plan-model/subgoal-L5.jsonl" "$out/plan-sim/subgoal-L5.jsonl" --plot \
-  --out "$out/model-vs-sim"
+$bin compare "$out/plan/state-L5.jsonl" "$out/plan/state-L20.jsonl" \
+  --out "$out/plan/compare-state-L5-vs-L20.json"
 
 stage "9/9 index.html"
-$bin report "$out" --title "plannable demo: pixels encoder (not pretrained), $tasks"
+$bin report "$out" --title "plannable demo: exact vs learned state vs learned thumbnail (not pretrained), $tasks"
 
 echo "demo finished in $(( $(date +%s) - start )) s; open $out/index.html"

@@ -85,9 +85,18 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
     for ext in ["md", "csv", "json", "svg", "png"] {
         assert!(p(&format!("one.summary.{ext}")).is_file(), "summary.{ext}");
     }
-    let cmp = cli(&["compare", &one, &p("two").display().to_string()]);
+    let cmp_json = p("cmp.json").display().to_string();
+    let two = p("two").display().to_string();
+    let cmp = cli(&["compare", &one, &two, "--out", &cmp_json]);
     assert!(cmp.status.success(), "{}", stderr(&cmp));
-    assert!(String::from_utf8_lossy(&cmp.stdout).contains("gains (B solved, A not): 0, losses: 0"));
+    let printed = String::from_utf8_lossy(&cmp.stdout);
+    assert!(printed.contains("gains (B solved, A not): 0, losses: 0"));
+    let md = std::fs::read_to_string(p("cmp.md")).unwrap();
+    assert!(
+        md.contains("gains (B solved, A not): 0") && md.contains("| reach |"),
+        "{md}"
+    );
+    assert!(p("cmp.json").is_file());
 
     // Nothing in common with a run of other episodes: a clear refusal.
     let other = p("other");

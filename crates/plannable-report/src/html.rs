@@ -1,6 +1,7 @@
-//! One HTML page for a folder of results: `index.html` shows every figure
-//! and every Markdown table found under the folder, grouped by subfolder,
-//! and links every other result file (CSV, JSON, JSONL). The page refers to
+//! One HTML page for a folder of results: `index.html` shows every figure,
+//! every episode video (MP4, as `plan --video` writes them) and every
+//! Markdown table found under the folder, grouped by subfolder, and links
+//! every other result file (CSV, JSON, JSONL). The page refers to
 //! the files by relative paths, so the folder can be moved or served as is.
 
 use std::collections::BTreeMap;
@@ -13,6 +14,7 @@ use crate::chart::escape;
 #[derive(Debug, Default, PartialEq)]
 struct Section {
     figures: Vec<PathBuf>,
+    videos: Vec<PathBuf>,
     tables: Vec<(PathBuf, String)>,
     files: Vec<PathBuf>,
 }
@@ -43,8 +45,8 @@ fn extension(path: &Path) -> &str {
 }
 
 /// Groups the result files of `dir` by their folder. A figure is shown as
-/// its PNG when there is one, else as its SVG. Large data folders (datasets,
-/// latent caches) hold no Markdown or figures and are skipped by extension.
+/// its PNG when there is one, else as its SVG. The bookkeeping and the
+/// camera videos of datasets and latent caches are left out.
 fn sections(dir: &Path) -> std::io::Result<Vec<(PathBuf, Section)>> {
     let files = files_under(dir)?;
     let mut sections: BTreeMap<PathBuf, Section> = BTreeMap::new();
@@ -56,6 +58,7 @@ fn sections(dir: &Path) -> std::io::Result<Vec<(PathBuf, Section)>> {
             "svg" if !files.contains(&rel.with_extension("png")) => {
                 section.figures.push(rel.clone())
             }
+            "mp4" if !is_data_folder(rel) => section.videos.push(rel.clone()),
             "md" => section
                 .tables
                 .push((rel.clone(), std::fs::read_to_string(dir.join(rel))?)),
@@ -87,7 +90,7 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
         html,
         "<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{0}</title>\n\
          <style>body{{font-family:DejaVu Sans,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}\
-         img{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}pre{{background:#f6f6f6;padding:0.8em;overflow-x:auto}}\
+         img,video{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}pre{{background:#f6f6f6;padding:0.8em;overflow-x:auto}}\
          h2{{border-bottom:1px solid #ccc}}</style></head><body>\n<h1>{0}</h1>",
         escape(title)
     );
@@ -105,6 +108,13 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
             let _ = writeln!(
                 html,
                 "<p><a href=\"{0}\"><img src=\"{0}\" alt=\"{0}\"></a></p>",
+                href(f)
+            );
+        }
+        for f in &s.videos {
+            let _ = writeln!(
+                html,
+                "<p><a href=\"{0}\">{0}</a><br><video src=\"{0}\" controls preload=\"metadata\"></video></p>",
                 href(f)
             );
         }
@@ -154,6 +164,11 @@ mod tests {
         std::fs::write(d.join("range/range.md"), "| a <b> |\n").unwrap();
         std::fs::write(d.join("range/range.csv"), "a\n").unwrap();
         std::fs::write(d.join("dataset/meta/info.json"), "{}").unwrap();
+        std::fs::create_dir_all(d.join("dataset/videos/chunk-000")).unwrap();
+        std::fs::write(d.join("dataset/videos/chunk-000/file-000.mp4"), "").unwrap();
+        std::fs::create_dir_all(d.join("watch")).unwrap();
+        std::fs::write(d.join("watch/reach-e0.mp4"), "").unwrap();
+        std::fs::write(d.join("watch/.reach-e1.mp4.partial"), "").unwrap();
         std::fs::write(d.join("a.json"), "{}").unwrap();
         std::fs::write(d.join("z.md"), "z").unwrap();
         let page = index_page(d, "Demo").unwrap();
@@ -164,6 +179,8 @@ mod tests {
         );
         assert!(page.contains("<img src=\"range/only.svg\""));
         assert!(page.contains("| a &lt;b&gt; |"), "tables escaped");
+        assert!(page.contains("<video src=\"watch/reach-e0.mp4\" controls"));
+        assert_eq!(page.matches("<video").count(), 1, "{page}");
         assert!(page.contains("href=\"range/range.csv\""));
         assert!(
             !page.contains("info.json"),

@@ -1,6 +1,6 @@
 //! `plannable compare`.
 
-use crate::exit::CliResult;
+use crate::exit::{CliResult, UsageError};
 use clap::Args;
 use plannable_report::compare::compare;
 use plannable_results::episodes::read_records;
@@ -15,7 +15,9 @@ pub struct CompareArgs {
     /// The treatment condition's results.
     #[arg(value_name = "B")]
     b: PathBuf,
-    /// Also write the comparison as JSON to this file.
+    /// Also write the comparison as JSON to this file, and the printed
+    /// headline and per-task table as Markdown beside it (FILE with the
+    /// extension `.md`, which `plannable report` shows).
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
 }
@@ -24,13 +26,21 @@ pub struct CompareArgs {
 pub fn run(args: CompareArgs) -> CliResult {
     let a = read_records(&args.a)?;
     let b = read_records(&args.b)?;
-    let cmp = compare(&a, &b).map_err(|e| crate::exit::UsageError(e.to_string()))?;
-    print!("{}", cmp.headline());
-    println!();
-    print!("{}", cmp.table().to_markdown());
+    let cmp = compare(&a, &b).map_err(|e| UsageError(e.to_string()))?;
+    let markdown = format!("{}\n{}", cmp.headline(), cmp.table().to_markdown());
+    print!("{markdown}");
     if let Some(out) = &args.out {
+        let md = out.with_extension("md");
+        if md == *out {
+            return Err(UsageError(format!(
+                "--out {}: expected a JSON file name (its Markdown goes beside it as .md)",
+                out.display()
+            ))
+            .into());
+        }
         crate::exit::write_json(out, &cmp)?;
-        println!("wrote {}", out.display());
+        plannable_core::fsutil::write_atomic(&md, markdown.as_bytes())?;
+        println!("wrote {} and {}", out.display(), md.display());
     }
     Ok(())
 }
