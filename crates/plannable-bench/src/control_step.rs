@@ -2,14 +2,16 @@
 //! control step — encode the new observation, plan (CEM through the
 //! KV-cached rollout), execute the block with its frames — and the share of
 //! each part, for an encoder and token pooling with the baseline predictor
-//! (width 256, 4 blocks, 4 heads). The predictor is untrained and the
-//! statistics are unit: weights and values do not change the time.
+//! (width 256, 4 blocks, 4 heads; untrained, unit statistics: weights and
+//! values do not change the time), or for trained checkpoints as `plan
+//! model` loads them (their own encoder or privileged state, their own
+//! predictor size; nothing is rendered for a state critic).
 
 use crate::predictor::rollout_flops;
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
-use plannable_model::{Checkpoint, Distance, PredictorConfig, Standardiser};
+use plannable_model::{Checkpoint, Distance, PredictorChoice, PredictorConfig, Standardiser};
 use plannable_plan::cem::CemConfig;
 use plannable_plan::closed_loop::{
     record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
@@ -17,7 +19,7 @@ use plannable_plan::closed_loop::{
 use plannable_plan::live_encoder::LiveEncoder;
 use plannable_plan::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
 use plannable_plan::targets::TargetSpec;
-use plannable_plan::world_model::{LiveWorldModel, ENCODE_BATCH};
+use plannable_plan::world_model::{LiveWorldModel, WorldModelError, WorldModelSpec, ENCODE_BATCH};
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
 use serde::Serialize;
 use std::path::PathBuf;
@@ -34,6 +36,10 @@ pub struct ControlStepBenchConfig {
     pub encoder_weights: Option<PathBuf>,
     /// The token poolings to measure, one row each.
     pub tokens: Vec<TokenSpec>,
+    /// Trained checkpoints to measure instead, one row each (`encoder`,
+    /// `encoder_weights` naming the weights of a pretrained encoder's
+    /// checkpoint, and `tokens` then do not apply).
+    pub checkpoints: Vec<PathBuf>,
     /// The CEM search of every decision.
     pub cem: CemConfig,
     /// Control steps timed per row (after two warm-up steps).
@@ -44,9 +50,13 @@ pub struct ControlStepBenchConfig {
     pub threads: Option<usize>,
 }
 
-/// One measured pooling.
+/// One measured world model.
 #[derive(Clone, Debug, Serialize)]
 pub struct ControlStepRow {
+    /// The predictor measured: `baseline (untrained)` or the checkpoint folder.
+    pub model: String,
+    /// The predictor's width x blocks x heads.
+    pub predictor: String,
     /// The encoder as it names itself.
     pub encoder: String,
     /// The token pooling.
@@ -87,6 +97,9 @@ pub enum ControlStepBenchError {
     /// Planning failed.
     #[error(transparent)]
     Plan(#[from] ModelPlanError),
+    /// A checkpoint could not be loaded.
+    #[error(transparent)]
+    Model(#[from] WorldModelError),
     /// The unit statistics could not be written and read back.
     #[error("cannot make the benchmark's unit statistics: {0}")]
     Stats(String),
@@ -99,6 +112,7 @@ impl plannable_core::Classify for ControlStepBenchError {
             ControlStepBenchError::Encoder(e) => e.is_input_error(),
             ControlStepBenchError::Tokens(_) => true,
             ControlStepBenchError::Plan(e) => e.is_input_error(),
+            ControlStepBenchError::Model(e) => e.is_input_error(),
             ControlStepBenchError::Stats(_) => false,
         }
     }
@@ -143,8 +157,40 @@ fn baseline_model(
     })
 }
 
+/// The world models `cfg` measures, each with its label and pooling: the
+/// trained checkpoints when there are any, else the untrained baseline on
+/// each pooling.
+fn models(
+    cfg: &ControlStepBenchConfig,
+) -> Result<Vec<(String, String, LiveWorldModel)>, ControlStepBenchError> {
+    if cfg.checkpoints.is_empty() {
+        return cfg
+            .tokens
+            .iter()
+            .map(|&tokens| {
+                let model = baseline_model(cfg, tokens)?;
+                Ok(("baseline (untrained)".into(), tokens.to_string(), model))
+            })
+            .collect();
+    }
+    cfg.checkpoints
+        .iter()
+        .map(|dir| {
+            let spec = WorldModelSpec {
+                checkpoint: dir.clone(),
+                predictor: PredictorChoice::Trained,
+                encoder_weights: cfg.encoder_weights.clone(),
+                device: cfg.device,
+            };
+            let (model, identity) = LiveWorldModel::load(&spec)?;
+            Ok((dir.display().to_string(), identity.tokens, model))
+        })
+        .collect()
+}
+
 /// Times `cfg.steps` MPC control steps (subgoal L = 5, observations every
-/// step) for each pooling of `cfg.tokens`, after two warm-up steps.
+/// step) for each world model (see [`ControlStepBenchConfig::checkpoints`]),
+/// after two warm-up steps.
 pub fn bench_control_step(
     python: &PythonEnv,
     cfg: &ControlStepBenchConfig,
@@ -152,15 +198,10 @@ pub fn bench_control_step(
     if let Some(threads) = cfg.threads {
         tch::set_num_threads(threads as i32);
     }
-    let mut env = MetaWorld::open(python, cfg.task, Some(&RenderSettings::default()))?;
     let ep = PlanEpisode {
         task: cfg.task,
         episode: 0,
         seed: 10_000,
-    };
-    let demos = Demonstrations {
-        own: record_demonstration(&mut env, cfg.task, ep.seed, 200, true)?,
-        other: None,
     };
     let target = TargetSpec::Subgoal { lookahead: 5 };
     let model_loop = ModelLoopConfig {
@@ -169,8 +210,17 @@ pub fn bench_control_step(
         distance: Distance::Cosine,
     };
     let mut rows = Vec::new();
-    for &tokens in &cfg.tokens {
-        let model = baseline_model(cfg, tokens)?;
+    for (label, tokens, model) in models(cfg)? {
+        let render = model.encoder.needs_frames();
+        let mut env = MetaWorld::open(
+            python,
+            cfg.task,
+            render.then(RenderSettings::default).as_ref(),
+        )?;
+        let demos = Demonstrations {
+            own: record_demonstration(&mut env, cfg.task, ep.seed, 200, render)?,
+            other: None,
+        };
         let mut outcome = None;
         for steps in [2, cfg.steps] {
             let loop_cfg = LoopConfig {
@@ -219,8 +269,13 @@ pub fn bench_control_step(
         let flops = (outcome.decisions * c.iterations) as f64
             * rollout_flops(predictor, predictor.history, c.horizon, c.candidates);
         rows.push(ControlStepRow {
+            model: label,
+            predictor: format!(
+                "{}x{}x{}",
+                predictor.width, predictor.depth, predictor.heads
+            ),
             encoder: model.encoder.name().to_string(),
-            tokens: tokens.to_string(),
+            tokens,
             tokens_per_state: predictor.tokens_per_state,
             latent_dim: predictor.latent_dim,
             budget: cfg.cem.budget(),

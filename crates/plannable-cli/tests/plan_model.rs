@@ -203,32 +203,28 @@ fn the_untrained_control_other_targets_and_feedback_modes_run() {
 
 #[test]
 fn the_control_step_benchmark_reports_the_share_of_each_part() {
-    let out = ok(plannable().args([
-        "bench",
-        "control-step",
-        "--task",
-        "reach",
-        "--tokens",
-        "pooled",
-        "--steps",
-        "2",
-        "--candidates",
-        "8",
-        "--elites",
-        "2",
-        "--horizon",
-        "2",
-        "--iterations",
-        "1",
-        "--threads",
-        "1",
-    ]));
-    let table = String::from_utf8_lossy(&out.stdout);
+    let bench = |extra: &[&str]| {
+        let out = ok(plannable()
+            .args(["bench", "control-step", "--task", "reach", "--steps", "2"])
+            .args(["--candidates", "8", "--elites", "2", "--horizon", "2"])
+            .args(["--iterations", "1", "--threads", "1"])
+            .args(extra));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let table = bench(&["--tokens", "pooled"]);
     assert!(
         table.contains("| encode | localise | predict | cem | execute | other |"),
         "{table}"
     );
-    assert!(table.contains("| pixels | pooled | 1 x 48 |"), "{table}");
+    assert!(
+        table.contains("| baseline (untrained) | 256x4x4 | pixels | pooled | 1 x 48 |"),
+        "{table}"
+    );
+    // A trained checkpoint is measured as plan loads it: its own pooling and size.
+    let ckpt = checkpoint().display().to_string();
+    let table = bench(&["--checkpoint", &ckpt]);
+    let want = format!("| {ckpt} | 32x1x2 | pixels | 2x4x4 | 32 x 48 |");
+    assert!(table.contains(&want), "{want} in {table}");
 }
 
 #[test]

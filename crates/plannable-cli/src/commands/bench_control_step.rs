@@ -22,6 +22,11 @@ pub struct ControlStepArgs {
     /// The encoder's weights folder, if it has weights.
     #[arg(long, value_name = "DIR")]
     encoder_weights: Option<PathBuf>,
+    /// Trained checkpoints to measure instead of the untrained baseline
+    /// (repeatable; each with its own encoder or privileged state, pooling
+    /// and predictor size; `--encoder-weights` for a pretrained encoder's).
+    #[arg(long, value_name = "DIR")]
+    checkpoint: Vec<PathBuf>,
     /// Token poolings to measure, comma-separated (`pooled`, `TxHxW`).
     #[arg(
         long,
@@ -55,6 +60,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
         encoder: args.encoder,
         encoder_weights: args.encoder_weights,
         tokens: args.tokens,
+        checkpoints: args.checkpoint,
         cem,
         steps: args.steps,
         device: plannable_model::parse_device(&args.device).context("--device")?,
@@ -63,7 +69,7 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
     let python = PythonEnv::discover(venv)?;
     let rows = bench_control_step(&python, &cfg)?;
     println!(
-        "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, baseline predictor 256x4x4, {}):",
+        "One learned-model control step on {} (MPC, subgoal L=5, CEM {}, {}):",
         cfg.task,
         cfg.cem.budget(),
         args.device
@@ -73,11 +79,11 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
         .map(|r| r.shares.iter().map(|(p, _)| p.as_str()).collect())
         .unwrap_or_default();
     println!(
-        "| encoder | tokens | N x D | threads | ms/step | predictor GFLOP/s | {} |",
+        "| model | predictor | encoder | tokens | N x D | threads | ms/step | predictor GFLOP/s | {} |",
         parts.join(" | ")
     );
     println!(
-        "|---|---|---|---:|---:|---:|{}",
+        "|---|---|---|---|---|---:|---:|---:|{}",
         "---:|".repeat(parts.len())
     );
     for r in &rows {
@@ -87,7 +93,9 @@ pub fn run(venv: Option<&Path>, args: ControlStepArgs) -> CliResult {
             .map(|(_, s)| format!("{:.1}%", 100.0 * s))
             .collect();
         println!(
-            "| {} | {} | {} x {} | {} | {:.0} | {:.1} | {} |",
+            "| {} | {} | {} | {} | {} x {} | {} | {:.0} | {:.1} | {} |",
+            r.model,
+            r.predictor,
             r.encoder,
             r.tokens,
             r.tokens_per_state,
