@@ -126,11 +126,15 @@ pub fn success_chart(summary: &Summary, title: &str) -> String {
     }
     for (ci, cond) in conditions.iter().enumerate() {
         let ly = MARGIN_TOP + PLOT_HEIGHT + LABEL_SPACE + LEGEND_LINE * ci as f64;
-        let label = summary
-            .conditions
-            .get(*cond)
-            .map(describe_condition)
-            .unwrap_or_default();
+        // The short readable name; the Markdown legend has the full description.
+        let label = match summary.names.get(*cond) {
+            Some(name) => name.clone(),
+            None => summary
+                .conditions
+                .get(*cond)
+                .map(describe_condition)
+                .unwrap_or_default(),
+        };
         let _ = writeln!(
             svg,
             r#"<rect x="{MARGIN_LEFT}" y="{:.1}" width="12" height="12" fill="{}"/><text x="{:.0}" y="{:.1}">{} {}</text>"#,
