@@ -229,8 +229,8 @@ fn small_tasks() -> Vec<TaskPairs> {
 
 #[test]
 fn bootstrap_matches_numpy_on_the_same_indices() {
-    // INDICES = the 20 resamples printed by the ignored unit test
-    // `print_indices` (pinned in `INDICES_5_TASKS_SEED_0` in src/stats/bootstrap.rs):
+    // INDICES = the 20 resamples of `task_bootstrap(.., 20, 0, ..)`, pinned in
+    // `INDICES_5_TASKS_SEED_0` in src/stats/bootstrap.rs:
     // python -c "import numpy as np; I = np.array(INDICES); D = np.array([2, -1, 1, -1, 3]); N = np.array([3, 5, 2, 6, 4]); print([repr(float(v)) for v in np.quantile(D[I].sum(1) / N[I].sum(1), [(1-0.95)/2, (1+0.95)/2])])"
     let r = task_bootstrap(&small_tasks(), 20, 0, 0.95).unwrap();
     assert_eq!(r.mean_difference, 0.2); // 4 / 20
@@ -246,7 +246,7 @@ fn bootstrap_matches_numpy_on_the_same_indices() {
 fn bootstrap_protocol_defaults_match_numpy() {
     // Twelve unbalanced tasks; task i has 3 + (7i mod 9) pairs, pair j being
     // (baseline, treatment) = ((3i + 5j) mod 7 < 3, (5i + 2j + ij) mod 11 < 5).
-    // INDICES = the 10,000 resamples of 12 tasks printed by `print_indices`:
+    // INDICES = the 10,000 resamples of 12 tasks the bootstrap draws (seed 0):
     // python -c "import numpy as np; I = np.array(INDICES); D = np.array([2, 0, 1, 0, 0, 0, -1, 1, 0, 2, 0, 2]); N = np.array([3, 10, 8, 6, 4, 11, 9, 7, 5, 3, 10, 8]); print(repr(float(D.sum() / N.sum())), [repr(float(v)) for v in np.quantile(D[I].sum(1) / N[I].sum(1), [(1-0.95)/2, (1+0.95)/2])])"
     // The mean of per-task differences would be 0.14500661375661375 instead.
     let tasks: Vec<TaskPairs> = (0..12u64)

@@ -348,8 +348,8 @@ mod tests {
     }
 
     /// The first resamples of `task_bootstrap(.., 20, 0, ..)` over five tasks.
-    /// Printed by `print_indices`; `tests/reference.rs` feeds the same indices
-    /// to numpy, so a change of the random stream must fail here first.
+    /// `tests/stats_reference.rs` feeds the same indices to numpy, so a
+    /// change of the random stream must fail here first.
     const INDICES_5_TASKS_SEED_0: [[usize; 5]; 20] = [
         [3, 2, 3, 0, 4],
         [2, 4, 4, 4, 0],
