@@ -92,6 +92,9 @@ pub enum CollectError {
     /// The dataset could not be read or written.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
+    /// Another process is collecting into the same folder.
+    #[error(transparent)]
+    Lock(#[from] plannable_core::lock::LockError),
     /// The output folder holds a collection with other settings.
     #[error("{dir} holds a collection with other settings ({what}); collect into a new folder or rerun with the same settings")]
     OtherSettings {
@@ -113,6 +116,7 @@ impl Classify for CollectError {
         match self {
             CollectError::OtherSettings { .. } => true,
             CollectError::Dataset(e) => e.is_input_error(),
+            CollectError::Lock(e) => e.is_input_error(),
             CollectError::Sim(e) => e.is_input_error(),
         }
     }
@@ -248,6 +252,7 @@ pub fn collect(
     mut on_episode: impl FnMut(usize, usize),
 ) -> Result<CollectReport, CollectError> {
     let start = Instant::now();
+    let _writer = plannable_core::lock::OutputLock::acquire(dir)?;
     let (render, worker) = probe_worker(python, tasks[0], &cfg.render)?;
     let info = dataset_info(cfg, &render, &worker);
     let mut writer = open_or_create(dir, info, cfg)?;

@@ -1,7 +1,8 @@
 //! The vocabulary every plannable crate shares, with no heavy dependency:
 //! the protocol's fixed sizes ([`protocol`]), the distance inside the score
 //! ([`distance::Distance`]), how an error is classified for
-//! the exit status ([`Classify`]), durable file writes ([`fsutil`]), the
+//! the exit status ([`Classify`]), durable file writes ([`fsutil`]), one
+//! writer per output ([`lock::OutputLock`]), the
 //! seeded random streams every draw comes from ([`seeding`]) and how the
 //! project's Python modules are started ([`python`]).
 //!
@@ -14,6 +15,7 @@
 
 pub mod distance;
 pub mod fsutil;
+pub mod lock;
 pub mod protocol;
 pub mod python;
 pub mod seeding;

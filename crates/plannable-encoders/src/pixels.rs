@@ -235,7 +235,7 @@ mod tests {
         assert!((got - want).abs() < 1e-6, "{got} vs {want}");
         // Only frame 15 counts.
         let other = h.copy();
-        other.narrow(1, 0, 15).fill_(0);
+        let _ = other.narrow(1, 0, 15).fill_(0);
         assert!(out.equal(&thumb.encode(&other).unwrap()));
     }
 

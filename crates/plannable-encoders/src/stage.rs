@@ -32,6 +32,9 @@ pub enum EncodeStageError {
     /// The token reduction does not fit the encoder.
     #[error(transparent)]
     Tokens(#[from] TokenSpecError),
+    /// Another process is encoding into the same folder.
+    #[error(transparent)]
+    Lock(#[from] plannable_core::lock::LockError),
     /// The dataset is not one the encoder can read.
     #[error("{dir}: {reason}")]
     Unusable {
@@ -47,6 +50,7 @@ impl Classify for EncodeStageError {
         match self {
             EncodeStageError::Dataset(e) => e.is_input_error(),
             EncodeStageError::Latent(e) => e.is_input_error(),
+            EncodeStageError::Lock(e) => e.is_input_error(),
             EncodeStageError::Encode(_) => false,
             EncodeStageError::Tokens(_) | EncodeStageError::Unusable { .. } => true,
         }
@@ -172,6 +176,7 @@ pub fn encode_dataset(
     mut on_episode: impl FnMut(usize, usize, f64),
 ) -> Result<(LatentCache, EncodeReport), EncodeStageError> {
     let start = Instant::now();
+    let _writer = plannable_core::lock::OutputLock::acquire(out_dir)?;
     let ds = LeRobotDataset::open(dataset_dir)?;
     let unusable = |reason: String| EncodeStageError::Unusable {
         dir: dataset_dir.to_path_buf(),

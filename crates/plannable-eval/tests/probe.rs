@@ -410,7 +410,8 @@ fn regression_data(rows: i64, cols: i64, seed: i64) -> (Tensor, Tensor, Tensor) 
 fn the_decoder_predicts_what_scikit_learn_predicts() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // Fails, as every other Python-dependent test does, without the venv.
-    let python = venv_python().expect("the project virtualenv at .venv/ (make setup) runs scikit-learn");
+    let python =
+        venv_python().expect("the project virtualenv at .venv/ (make setup) runs scikit-learn");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ridge_reference.py");
     // (rows, cols, max components): all components; truncated; fewer rows
     // than columns; more than 512 columns and rows (the protocol's cap).

@@ -202,6 +202,9 @@ impl TrainConfig {
 /// What went wrong in training.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// Another process is training into the same folder.
+    #[error(transparent)]
+    Lock(#[from] plannable_core::lock::LockError),
     /// The latent cache could not be read.
     #[error(transparent)]
     Latents(#[from] LatentError),
@@ -297,6 +300,7 @@ impl Classify for TrainError {
     fn is_input_error(&self) -> bool {
         match self {
             TrainError::Latents(e) => e.is_input_error(),
+            TrainError::Lock(e) => e.is_input_error(),
             TrainError::NonFinite { .. } | TrainError::Io { .. } => false,
             _ => true,
         }
@@ -715,6 +719,7 @@ pub fn train(
 ) -> Result<TrainSummary, TrainError> {
     cfg.validate()?;
     let device = parse_device(&cfg.device)?;
+    let _writer = plannable_core::lock::OutputLock::acquire(out_dir)?;
     if let Some(threads) = cfg.threads {
         tch::set_num_threads(threads as i32);
     }

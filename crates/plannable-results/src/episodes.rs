@@ -3,11 +3,12 @@
 //! interrupted run resumes with nothing lost or duplicated; `--shard i/n`
 //! splits a run deterministically and [`merge`] puts the shards together.
 
+use plannable_core::lock::OutputLock;
 use plannable_core::protocol::ACTION_DIM;
 use plannable_core::Classify;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -47,16 +48,39 @@ pub enum ResultsError {
         /// The condition of this run.
         expected: String,
     },
-    /// Two records of the same episode disagree.
-    #[error("{path} and an earlier file both hold {task} episode {episode} with different outcomes; they are not shards of one run")]
-    Conflict {
-        /// The later file.
+    /// A file holds the same episode twice (two runs wrote to it).
+    #[error("{path} holds {task} episode {episode} twice (lines {first_line} and {line}): two runs wrote to this file; keep one of the two lines")]
+    Duplicate {
+        /// The file.
         path: PathBuf,
         /// The task.
         task: String,
         /// The episode.
         episode: u64,
+        /// The line of its first record (1-based).
+        first_line: usize,
+        /// The line of the second.
+        line: usize,
     },
+    /// Two files to merge hold the same episode.
+    #[error("{task} episode {episode} is in both {} line {first_line} and {} line {line}: the files overlap; merge the shards of one run (--shard i/n, i = 0..n-1) once each", first.display(), path.display())]
+    Overlap {
+        /// The file that held it first.
+        first: PathBuf,
+        /// Its line there.
+        first_line: usize,
+        /// The later file.
+        path: PathBuf,
+        /// Its line there.
+        line: usize,
+        /// The task.
+        task: String,
+        /// The episode.
+        episode: u64,
+    },
+    /// Another process is appending to the same file.
+    #[error(transparent)]
+    Lock(#[from] plannable_core::lock::LockError),
     /// A `--shard` value that is not `i/n` with `0 <= i < n`.
     #[error("the shard `{0}` is not of the form i/n with 0 <= i < n (e.g. 0/4 ... 3/4)")]
     BadShard(String),
@@ -67,7 +91,11 @@ pub enum ResultsError {
 
 impl Classify for ResultsError {
     fn is_input_error(&self) -> bool {
-        !matches!(self, ResultsError::Io { .. })
+        match self {
+            ResultsError::Io { .. } => false,
+            ResultsError::Lock(e) => e.is_input_error(),
+            _ => true,
+        }
     }
 }
 
@@ -227,14 +255,25 @@ impl EpisodeRecord {
     }
 }
 
-/// Reads every record of a results file, checking each line.
+/// Reads every record of a results file, checking each line; a file that
+/// holds an episode twice is refused ([`ResultsError::Duplicate`]), so
+/// nothing downstream counts it twice.
 pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>> {
+    Ok(read_numbered_records(path)?
+        .into_iter()
+        .map(|(_, r)| r)
+        .collect())
+}
+
+/// [`read_records`] with each record's 1-based line number.
+fn read_numbered_records(path: &Path) -> Result<Vec<(usize, EpisodeRecord)>> {
     let file = File::open(path).map_err(|source| ResultsError::Io {
         action: "read",
         path: path.to_path_buf(),
         source,
     })?;
     let mut records = Vec::new();
+    let mut first_lines: HashMap<(String, String, u64), usize> = HashMap::new();
     for (i, line) in BufReader::new(file).lines().enumerate() {
         let line = line.map_err(|source| ResultsError::Io {
             action: "read",
@@ -244,12 +283,28 @@ pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>> {
         if line.trim().is_empty() {
             continue;
         }
-        let record = serde_json::from_str(&line).map_err(|e| ResultsError::Malformed {
-            path: path.to_path_buf(),
-            line: i + 1,
-            reason: e.to_string(),
-        })?;
-        records.push(record);
+        let record: EpisodeRecord =
+            serde_json::from_str(&line).map_err(|e| ResultsError::Malformed {
+                path: path.to_path_buf(),
+                line: i + 1,
+                reason: e.to_string(),
+            })?;
+        let key = (
+            record.condition.clone(),
+            record.task.clone(),
+            record.episode,
+        );
+        if let Some(&first_line) = first_lines.get(&key) {
+            return Err(ResultsError::Duplicate {
+                path: path.to_path_buf(),
+                task: record.task,
+                episode: record.episode,
+                first_line,
+                line: i + 1,
+            });
+        }
+        first_lines.insert(key, i + 1);
+        records.push((i + 1, record));
     }
     Ok(records)
 }
@@ -258,6 +313,7 @@ pub fn read_records(path: &Path) -> Result<Vec<EpisodeRecord>> {
 pub struct ResultsFile {
     path: PathBuf,
     file: File,
+    _writer: OutputLock,
     condition: Condition,
     done: HashSet<(String, u64)>,
 }
@@ -266,16 +322,15 @@ impl ResultsFile {
     /// Opens (or creates) `path` for `condition`. A final line without its
     /// newline is the torn write of a killed run: it is cut off (the episode
     /// reruns). Any other unreadable line, or a record of another condition,
-    /// is an error and the file is left as it is.
+    /// is an error and the file is left as it is. The file is locked for
+    /// this writer first ([`OutputLock`]): a second writer is refused.
     pub fn open(path: &Path, condition: Condition) -> Result<ResultsFile> {
         let io = |action, source| ResultsError::Io {
             action,
             path: path.to_path_buf(),
             source,
         };
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| io("create the folder of", e))?;
-        }
+        let writer = OutputLock::acquire(path)?;
         let mut file = OpenOptions::new()
             .read(true)
             .append(true)
@@ -297,6 +352,7 @@ impl ResultsFile {
         Ok(ResultsFile {
             path: path.to_path_buf(),
             file,
+            _writer: writer,
             condition,
             done,
         })
@@ -411,13 +467,14 @@ impl Shard {
 }
 
 /// Combines results files of one condition (e.g. shards) into `out`, ordered
-/// by task then episode; refuses mixed conditions and conflicting duplicates.
-/// Returns the number of records written.
+/// by task then episode; refuses mixed conditions and files that share an
+/// episode (overlapping shards, or one file given twice). Returns the number
+/// of records written.
 pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
     let mut condition: Option<String> = None;
-    let mut merged: BTreeMap<(String, u64), EpisodeRecord> = BTreeMap::new();
+    let mut merged: BTreeMap<(String, u64), (&Path, usize, EpisodeRecord)> = BTreeMap::new();
     for path in inputs {
-        for r in read_records(path)? {
+        for (line, r) in read_numbered_records(path)? {
             match &condition {
                 None => condition = Some(r.condition.clone()),
                 Some(c) if *c != r.condition => {
@@ -429,19 +486,17 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
                 }
                 Some(_) => {}
             }
-            match merged.get(&r.key()) {
-                Some(prev) if !same_outcome(prev, &r) => {
-                    return Err(ResultsError::Conflict {
-                        path: path.clone(),
-                        task: r.task,
-                        episode: r.episode,
-                    })
-                }
-                Some(_) => {}
-                None => {
-                    merged.insert(r.key(), r);
-                }
+            if let Some((first, first_line, _)) = merged.get(&r.key()) {
+                return Err(ResultsError::Overlap {
+                    first: first.to_path_buf(),
+                    first_line: *first_line,
+                    path: path.clone(),
+                    line,
+                    task: r.task,
+                    episode: r.episode,
+                });
             }
+            merged.insert(r.key(), (path, line, r));
         }
     }
     if merged.is_empty() {
@@ -450,7 +505,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<usize> {
         ));
     }
     let mut text = String::new();
-    for r in merged.values() {
+    for (_, _, r) in merged.values() {
         text.push_str(&serde_json::to_string(r).expect("records serialise"));
         text.push('\n');
     }
@@ -556,7 +611,35 @@ mod tests {
     }
 
     #[test]
-    fn merge_refuses_mixed_conditions_and_conflicts() {
+    fn a_file_holding_an_episode_twice_is_refused_naming_both_lines() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.jsonl");
+        let cond = Condition::of(&serde_json::json!({"critic": "sim"}));
+        let mut f = ResultsFile::open(&path, cond.clone()).unwrap();
+        f.append("reach", 0, 10_000, outcome(true)).unwrap();
+        f.append("reach", 1, 10_001, outcome(true)).unwrap();
+        drop(f);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let first = text.lines().next().unwrap();
+        std::fs::write(&path, format!("{text}{first}\n")).unwrap();
+        let err = read_records(&path).unwrap_err();
+        assert!(err.is_input_error());
+        assert_eq!(
+            err.to_string(),
+            format!("{} holds reach episode 0 twice (lines 1 and 3): two runs wrote to this file; keep one of the two lines", path.display())
+        );
+        assert!(matches!(
+            ResultsFile::open(&path, cond).err().unwrap(),
+            ResultsError::Duplicate {
+                first_line: 1,
+                line: 3,
+                ..
+            }
+        ));
+    }
+
+    #[test]
+    fn merge_refuses_mixed_conditions_and_overlaps() {
         let dir = tempfile::tempdir().unwrap();
         let a = Condition::of(&serde_json::json!({"k": 1}));
         let b = Condition::of(&serde_json::json!({"k": 2}));
@@ -589,8 +672,15 @@ mod tests {
         ));
         assert!(matches!(
             merge(&[p("a0"), p("a_conflict")], &p("x")),
-            Err(ResultsError::Conflict { .. })
+            Err(ResultsError::Overlap { .. })
         ));
+        // The same episode with the same outcome is an overlap too: the
+        // merged file would count it twice otherwise.
+        let err = merge(&[p("a0"), p("a1"), p("a0")], &p("x")).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            format!("reach episode 0 is in both {} line 1 and {} line 1: the files overlap; merge the shards of one run (--shard i/n, i = 0..n-1) once each", p("a0").display(), p("a0").display())
+        );
         assert!(!p("x").exists(), "a refused merge writes nothing");
     }
 }

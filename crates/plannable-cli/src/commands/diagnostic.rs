@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Args;
 use indicatif::ProgressBar;
+use plannable_core::lock::OutputLock;
 use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
 use plannable_eval::error::DiagError;
@@ -53,15 +54,18 @@ pub struct DiagnosticInputs {
 }
 
 impl DiagnosticInputs {
-    /// Opens the cache and loads every model onto the device (at least one)
-    /// for the diagnostic `command`.
+    /// Locks the result folder `--out` for this run, opens the cache and
+    /// loads every model onto the device (at least one) for the diagnostic
+    /// `command`.
     pub fn open(&self, command: &'static str) -> CliResult<DiagnosticRun> {
         let device = parse_device(&self.device).context("--device")?;
+        let writer = OutputLock::acquire(&self.out)?;
         let cache = LatentCache::open(&self.cache)?;
         let models =
             load_models(&self.checkpoints, &cache, self.init_seed, device).map_err(failure)?;
         Ok(DiagnosticRun {
             command,
+            _writer: writer,
             cache,
             models,
             bar: progress::bar(0, command),
@@ -75,6 +79,7 @@ pub type Measured<C, F> = DiagnosticResult<C, F, ModelInfo>;
 /// A diagnostic under way: its cache and models, opened, and its progress bar.
 pub struct DiagnosticRun {
     command: &'static str,
+    _writer: OutputLock,
     /// The evaluated cache.
     pub cache: LatentCache,
     /// The models measured.
