@@ -1,5 +1,6 @@
 //! The error type of the LeRobot dataset reader and writer.
 
+use super::info::DATA_PATH_TEMPLATE as DATA_PATH_EXAMPLE;
 use plannable_core::Classify;
 use std::path::PathBuf;
 
@@ -40,6 +41,18 @@ pub enum DatasetError {
         /// The parse error.
         #[source]
         source: serde_json::Error,
+    },
+
+    /// A path that data names (a template of `meta/info.json`, or the file
+    /// it resolves to through a symlink) leads outside the dataset folder.
+    #[error("{} field `{field}` is {value:?}, which leads outside the dataset folder; expected a relative path inside it, such as {DATA_PATH_EXAMPLE:?}", path.display())]
+    PathOutside {
+        /// The `meta/info.json`.
+        path: PathBuf,
+        /// The field (`data_path`, `video_path`).
+        field: &'static str,
+        /// The path it gives (or resolves to).
+        value: String,
     },
 
     /// `meta/info.json` declares a format version this reader does not understand.

@@ -448,7 +448,21 @@ impl InfoJson {
                 found: version.to_string(),
             });
         }
-        serde_json::from_str(text).map_err(json_err)
+        let info: Self = serde_json::from_str(text).map_err(json_err)?;
+        let templates = [
+            ("data_path", Some(&info.data_path)),
+            ("video_path", info.video_path.as_ref()),
+        ];
+        for (field, template) in templates {
+            if let Some(template) = template.filter(|t| !stays_inside(t)) {
+                return Err(DatasetError::PathOutside {
+                    path: path.to_path_buf(),
+                    field,
+                    value: template.clone(),
+                });
+            }
+        }
+        Ok(info)
     }
 
     /// The dataset's own features and settings (without LeRobot's bookkeeping columns).
@@ -495,6 +509,18 @@ impl InfoJson {
     }
 }
 
+/// Whether a relative path from data stays inside its folder: not empty, not
+/// absolute, and no `..` (or root, or prefix) component.
+pub(crate) fn stays_inside(relative: &str) -> bool {
+    !relative.is_empty()
+        && Path::new(relative).components().all(|c| {
+            matches!(
+                c,
+                std::path::Component::Normal(_) | std::path::Component::CurDir
+            )
+        })
+}
+
 /// LeRobot's `DEFAULT_FEATURES`: timestamp (float32) and four int64 index columns.
 pub(crate) fn default_features() -> Vec<FeatureSpec> {
     DEFAULT_FEATURE_NAMES
@@ -513,6 +539,7 @@ pub(crate) fn default_features() -> Vec<FeatureSpec> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use plannable_core::Classify;
 
     fn info() -> DatasetInfo {
         DatasetInfo::new(10, Some("sawyer".into()))
@@ -579,5 +606,48 @@ mod tests {
         assert_eq!(info.fps, 30);
         assert_eq!(info.features[0].names, Some(vec!["a".into(), "b".into()]));
         assert_eq!(parsed.data_file(1, 23), "data/chunk-001/file-023.parquet");
+    }
+
+    #[test]
+    fn path_templates_that_leave_the_folder_are_refused_naming_the_field() {
+        let with = |data_path: &str, video_path: &str| {
+            format!(
+                r#"{{"codebase_version": "v3.0", "total_episodes": 0, "total_frames": 0,
+                "total_tasks": 0, "chunks_size": 1000, "fps": 10, "data_path": {data_path:?},
+                "video_path": {video_path}, "features": {{}}}}"#
+            )
+        };
+        let ok = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet";
+        assert!(InfoJson::parse(Path::new("i.json"), &with(ok, "null")).is_ok());
+        for (text, field, value) in [
+            (
+                with("../outside/{file_index:03d}.parquet", "null"),
+                "data_path",
+                "../outside/{file_index:03d}.parquet",
+            ),
+            (
+                with("/etc/{chunk_index:03d}", "null"),
+                "data_path",
+                "/etc/{chunk_index:03d}",
+            ),
+            (
+                with("data/../../x.parquet", "null"),
+                "data_path",
+                "data/../../x.parquet",
+            ),
+            (with("", "null"), "data_path", ""),
+            (
+                with(ok, "\"../videos/{video_key}.mp4\""),
+                "video_path",
+                "../videos/{video_key}.mp4",
+            ),
+        ] {
+            let err = InfoJson::parse(Path::new("i.json"), &text).unwrap_err();
+            assert!(err.is_input_error());
+            assert_eq!(
+                err.to_string(),
+                format!("i.json field `{field}` is {value:?}, which leads outside the dataset folder; expected a relative path inside it, such as {ok:?}")
+            );
+        }
     }
 }

@@ -100,6 +100,17 @@ impl LeRobotDataset {
             self.info_json
                 .data_file(meta.data_chunk_index, meta.data_file_index),
         );
+        // The template stays inside (checked when info.json was read); a
+        // symlink on the way must too.
+        if let (Ok(root), Ok(file)) = (self.dir.canonicalize(), path.canonicalize()) {
+            if !file.starts_with(&root) {
+                return Err(DatasetError::PathOutside {
+                    path: self.dir.join("meta/info.json"),
+                    field: "data_path",
+                    value: file.display().to_string(),
+                });
+            }
+        }
         let columns = read_episode_rows(
             &path,
             &self.info_json.all_features(),
