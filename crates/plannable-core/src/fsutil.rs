@@ -9,11 +9,16 @@ use std::path::{Path, PathBuf};
 /// The temporary name used while writing `path` (`.name.partial`); a leftover
 /// one is an interrupted write and may be deleted.
 pub fn partial_path(path: &Path) -> PathBuf {
+    hidden_sibling(path, "partial")
+}
+
+/// `.NAME.SUFFIX` beside `path` (named `NAME`).
+pub(crate) fn hidden_sibling(path: &Path, suffix: &str) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    path.with_file_name(format!(".{name}.partial"))
+    path.with_file_name(format!(".{name}.{suffix}"))
 }
 
 /// Writes `bytes` to `path` atomically, creating parent folders. The error

@@ -61,11 +61,7 @@ pub struct OutputLock {
 /// The lock file of `output`: `.NAME.lock` beside it (for a file and for a
 /// folder alike, so a folder's contents stay its own).
 pub fn lock_path(output: &Path) -> PathBuf {
-    let name = output
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    output.with_file_name(format!(".{name}.lock"))
+    crate::fsutil::hidden_sibling(output, "lock")
 }
 
 impl OutputLock {

@@ -44,16 +44,9 @@ impl Encoder for Pixels {
         check_histories(histories)?;
         let b = histories.size()[0];
         let t = FRAMES.len() as i64;
-        let idx = Tensor::from_slice(&FRAMES).to_device(histories.device());
         let block = FRAME_SIZE as i64 / SIDE;
         let g = SIDE / PATCH;
-        // [B, 2, 256, 256, 3] -> [B*2, 3, 256, 256] in [0, 1]
-        let frames = histories
-            .f_index_select(1, &idx)?
-            .to_kind(Kind::Float)
-            .f_div_scalar(255.0)?
-            .view([b * t, FRAME_SIZE as i64, FRAME_SIZE as i64, 3])
-            .permute([0, 3, 1, 2]);
+        let frames = select_frames(histories, &FRAMES)?;
         let small = frames.f_avg_pool2d(
             [block, block],
             [block, block],
@@ -70,6 +63,20 @@ impl Encoder for Pixels {
             .view([b, t, g, g, PATCH * PATCH * 3]);
         Ok(tokens)
     }
+}
+
+/// History frames `frames` of `[B, 16, 256, 256, 3]` uint8 histories as
+/// `[B * frames, 3, 256, 256]` floats in [0, 1], history by history.
+fn select_frames(histories: &Tensor, frames: &[i64]) -> Result<Tensor, EncodeError> {
+    let b = histories.size()[0];
+    let t = frames.len() as i64;
+    let idx = Tensor::from_slice(frames).to_device(histories.device());
+    Ok(histories
+        .f_index_select(1, &idx)?
+        .to_kind(Kind::Float)
+        .f_div_scalar(255.0)?
+        .view([b * t, FRAME_SIZE as i64, FRAME_SIZE as i64, 3])
+        .permute([0, 3, 1, 2]))
 }
 
 /// A weight-free encoder whose single token keeps the layout: history
@@ -141,14 +148,7 @@ impl Encoder for Thumbnail {
         check_histories(histories)?;
         let b = histories.size()[0];
         let t = self.frames.len() as i64;
-        let idx = Tensor::from_slice(&self.frames).to_device(histories.device());
-        // [B, T, 256, 256, 3] -> [B*T, 3, 256, 256] in [0, 1]
-        let frames = histories
-            .f_index_select(1, &idx)?
-            .to_kind(Kind::Float)
-            .f_div_scalar(255.0)?
-            .view([b * t, FRAME_SIZE as i64, FRAME_SIZE as i64, 3])
-            .permute([0, 3, 1, 2]);
+        let frames = select_frames(histories, &self.frames)?;
         let small = frames.f_adaptive_avg_pool2d([self.side, self.side])?;
         let small = if self.gray {
             let w = Tensor::from_slice(&[0.299f32, 0.587, 0.114])
