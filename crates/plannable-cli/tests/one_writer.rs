@@ -80,7 +80,9 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
     let out = dir.path().join("r.jsonl");
     let plan = || {
         let mut cmd = plannable();
-        cmd.args(["plan", "sim", "--tasks", "reach", "--episodes", "3"])
+        // Four episodes on two jobs: after the first line, at least two
+        // remain, so the first run still holds the lock when the second starts.
+        cmd.args(["plan", "sim", "--tasks", "reach", "--episodes", "4"])
             .args(TINY_SEARCH)
             .arg("--out")
             .arg(&out)
@@ -106,5 +108,5 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
     first.wait().unwrap();
     ok(&mut plan());
     let records = by_key(&out);
-    assert_eq!(records.len(), 3, "each episode once");
+    assert_eq!(records.len(), 4, "each episode once");
 }
