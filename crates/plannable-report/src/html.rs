@@ -1,7 +1,9 @@
 //! One HTML page for a folder of results: `index.html` shows every figure,
 //! every episode video (MP4, as `plan --video` writes them) and every
-//! Markdown table found under the folder, grouped by subfolder, and links
-//! every other result file (CSV, JSON, JSONL). The page refers to
+//! Markdown page found under the folder (its tables as HTML tables), grouped
+//! by subfolder in the pipeline's order (data, latents, predictors, the
+//! diagnostics, planning, videos; anything else after, alphabetically), and
+//! links every other result file (CSV, JSON, JSONL). The page refers to
 //! the files by relative paths, so the folder can be moved or served as is.
 
 use std::collections::BTreeMap;
@@ -68,7 +70,39 @@ fn sections(dir: &Path) -> std::io::Result<Vec<(PathBuf, Section)>> {
     }
     let mut sections: Vec<(PathBuf, Section)> = sections.into_iter().collect();
     sections.retain(|(_, s)| *s != Section::default());
+    sections.sort_by_key(|(folder, _)| (stage_rank(folder), folder.clone()));
     Ok(sections)
+}
+
+/// Where a folder's results come in the pipeline, by the start of its
+/// first component (the names the demo and the docs use).
+const STAGE_ORDER: [&str; 10] = [
+    "",
+    "gate",
+    "data",
+    "latents",
+    "predictor",
+    "range",
+    "identify",
+    "probe",
+    "plan",
+    "watch",
+];
+
+fn stage_rank(folder: &Path) -> usize {
+    let first = folder
+        .components()
+        .next()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .unwrap_or_default();
+    if first.is_empty() {
+        return 0;
+    }
+    STAGE_ORDER
+        .iter()
+        .skip(1)
+        .position(|stage| first.starts_with(stage))
+        .map_or(STAGE_ORDER.len(), |k| k + 1)
 }
 
 /// Folders of the collection and encoding stages (their JSON is bookkeeping).
@@ -90,20 +124,22 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
         html,
         "<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{0}</title>\n\
          <style>body{{font-family:DejaVu Sans,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}\
-         img,video{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}pre{{background:#f6f6f6;padding:0.8em;overflow-x:auto}}\
+         img,video{{max-width:100%;border:1px solid #ddd;margin:0.5em 0}}\
+         table{{border-collapse:collapse;margin:0.5em 0;font-size:0.9em}}th,td{{border:1px solid #ccc;padding:0.2em 0.5em;text-align:left}}\
+         th{{background:#f0f0f0}}p.source{{font-size:0.8em;color:#666}}\
          h2{{border-bottom:1px solid #ccc}}</style></head><body>\n<h1>{0}</h1>",
         escape(title)
     );
     let sections = sections(dir)?;
     let _ = writeln!(html, "<ul>");
     for (folder, _) in &sections {
-        let name = section_name(folder);
-        let _ = writeln!(html, "<li><a href=\"#{0}\">{0}</a></li>", escape(&name));
+        let name = escape(&section_name(folder));
+        let _ = writeln!(html, "<li><a href=\"#{}\">{name}</a></li>", anchor(&name));
     }
     let _ = writeln!(html, "</ul>");
     for (folder, s) in &sections {
-        let name = section_name(folder);
-        let _ = writeln!(html, "<h2 id=\"{0}\">{0}</h2>", escape(&name));
+        let name = escape(&section_name(folder));
+        let _ = writeln!(html, "<h2 id=\"{}\">{name}</h2>", anchor(&name));
         for f in &s.figures {
             let _ = writeln!(
                 html,
@@ -121,10 +157,9 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
         for (f, text) in &s.tables {
             let _ = writeln!(
                 html,
-                "<p><a href=\"{}\">{}</a></p>\n<pre>{}</pre>",
+                "<p class=\"source\"><a href=\"{0}\">{0}</a></p>\n{1}",
                 href(f),
-                href(f),
-                escape(text)
+                crate::markdown::to_html(text)
             );
         }
         if !s.files.is_empty() {
@@ -140,9 +175,14 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
     Ok(html)
 }
 
+/// An element id for a section name (no spaces).
+fn anchor(name: &str) -> String {
+    name.replace(' ', "-")
+}
+
 fn section_name(folder: &Path) -> String {
     if folder.as_os_str().is_empty() {
-        ".".into()
+        "top level".into()
     } else {
         folder.to_string_lossy().into_owned()
     }
@@ -178,7 +218,10 @@ mod tests {
             "PNG preferred"
         );
         assert!(page.contains("<img src=\"range/only.svg\""));
-        assert!(page.contains("| a &lt;b&gt; |"), "tables escaped");
+        assert!(
+            page.contains("<table>\n<tr><th>a &lt;b&gt;</th></tr>\n</table>"),
+            "tables as HTML, escaped"
+        );
         assert!(page.contains("<video src=\"watch/reach-e0.mp4\" controls"));
         assert_eq!(page.matches("<video").count(), 1, "{page}");
         assert!(page.contains("href=\"range/range.csv\""));
@@ -188,9 +231,15 @@ mod tests {
         );
         assert!(!page.contains("id=\"dataset/meta\""));
         assert_eq!(
-            page.matches("id=\".\"").count(),
+            page.matches("id=\"top-level\"").count(),
             1,
             "one section per folder"
+        );
+        // The pipeline's order: the top level, then range, then the videos.
+        let at = |id: &str| page.find(&format!("<h2 id=\"{id}\">")).unwrap();
+        assert!(
+            at("top-level") < at("range") && at("range") < at("watch"),
+            "{page}"
         );
     }
 }

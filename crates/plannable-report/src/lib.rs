@@ -3,7 +3,8 @@
 //! ([`table`]), figures ([`chart`], [`line_chart`]), the result folders of
 //! the offline diagnostics ([`range`], [`identify`], [`probe`], sharing
 //! [`diagnostic`]) written like every result ([`result_folder`]), and one
-//! HTML page for a folder of results ([`html`]).
+//! HTML page for a folder of results ([`html`], its tables through
+//! [`markdown`]).
 //!
 //! It draws the torch-free results of `plannable_results` (the diagnostics'
 //! curves included) and does not link libtorch.
@@ -14,6 +15,7 @@ pub mod diagnostic;
 pub mod html;
 pub mod identify;
 pub mod line_chart;
+pub mod markdown;
 pub mod probe;
 pub mod range;
 pub mod result_folder;
