@@ -131,6 +131,7 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
         escape(title)
     );
     let sections = sections(dir)?;
+    html.push_str(&headline(dir, &sections));
     let _ = writeln!(html, "<ul>");
     for (folder, _) in &sections {
         let name = escape(&section_name(folder));
@@ -173,6 +174,51 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
     }
     html.push_str("</body></html>\n");
     Ok(html)
+}
+
+/// The numbers a reader came for, first: the pooled (`all`) success of
+/// every condition of every `plannable summary` JSON under the folder, with
+/// its Wilson interval, named by the summary's short names (the hash in the
+/// tooltip). Empty when there is none.
+fn headline(dir: &Path, sections: &[(PathBuf, Section)]) -> String {
+    let mut rows = String::new();
+    for rel in sections
+        .iter()
+        .flat_map(|(_, s)| &s.files)
+        .filter(|f| f.to_string_lossy().ends_with("summary.json"))
+    {
+        let Ok(text) = std::fs::read_to_string(dir.join(rel)) else {
+            continue;
+        };
+        let Ok(summary) = serde_json::from_str::<serde_json::Value>(&text) else {
+            continue;
+        };
+        let pooled = summary["rows"].as_array().into_iter().flatten();
+        for row in pooled.filter(|r| r["scope"] == "all") {
+            let hash = row["condition"].as_str().unwrap_or_default();
+            let name = summary["names"][hash].as_str().unwrap_or(hash);
+            let s = &row["success"];
+            let pct = |key: &str| 100.0 * s[key].as_f64().unwrap_or(f64::NAN);
+            let _ = writeln!(
+                rows,
+                "<tr><td title=\"{hash}\">{name}</td><td>{}/{}</td><td>{:.1}</td><td>[{:.1}, {:.1}]</td><td><a href=\"{file}\">{file}</a></td></tr>",
+                s["successes"],
+                s["episodes"],
+                pct("rate"),
+                pct("lower"),
+                pct("upper"),
+                hash = escape(hash),
+                name = escape(name),
+                file = href(rel)
+            );
+        }
+    }
+    if rows.is_empty() {
+        return String::new();
+    }
+    format!(
+        "<h2 id=\"headline\">Closed-loop success</h2>\n<table>\n<tr><th>condition</th><th>solved</th><th>success %</th><th>Wilson 95%</th><th>summary</th></tr>\n{rows}</table>\n"
+    )
 }
 
 /// An element id for a section name (no spaces).
@@ -235,6 +281,20 @@ mod tests {
             1,
             "one section per folder"
         );
+        // The headline: the pooled row of each summary's condition, by name.
+        std::fs::create_dir_all(d.join("plan")).unwrap();
+        let summary = serde_json::json!({
+            "names": {"abc": "sim subgoal L=5 K=5"},
+            "rows": [
+                {"condition": "abc", "scope": "reach", "success": {"successes": 1, "episodes": 2, "rate": 0.5, "lower": 0.1, "upper": 0.9}},
+                {"condition": "abc", "scope": "all", "success": {"successes": 3, "episodes": 4, "rate": 0.75, "lower": 0.3, "upper": 0.95}}
+            ]
+        });
+        std::fs::write(d.join("plan/summary.json"), summary.to_string()).unwrap();
+        let page = index_page(d, "Demo").unwrap();
+        assert!(page.contains("<tr><td title=\"abc\">sim subgoal L=5 K=5</td><td>3/4</td><td>75.0</td><td>[30.0, 95.0]</td><td><a href=\"plan/summary.json\">plan/summary.json</a></td></tr>"), "{page}");
+        assert_eq!(page.matches("<td title=").count(), 1, "only the pooled row");
+        assert!(page.find("id=\"headline\"").unwrap() < page.find("id=\"top-level\"").unwrap());
         // The pipeline's order: the top level, then range, then the videos.
         let at = |id: &str| page.find(&format!("<h2 id=\"{id}\">")).unwrap();
         assert!(
