@@ -30,10 +30,21 @@ pub fn read_frame(r: &mut impl Read) -> io::Result<Vec<u8>> {
             format!("frame of {len} bytes announced, more than the {MAX_FRAME_BYTES}-byte limit"),
         ));
     }
-    let mut payload = vec![0u8; len];
-    r.read_exact(&mut payload)?;
+    // Memory grows with the bytes that arrive, not with the length announced:
+    // a worker that announces 1 GiB and sends 10 bytes costs 10 bytes.
+    let mut payload = Vec::with_capacity(len.min(INITIAL_FRAME_CAPACITY));
+    let read = r.take(len as u64).read_to_end(&mut payload)?;
+    if read < len {
+        return Err(io::Error::new(
+            io::ErrorKind::UnexpectedEof,
+            format!("frame of {len} bytes announced, the worker's output ended after {read}"),
+        ));
+    }
     Ok(payload)
 }
+
+/// The most a frame's buffer reserves before its bytes arrive.
+const INITIAL_FRAME_CAPACITY: usize = 1 << 20;
 
 /// An n-dimensional array on the wire: dtype `f4`, `f8` or `u1`, a shape, and
 /// the raw C-order little-endian bytes.
@@ -60,9 +71,16 @@ impl NdArray {
         }
     }
 
-    /// The number of elements the shape promises.
+    /// The number of elements the shape promises (`usize::MAX` for a shape
+    /// whose product overflows, which no data matches).
     pub fn len(&self) -> usize {
-        self.shape.iter().product()
+        if self.shape.contains(&0) {
+            return 0;
+        }
+        self.shape
+            .iter()
+            .try_fold(1usize, |n, &d| n.checked_mul(d))
+            .unwrap_or(usize::MAX)
     }
 
     /// Whether the array has no elements.
@@ -78,12 +96,13 @@ impl NdArray {
                 self.dtype
             ));
         }
-        if self.data.len() != self.len() * itemsize {
+        let expected = self.len().checked_mul(itemsize);
+        if Some(self.data.len()) != expected {
             return Err(format!(
                 "field `{field}` of shape {:?} carries {} bytes, expected {}",
                 self.shape,
                 self.data.len(),
-                self.len() * itemsize
+                expected.map_or_else(|| "more than fit in memory".into(), |n| n.to_string())
             ));
         }
         Ok(())

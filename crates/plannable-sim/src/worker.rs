@@ -622,3 +622,227 @@ fn flags(array: NdArray, n: usize, field: &str) -> Result<Vec<bool>, SimError> {
     }
     Ok(bytes.into_iter().map(|b| b != 0).collect())
 }
+
+#[cfg(test)]
+#[path = "../../plannable-core/tests/support/outside_bytes.rs"]
+mod outside_bytes;
+
+/// The worker's replies are bytes from another process: framing and decoding
+/// return an error or a value for any bytes, and never panic, hang or
+/// allocate what a length prefix announces before the bytes arrive. Cases
+/// per property: `PROPTEST_CASES` or 2,000 (docs/architecture.md, "Parsers
+/// of outside bytes").
+#[cfg(test)]
+mod parsers_survive_any_bytes {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[derive(Serialize)]
+    struct StepOut {
+        ok: bool,
+        obs: NdArray,
+        reward: NdArray,
+        success: NdArray,
+        truncated: bool,
+        frames: Option<NdArray>,
+    }
+
+    #[derive(Serialize)]
+    struct BranchOut {
+        ok: bool,
+        states: NdArray,
+        success: Option<NdArray>,
+        seconds: f64,
+    }
+
+    fn step_reply() -> Vec<u8> {
+        let n = 2;
+        rmp_serde::to_vec_named(&StepOut {
+            ok: true,
+            obs: NdArray {
+                dtype: "f8".into(),
+                shape: vec![n, OBS_DIM],
+                data: vec![0x3f; n * OBS_DIM * 8],
+            },
+            reward: NdArray {
+                dtype: "f8".into(),
+                shape: vec![n],
+                data: vec![0; n * 8],
+            },
+            success: NdArray {
+                dtype: "u1".into(),
+                shape: vec![n],
+                data: vec![0, 1],
+            },
+            truncated: false,
+            frames: Some(NdArray {
+                dtype: "u1".into(),
+                shape: vec![n, 2, 2, 3],
+                data: vec![9; n * 12],
+            }),
+        })
+        .unwrap()
+    }
+
+    fn branch_reply() -> Vec<u8> {
+        let (n, steps) = (2, 3);
+        rmp_serde::to_vec_named(&BranchOut {
+            ok: true,
+            states: NdArray {
+                dtype: "f8".into(),
+                shape: vec![n, steps, STATE_DIM],
+                data: vec![0; n * steps * STATE_DIM * 8],
+            },
+            success: Some(NdArray {
+                dtype: "u1".into(),
+                shape: vec![n, steps],
+                data: vec![1; n * steps],
+            }),
+            seconds: 0.5,
+        })
+        .unwrap()
+    }
+
+    fn hello_reply() -> Vec<u8> {
+        rmp_serde::to_vec_named(&WorkerInfo {
+            protocol: PROTOCOL_VERSION,
+            python: "3.11".into(),
+            numpy: "2.0".into(),
+            mujoco: "3.1".into(),
+            metaworld: "3.0".into(),
+            gymnasium: "1.0".into(),
+            gl: "egl".into(),
+        })
+        .unwrap()
+    }
+
+    /// Decodes `payload` as every reply the client reads, checking arrays as
+    /// the client does; any result but a panic passes.
+    fn decode_every_reply(payload: &[u8]) {
+        let _ = rmp_serde::from_slice::<Status>(payload);
+        let _ = rmp_serde::from_slice::<WorkerInfo>(payload);
+        let _ = rmp_serde::from_slice::<TasksReply>(payload);
+        let _ = rmp_serde::from_slice::<MakeReply>(payload);
+        let _ = rmp_serde::from_slice::<StateReply>(payload);
+        let _ = rmp_serde::from_slice::<BenchReply>(payload);
+        let _ = rmp_serde::from_slice::<Empty>(payload);
+        if let Ok(r) = rmp_serde::from_slice::<ResetReply>(payload) {
+            let _ = observations(&r.obs, 1, "obs");
+            let _ = r.frame.map(|f| f.into_u8("frame"));
+        }
+        if let Ok(r) = rmp_serde::from_slice::<StepReply>(payload) {
+            let _ = observations(&r.obs, 2, "obs");
+            let _ = r.reward.to_f64("reward");
+            let _ = flags(r.success, 2, "success");
+            let _ = r.frames.map(|f| f.into_u8("frames"));
+        }
+        if let Ok(r) = rmp_serde::from_slice::<BranchReply>(payload) {
+            let _ = r.states.expect_shape("states", &[2, 3, STATE_DIM]);
+            let _ = r.states.to_f64("states");
+            let _ = r.success.map(|s| flags(s, 6, "success"));
+        }
+        if let Ok(r) = rmp_serde::from_slice::<ActionReply>(payload) {
+            let _ = r.action.to_f32("action");
+        }
+        if let Ok(r) = rmp_serde::from_slice::<FrameReply>(payload) {
+            let _ = r.frame.is_empty();
+        }
+    }
+
+    /// Reads frames off `stream` until it ends or fails, decoding each.
+    fn read_stream(stream: &[u8]) {
+        let mut r = stream;
+        while let Ok(payload) = read_frame(&mut r) {
+            decode_every_reply(&payload);
+        }
+    }
+
+    fn framed(payload: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        write_frame(&mut out, payload).unwrap();
+        out
+    }
+
+    proptest! {
+        #![proptest_config(super::outside_bytes::config())]
+
+        #[test]
+        fn reply_frames_of_any_bytes_are_read_or_refused(
+            stream in prop_oneof![
+                outside_bytes::around(framed(&step_reply())),
+                outside_bytes::around([framed(&hello_reply()), framed(&branch_reply())].concat()),
+            ]
+        ) {
+            read_stream(&stream);
+        }
+
+        #[test]
+        fn reply_payloads_of_any_bytes_are_decoded_or_refused(
+            payload in prop_oneof![
+                outside_bytes::around(step_reply()),
+                outside_bytes::around(branch_reply()),
+                outside_bytes::around(hello_reply()),
+            ]
+        ) {
+            decode_every_reply(&payload);
+        }
+
+        #[test]
+        fn a_length_prefix_past_the_bytes_sent_is_an_error(
+            len in prop_oneof![Just(u32::MAX), Just(1u32 << 30), Just((1u32 << 30) + 1), any::<u32>()],
+            body in outside_bytes::any_bytes(64),
+        ) {
+            let stream = [len.to_le_bytes().to_vec(), body.clone()].concat();
+            let result = read_frame(&mut stream.as_slice());
+            if (len as usize) <= body.len() {
+                prop_assert_eq!(result.unwrap(), &body[..len as usize]);
+            } else {
+                prop_assert!(result.is_err());
+            }
+        }
+    }
+
+    #[test]
+    fn a_4_gib_length_prefix_is_an_error_not_an_allocation() {
+        let stream = u32::MAX.to_le_bytes();
+        let err = read_frame(&mut stream.as_slice()).unwrap_err();
+        assert_eq!(err.kind(), std::io::ErrorKind::InvalidData);
+        assert!(err.to_string().contains("limit"), "{err}");
+        // Under the limit, only what arrives is held: 1 GiB announced, 3 bytes sent.
+        let stream = [(1u32 << 30).to_le_bytes().to_vec(), vec![1, 2, 3]].concat();
+        let err = read_frame(&mut stream.as_slice()).unwrap_err();
+        assert_eq!(err.kind(), std::io::ErrorKind::UnexpectedEof);
+        assert!(err.to_string().contains("ended after 3"), "{err}");
+    }
+
+    #[test]
+    fn a_shape_whose_size_overflows_matches_no_data() {
+        let a = NdArray {
+            dtype: "f8".into(),
+            shape: vec![1 << 62, 1 << 62, 0],
+            data: vec![],
+        };
+        assert_eq!(a.to_f64("obs").unwrap(), Vec::<f64>::new(), "0 elements");
+        let a = NdArray {
+            dtype: "f8".into(),
+            shape: vec![1 << 62, 1 << 62],
+            data: vec![],
+        };
+        assert_eq!(a.len(), usize::MAX);
+        let err = a.to_f64("obs").unwrap_err();
+        assert!(err.contains("more than fit in memory"), "{err}");
+    }
+
+    #[test]
+    fn the_examples_are_valid() {
+        let r: StepReply = rmp_serde::from_slice(&step_reply()).unwrap();
+        assert_eq!(observations(&r.obs, 2, "obs").unwrap().len(), 2);
+        let r: BranchReply = rmp_serde::from_slice(&branch_reply()).unwrap();
+        assert_eq!(r.states.to_f64("states").unwrap().len(), 42);
+        let mut s = framed(&hello_reply());
+        s.extend(framed(b""));
+        let mut r = s.as_slice();
+        let info: WorkerInfo = rmp_serde::from_slice(&read_frame(&mut r).unwrap()).unwrap();
+        assert_eq!(info.protocol, PROTOCOL_VERSION);
+    }
+}
