@@ -460,6 +460,27 @@ impl LatentCache {
             ));
         }
         let mut t = read_tensors(&stats, &["mean", "std"])?;
+        let width = cache
+            .manifest
+            .tokens_per_state
+            .checked_mul(cache.manifest.dim)
+            .ok_or_else(|| {
+                invalid(
+                    &dir.join(MANIFEST_FILE),
+                    "tokens_per_state x dim is larger than any cache can be",
+                )
+            })?;
+        for (name, (shape, values)) in ["mean", "std"].iter().zip(&t) {
+            if shape != &[width] || values.len() != width {
+                return Err(invalid(
+                    &stats,
+                    format!(
+                        "tensor `{name}` has shape {shape:?}, but the manifest's {} tokens x {} make [{width}]",
+                        cache.manifest.tokens_per_state, cache.manifest.dim
+                    ),
+                ));
+            }
+        }
         cache.std = t.pop().expect("two").1;
         cache.mean = t.pop().expect("two").1;
         Ok(cache)
@@ -631,5 +652,30 @@ mod tests {
             .unwrap()
             .to_string()
             .contains("did not finish"));
+    }
+
+    #[test]
+    fn statistics_of_another_width_than_the_manifest_are_refused() {
+        // Found while writing the parser property tests: `open` took any
+        // `mean`/`std`, and `Standardiser::of_cache` then panicked reshaping
+        // them to tokens x dim.
+        let dir = tempfile::tempdir().unwrap();
+        let mut w = LatentCacheWriter::open(dir.path(), manifest(LatentDtype::F32)).unwrap();
+        w.write(&episode(0, Split::Train, &[1.0, 2.0, 3.0, 4.0]))
+            .unwrap();
+        w.finish().unwrap();
+        let stats = dir.path().join(STATS_FILE);
+        write_tensors(
+            &stats,
+            &[
+                ("mean", vec![3], &[0.0; 3], LatentDtype::F32),
+                ("std", vec![3], &[1.0; 3], LatentDtype::F32),
+            ],
+        )
+        .unwrap();
+        let err = LatentCache::open(dir.path()).unwrap_err().to_string();
+        assert!(err.contains("stats.safetensors"), "{err}");
+        assert!(err.contains("tensor `mean` has shape [3]"), "{err}");
+        assert!(err.contains("make [2]"), "{err}");
     }
 }

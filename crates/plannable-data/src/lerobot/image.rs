@@ -15,6 +15,9 @@ pub struct RgbImage {
     pub data: Vec<u8>,
 }
 
+/// The decoded size any PNG may claim, whatever its length.
+const MAX_UNWARRANTED_PNG_BYTES: usize = 64 << 20;
+
 /// Decodes PNG bytes to 8-bit RGB, whatever the PNG's colour type (grey, palette and alpha
 /// are converted the way PIL's `convert("RGB")`, which LeRobot uses, does: alpha is dropped).
 pub fn decode_png_rgb(png_bytes: &[u8]) -> Result<RgbImage> {
@@ -28,6 +31,22 @@ pub fn decode_png_rgb(png_bytes: &[u8]) -> Result<RgbImage> {
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| fail("the image is too large".into()))?;
+    // The header's width and height are claims: deflate expands at most
+    // about 1032-fold, so more pixels than the compressed bytes can hold
+    // (beyond a 64 MiB allowance) are refused before the buffer is taken.
+    let warranted = png_bytes
+        .len()
+        .saturating_mul(1032)
+        .max(MAX_UNWARRANTED_PNG_BYTES);
+    if size > warranted {
+        let info = reader.info();
+        return Err(fail(format!(
+            "its header claims {} x {} pixels ({size} bytes), more than its {} bytes can hold",
+            info.width,
+            info.height,
+            png_bytes.len()
+        )));
+    }
     let mut buffer = vec![0; size];
     let frame = reader
         .next_frame(&mut buffer)
@@ -118,5 +137,47 @@ mod tests {
     fn garbage_and_wrong_sizes_are_errors() {
         assert!(decode_png_rgb(b"not a png").is_err());
         assert!(encode_png_rgb(2, 2, &[0; 5]).is_err());
+    }
+
+    /// A PNG whose chunk has its CRC.
+    fn chunk(kind: &[u8; 4], data: &[u8]) -> Vec<u8> {
+        let mut crc = 0xffff_ffffu32;
+        for &b in kind.iter().chain(data) {
+            crc ^= u32::from(b);
+            for _ in 0..8 {
+                crc = if crc & 1 == 1 {
+                    (crc >> 1) ^ 0xedb8_8320
+                } else {
+                    crc >> 1
+                };
+            }
+        }
+        let mut out = (data.len() as u32).to_be_bytes().to_vec();
+        out.extend_from_slice(kind);
+        out.extend_from_slice(data);
+        out.extend_from_slice(&(!crc).to_be_bytes());
+        out
+    }
+
+    #[test]
+    fn a_header_claiming_more_pixels_than_the_bytes_hold_is_refused_before_allocating() {
+        // Found reading the decoder: a 70-byte PNG claiming 100000 x 100000
+        // RGB pixels had it reserve 30 GB (an abort where memory is short).
+        let mut ihdr = 100_000u32.to_be_bytes().to_vec();
+        ihdr.extend_from_slice(&100_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 2, 0, 0, 0]);
+        let png = [
+            b"\x89PNG\r\n\x1a\n".to_vec(),
+            chunk(b"IHDR", &ihdr),
+            chunk(
+                b"IDAT",
+                &[0x78, 0x01, 0x01, 0x00, 0x00, 0xff, 0xff, 0, 0, 0, 1],
+            ),
+            chunk(b"IEND", &[]),
+        ]
+        .concat();
+        let err = decode_png_rgb(&png).unwrap_err().to_string();
+        assert!(err.contains("100000 x 100000"), "{err}");
+        assert!(err.contains(&format!("its {} bytes", png.len())), "{err}");
     }
 }

@@ -11,7 +11,7 @@ use arrow_schema::{DataType, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::Compression;
-use parquet::file::metadata::{KeyValue, RowGroupMetaData};
+use parquet::file::metadata::{KeyValue, ParquetMetaData, RowGroupMetaData};
 use parquet::file::properties::WriterProperties;
 use parquet::file::statistics::Statistics;
 
@@ -59,12 +59,68 @@ pub(crate) fn read_parquet(path: &Path) -> Result<ParquetFile> {
 /// Reads a parquet file, skipping the row groups whose statistics show that the int64 column
 /// `filter.0` never equals `filter.1` (LeRobot packs many episodes per data file).
 pub(crate) fn read_parquet_where(path: &Path, filter: Option<(&str, i64)>) -> Result<ParquetFile> {
+    let file = File::open(path).map_err(io_err("open", path))?;
+    let file_len = file.metadata().map_err(io_err("read", path))?.len();
+    // The parquet crate asserts on some corrupt metadata; a file that still
+    // gets past `check_column_chunks` and panics it is an error, not a crash.
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        read_parquet_file(path, file, file_len, filter)
+    }))
+    .unwrap_or_else(|panic| {
+        let reason = panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the parquet reader failed".into());
+        Err(DatasetError::Parquet {
+            path: path.to_path_buf(),
+            source: parquet::errors::ParquetError::General(reason),
+        })
+    })
+}
+
+/// Checks that every column chunk lies inside the file before the reader
+/// seeks to it: the parquet crate panics on a negative offset or length and
+/// would reserve whatever length a chunk claims.
+fn check_column_chunks(path: &Path, metadata: &ParquetMetaData, file_len: u64) -> Result<()> {
+    for (g, row_group) in metadata.row_groups().iter().enumerate() {
+        for chunk in row_group.columns() {
+            let start = chunk
+                .dictionary_page_offset()
+                .unwrap_or(chunk.data_page_offset());
+            let len = chunk.compressed_size();
+            let inside = start >= 0
+                && chunk.data_page_offset() >= 0
+                && len >= 0
+                && (start as u64)
+                    .checked_add(len as u64)
+                    .is_some_and(|end| end <= file_len);
+            if !inside {
+                return Err(DatasetError::Parquet {
+                    path: path.to_path_buf(),
+                    source: parquet::errors::ParquetError::General(format!(
+                        "row group {g}, column `{}`: its {len} bytes at offset {start} are not inside the {file_len}-byte file",
+                        chunk.column_path().string()
+                    )),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+fn read_parquet_file(
+    path: &Path,
+    file: File,
+    file_len: u64,
+    filter: Option<(&str, i64)>,
+) -> Result<ParquetFile> {
     let parquet_err = |source| DatasetError::Parquet {
         path: path.to_path_buf(),
         source,
     };
-    let file = File::open(path).map_err(io_err("open", path))?;
     let mut builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    check_column_chunks(path, builder.metadata(), file_len)?;
     if let Some((column, value)) = filter {
         let row_groups = builder.metadata().row_groups().iter().enumerate();
         let keep = row_groups
