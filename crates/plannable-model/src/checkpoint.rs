@@ -45,6 +45,20 @@ pub enum CheckpointError {
         /// What is wrong.
         source: ConfigError,
     },
+    /// The weights file is far too small for the parameters `config.json`
+    /// describes (less than half their bytes: a file short of a few tensors
+    /// is reported tensor by tensor instead).
+    #[error("{path} holds {bytes} bytes, not half of what the {parameters} f32 parameters that {config} describes take; are the two files of one checkpoint?")]
+    WeightsTooSmall {
+        /// The weights file.
+        path: PathBuf,
+        /// Its size in bytes.
+        bytes: u64,
+        /// The parameters of the configuration.
+        parameters: usize,
+        /// The configuration file.
+        config: PathBuf,
+    },
     /// libtorch could not read or write the weights file.
     #[error("{path} is not a readable safetensors file ({reason})")]
     Weights {
@@ -190,13 +204,33 @@ impl Checkpoint {
             object.remove(TRAINING_KEY);
         }
         let cfg: PredictorConfig = serde_json::from_value(value).map_err(json_error)?;
-        let vs = nn::VarStore::new(device);
-        let predictor =
-            Predictor::new(&vs.root(), cfg).map_err(|source| CheckpointError::Config {
-                path: config_path.clone(),
-                source,
-            })?;
+        let config_error = |source| CheckpointError::Config {
+            path: config_path.clone(),
+            source,
+        };
+        cfg.validate().map_err(config_error)?;
+        // The model is built (and its memory taken) before the weights are
+        // read: a config.json asking for far more parameters than the
+        // weights file holds is refused first, so the memory taken stays
+        // within twice the file's size (plus 1 MiB).
         let weights = dir.join(WEIGHTS_FILE);
+        let bytes = std::fs::metadata(&weights)
+            .map_err(|source| CheckpointError::Io {
+                path: weights.clone(),
+                source,
+            })?
+            .len();
+        let parameters = cfg.parameter_count();
+        if (parameters as u128) * 4 > u128::from(bytes) * 2 + (1 << 20) {
+            return Err(CheckpointError::WeightsTooSmall {
+                path: weights,
+                bytes,
+                parameters,
+                config: config_path,
+            });
+        }
+        let vs = nn::VarStore::new(device);
+        let predictor = Predictor::new(&vs.root(), cfg).map_err(config_error)?;
         let mut stored: BTreeMap<String, tch::Tensor> = tch::Tensor::read_safetensors(&weights)
             .map_err(|e| CheckpointError::Weights {
                 path: weights.clone(),

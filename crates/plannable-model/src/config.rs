@@ -46,6 +46,11 @@ pub struct PredictorConfig {
     pub action_dim: usize,
 }
 
+/// The most values the fixed spatial encoding (`tokens_per_state` x
+/// `width`) may hold: 16 Mi, 160 times the 98 tokens x 1024 of the largest
+/// configuration in use, so that a `config.json` cannot ask for unbounded memory.
+pub const MAX_ENCODING_VALUES: usize = 1 << 24;
+
 impl PredictorConfig {
     /// The protocol's baseline predictor for latents of `latent_dim` with
     /// `tokens_per_state` visual tokens per state.
@@ -101,23 +106,65 @@ impl PredictorConfig {
                 ),
             });
         }
+        if self.checked_parameter_count().is_none() {
+            return Err(ConfigError {
+                field: "width",
+                reason: format!(
+                    "{} with depth {}, mlp_ratio {} and latent_dim {} makes more parameters than a machine holds",
+                    self.width, self.depth, self.mlp_ratio, self.latent_dim
+                ),
+            });
+        }
+        match self.tokens_per_state.checked_mul(self.width) {
+            Some(n) if n <= MAX_ENCODING_VALUES => {}
+            _ => {
+                return Err(ConfigError {
+                    field: "tokens_per_state",
+                    reason: format!(
+                        "{} x width {} exceeds the {MAX_ENCODING_VALUES} values of the largest spatial encoding",
+                        self.tokens_per_state, self.width
+                    ),
+                })
+            }
+        }
         Ok(())
     }
 
     /// The number of learned parameters, counted analytically (weights and
     /// biases of every linear layer and LayerNorm; the sinusoidal and rotary
     /// encodings are fixed, not learned).
+    ///
+    /// # Panics
+    /// If the count overflows `usize` (a configuration [`validate`](Self::validate) refuses).
     pub fn parameter_count(&self) -> usize {
+        self.checked_parameter_count()
+            .expect("a validated config counts its parameters")
+    }
+
+    /// [`PredictorConfig::parameter_count`], `None` where it overflows `usize`.
+    pub fn checked_parameter_count(&self) -> Option<usize> {
         let (w, d, a) = (self.width, self.latent_dim, self.action_dim);
-        let hidden = self.mlp_ratio * w;
-        let linear = |inp: usize, out: usize| inp * out + out;
-        let layer_norm = 2 * w;
-        let block = layer_norm
-            + linear(w, 3 * w)
-            + linear(w, w)
-            + layer_norm
-            + linear(w, hidden)
-            + linear(hidden, w);
-        linear(d, w) + linear(a, w) + self.depth * block + layer_norm + linear(w, d)
+        let hidden = self.mlp_ratio.checked_mul(w)?;
+        let linear = |inp: usize, out: usize| inp.checked_mul(out)?.checked_add(out);
+        let layer_norm = w.checked_mul(2)?;
+        let block = [
+            layer_norm,
+            linear(w, w.checked_mul(3)?)?,
+            linear(w, w)?,
+            layer_norm,
+            linear(w, hidden)?,
+            linear(hidden, w)?,
+        ]
+        .into_iter()
+        .try_fold(0usize, usize::checked_add)?;
+        [
+            linear(d, w)?,
+            linear(a, w)?,
+            self.depth.checked_mul(block)?,
+            layer_norm,
+            linear(w, d)?,
+        ]
+        .into_iter()
+        .try_fold(0usize, usize::checked_add)
     }
 }
