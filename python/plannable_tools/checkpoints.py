@@ -164,6 +164,18 @@ VIDEOMAE_RENAMES = (
 )
 
 
+def videomae_layer_names(i):
+    """(VideoMAEv2 name, transformers name) of each tensor of layer `i` that keeps its values under both:
+    all but the query, key and value weights, which VideoMAEv2 holds stacked in one `attn.qkv.weight`."""
+    p, q = f"encoder.layer.{i}.", f"blocks.{i}."
+    a = p + "attention.attention."
+    yield q + "attn.q_bias", a + "query.bias"
+    yield q + "attn.v_bias", a + "value.bias"
+    for ours, theirs in VIDEOMAE_RENAMES:
+        for kind in ("weight", "bias"):
+            yield f"{q}{ours}.{kind}", f"{p}{theirs}.{kind}"
+
+
 def hf_videomae_to_official(state, layers):
     """transformers' VideoMAEModel tensors (use_mean_pooling=False) under VideoMAEv2's VisionTransformer names."""
     out = {
@@ -173,14 +185,10 @@ def hf_videomae_to_official(state, layers):
         "norm.bias": state["layernorm.bias"],
     }
     for i in range(layers):
-        p, q = f"encoder.layer.{i}.", f"blocks.{i}."
-        a = p + "attention.attention."
-        out[q + "attn.qkv.weight"] = torch.cat([state[a + n + ".weight"] for n in ("query", "key", "value")])
-        out[q + "attn.q_bias"] = state[a + "query.bias"]
-        out[q + "attn.v_bias"] = state[a + "value.bias"]
-        for ours, theirs in VIDEOMAE_RENAMES:
-            for kind in ("weight", "bias"):
-                out[f"{q}{ours}.{kind}"] = state[f"{p}{theirs}.{kind}"]
+        a = f"encoder.layer.{i}.attention.attention."
+        out[f"blocks.{i}.attn.qkv.weight"] = torch.cat([state[a + n + ".weight"] for n in ("query", "key", "value")])
+        for ours, theirs in videomae_layer_names(i):
+            out[ours] = state[theirs]
     return out
 
 
@@ -194,15 +202,11 @@ def official_to_hf_videomae(state, layers):
     if "norm.weight" in state:
         out["layernorm.weight"], out["layernorm.bias"] = state["norm.weight"], state["norm.bias"]
     for i in range(layers):
-        p, q = f"encoder.layer.{i}.", f"blocks.{i}."
-        a = p + "attention.attention."
-        for n, part in zip(("query", "key", "value"), state[q + "attn.qkv.weight"].split(width)):
+        a = f"encoder.layer.{i}.attention.attention."
+        for n, part in zip(("query", "key", "value"), state[f"blocks.{i}.attn.qkv.weight"].split(width)):
             out[a + n + ".weight"] = part
-        out[a + "query.bias"] = state[q + "attn.q_bias"]
-        out[a + "value.bias"] = state[q + "attn.v_bias"]
-        for ours, theirs in VIDEOMAE_RENAMES:
-            for kind in ("weight", "bias"):
-                out[f"{p}{theirs}.{kind}"] = state[f"{q}{ours}.{kind}"]
+        for ours, theirs in videomae_layer_names(i):
+            out[theirs] = state[ours]
     return out
 
 

@@ -356,26 +356,27 @@ impl Reference {
         }
     }
 
+    /// Medians in milliseconds of `repeats` turns of `rust` (seconds) and
+    /// of the script's time for `request` (milliseconds), taken alternately.
+    fn take_turns(
+        &mut self,
+        repeats: usize,
+        request: serde_json::Value,
+        mut rust: impl FnMut() -> f64,
+    ) -> Result<(f64, f64), BenchError> {
+        let (mut ours, mut theirs) = (Vec::new(), Vec::new());
+        for _ in 0..repeats.max(1) {
+            ours.push(rust() * 1e3);
+            theirs.push(self.time(request.clone())?);
+        }
+        Ok((median(ours), median(theirs)))
+    }
+
     /// Closes its stdin, which ends the script.
     fn finish(mut self) {
         drop(self.stdin);
         let _ = self.child.wait();
     }
-}
-
-/// Medians in milliseconds of `repeats` turns of `rust` (seconds) and
-/// `reference` (milliseconds), taken alternately.
-fn take_turns(
-    repeats: usize,
-    mut rust: impl FnMut() -> f64,
-    mut reference: impl FnMut() -> Result<f64, BenchError>,
-) -> Result<(f64, f64), BenchError> {
-    let (mut ours, mut theirs) = (Vec::new(), Vec::new());
-    for _ in 0..repeats.max(1) {
-        ours.push(rust() * 1e3);
-        theirs.push(reference()?);
-    }
-    Ok((median(ours), median(theirs)))
 }
 
 /// Runs the benchmark (see the module documentation) with the reference
@@ -418,11 +419,8 @@ pub fn bench_predictor(
             );
             case.imagine();
             let request = json!({"op": "decision", "tokens": tokens, "horizon": horizon});
-            let (rust_ms, pytorch_ms) = take_turns(
-                bench.repeats,
-                || case.time(),
-                || reference.time(request.clone()),
-            )?;
+            let (rust_ms, pytorch_ms) =
+                reference.take_turns(bench.repeats, request, || case.time())?;
             report.decisions.push(DecisionRow {
                 tokens,
                 horizon,
@@ -441,11 +439,7 @@ pub fn bench_predictor(
             TrainStepCase::new(checkpoint, bench.history, bench.h_train, bench.micro_batch);
         case.step();
         let request = json!({"op": "train", "tokens": tokens});
-        let (rust_ms, pytorch_ms) = take_turns(
-            bench.repeats,
-            || case.time(),
-            || reference.time(request.clone()),
-        )?;
+        let (rust_ms, pytorch_ms) = reference.take_turns(bench.repeats, request, || case.time())?;
         report.training.push(TrainRow {
             tokens,
             rust_ms,
@@ -454,6 +448,17 @@ pub fn bench_predictor(
     }
     reference.finish();
     Ok(report)
+}
+
+/// The cells comparing the two sides of a row: Rust's time in ms and its
+/// `rate` (per second, from a time in ms), then PyTorch's, then the ratio.
+fn versus(rust_ms: f64, pytorch_ms: f64, rate: impl Fn(f64) -> f64) -> String {
+    format!(
+        "{rust_ms:.1} | {:.1} | {pytorch_ms:.1} | {:.1} | {:.2}",
+        rate(rust_ms),
+        rate(pytorch_ms),
+        rust_ms / pytorch_ms
+    )
 }
 
 impl PredictorBenchReport {
@@ -483,15 +488,11 @@ impl PredictorBenchReport {
             let rate = |ms: f64| r.flops / (ms * 1e-3) / 1e9;
             let _ = writeln!(
                 s,
-                "| {} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                "| {} | {} | {:.2} | {} |",
                 latents(r.tokens),
                 r.horizon,
                 r.flops / 1e9,
-                r.rust_ms,
-                rate(r.rust_ms),
-                r.pytorch_ms,
-                rate(r.pytorch_ms),
-                r.rust_ms / r.pytorch_ms
+                versus(r.rust_ms, r.pytorch_ms, rate)
             );
         }
         let _ = writeln!(
@@ -505,13 +506,9 @@ impl PredictorBenchReport {
             let rate = |ms: f64| b.micro_batch as f64 / (ms * 1e-3);
             let _ = writeln!(
                 s,
-                "| {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                "| {} | {} |",
                 latents(r.tokens),
-                r.rust_ms,
-                rate(r.rust_ms),
-                r.pytorch_ms,
-                rate(r.pytorch_ms),
-                r.rust_ms / r.pytorch_ms
+                versus(r.rust_ms, r.pytorch_ms, rate)
             );
         }
         s.push_str("\nSame model: the reference's rollout of the Rust weights and inputs differs by at most\n");

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{error_line, plannable, stderr};
+use common::{plannable, refused, stderr};
 
 /// The numeric cells of a Markdown table row (every cell after the first).
 fn numbers(row: &str) -> Vec<f64> {
@@ -61,11 +61,6 @@ fn the_quick_benchmark_fills_every_row_on_both_sides() {
 
 #[test]
 fn zero_threads_is_a_usage_error() {
-    let out = plannable()
-        .args(["bench", "predictor", "--quick", "--threads", "0"])
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    let line = error_line(&out);
+    let line = refused(plannable().args(["bench", "predictor", "--quick", "--threads", "0"]));
     assert!(line.contains("--threads") && line.contains("'0'"), "{line}");
 }

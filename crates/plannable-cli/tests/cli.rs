@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{error_line, pipeline, plannable, stderr};
+use common::{error_line, pipeline, plannable, refused, stderr, train_tiny_cmd};
 use plannable_data::lerobot::{ExtraValue, LeRobotDataset};
 use std::collections::HashSet;
 use std::path::Path;
@@ -15,19 +15,22 @@ fn run(args: &[&str]) -> Output {
     plannable().args(args).output().unwrap()
 }
 
+/// The one `error:` line of `plannable ARGS`, which must be refused as bad input.
+fn usage_error(args: &[&str]) -> String {
+    refused(plannable().args(args))
+}
+
 #[test]
 fn an_unknown_task_is_a_usage_error_with_close_matches() {
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("ds");
-    let out = run(&[
+    let line = usage_error(&[
         "collect",
         "--tasks",
         "dor-open",
         "--out",
         out_dir.to_str().unwrap(),
     ]);
-    assert_eq!(out.status.code(), Some(2));
-    let line = error_line(&out);
     assert!(
         line.contains("unknown task `dor-open`") && line.contains("door-open"),
         "{line}"
@@ -40,9 +43,7 @@ fn an_unknown_task_is_a_usage_error_with_close_matches() {
 
 #[test]
 fn a_missing_virtualenv_names_the_path_and_the_fix() {
-    let out = run(&["--venv", "/nonexistent/venv", "gate", "--tasks", "reach"]);
-    assert_eq!(out.status.code(), Some(2));
-    let line = error_line(&out);
+    let line = usage_error(&["--venv", "/nonexistent/venv", "gate", "--tasks", "reach"]);
     assert!(
         line.contains("/nonexistent/venv/bin/python") && line.contains("make setup"),
         "{line}"
@@ -54,15 +55,13 @@ fn a_virtualenv_without_metaworld_is_named() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("bin")).unwrap();
     std::os::unix::fs::symlink("/usr/bin/python3", dir.path().join("bin/python")).unwrap();
-    let out = run(&[
+    let line = usage_error(&[
         "--venv",
         dir.path().to_str().unwrap(),
         "gate",
         "--tasks",
         "reach",
     ]);
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    let line = error_line(&out);
     assert!(line.contains("not installed"), "{line}");
 }
 
@@ -84,9 +83,8 @@ fn an_unknown_mode_and_a_bad_pass_rate_are_usage_errors() {
         "{line}"
     );
     assert!(stderr(&out).contains("[possible values: expert, random]"));
-    let out = run(&["gate", "--tasks", "reach", "--pass-rate", "1.5"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(error_line(&out).contains("--pass-rate"));
+    let line = usage_error(&["gate", "--tasks", "reach", "--pass-rate", "1.5"]);
+    assert!(line.contains("--pass-rate"));
 }
 
 #[test]
@@ -153,14 +151,17 @@ fn committed_episodes(dir: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-/// Waits until the dataset has committed `n` episodes (or the child ends).
-fn wait_for_episodes(child: &mut Child, dir: &Path, n: u64) {
+/// A collection of `episodes` into `dir`, started and left running once it
+/// has committed `n` episodes (it must not end before).
+fn collecting(dir: &Path, episodes: &str, n: u64) -> Child {
+    let mut child = collect_cmd(dir, episodes).spawn().unwrap();
     let start = Instant::now();
     while committed_episodes(dir) < n {
         assert!(child.try_wait().unwrap().is_none(), "collect ended early");
         assert!(start.elapsed() < Duration::from_secs(120), "no progress");
         std::thread::sleep(Duration::from_millis(50));
     }
+    child
 }
 
 /// Every episode once, numbered 0..n, with its data file present.
@@ -189,8 +190,7 @@ fn assert_complete(dir: &Path, n: i64) {
 fn a_killed_collection_resumes_with_nothing_lost_or_duplicated() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    let mut child = collect_cmd(&ds, "6").spawn().unwrap();
-    wait_for_episodes(&mut child, &ds, 2);
+    let mut child = collecting(&ds, "6", 2);
     child.kill().unwrap();
     child.wait().unwrap();
     let partial = committed_episodes(&ds);
@@ -204,8 +204,7 @@ fn a_killed_collection_resumes_with_nothing_lost_or_duplicated() {
 fn a_worker_killed_mid_episode_is_restarted_and_the_episode_retried() {
     let dir = tempfile::tempdir().unwrap();
     let ds = dir.path().join("ds");
-    let mut child = collect_cmd(&ds, "3").spawn().unwrap();
-    wait_for_episodes(&mut child, &ds, 1);
+    let child = collecting(&ds, "3", 1);
     // The command's only worker is its child process running the worker module.
     let status = Command::new("pkill")
         .args([
@@ -246,15 +245,11 @@ fn collect_encode_and_train_end_to_end() {
     assert!((1..=2).contains(&log.lines().count()), "{log}");
 
     let dir = tempfile::tempdir().unwrap();
-    let out = plannable()
-        .args(["train", "--h-train", "100"])
-        .args(["--width", "32", "--depth", "1", "--heads", "2"])
-        .arg("--latents")
-        .arg(&p.latents)
-        .arg("--out")
-        .arg(dir.path().join("model2"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    assert!(error_line(&out).contains("--h-train"), "{}", stderr(&out));
+    let model2 = dir.path().join("model2");
+    let line = refused(&mut train_tiny_cmd(
+        &p.latents,
+        &model2,
+        &["--h-train", "100"],
+    ));
+    assert!(line.contains("--h-train"), "{line}");
 }

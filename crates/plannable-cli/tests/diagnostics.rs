@@ -4,36 +4,16 @@
 //! predictor for one epoch): the result folders, determinism, and the
 //! refusals of bad input (exit status 2 and one error line).
 
+mod common;
+
+use common::{assert_result_folder, collect_and_encode, ok, plannable, refused, train_tiny};
 use plannable_data::synthetic::write_random_walk_cache;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-fn plannable(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn ok(args: &[&str]) -> String {
-    let out = plannable(args);
-    assert!(out.status.success(), "{args:?}: {}", stderr(&out));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-/// The one `error:` line of a command that must fail with exit status 2.
-fn input_error(args: &[&str]) -> String {
-    let out = plannable(args);
-    assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
-    let text = stderr(&out);
-    let errors: Vec<&str> = text.lines().filter(|l| l.starts_with("error:")).collect();
-    assert_eq!(errors.len(), 1, "expected one error line in:\n{text}");
-    errors[0].to_string()
+/// What `plannable ARGS` printed; it must succeed.
+fn stdout(args: &[&str]) -> String {
+    String::from_utf8_lossy(&ok(plannable().args(args)).stdout).into_owned()
 }
 
 /// The shared pipeline's folder: `latents/` (5 expert push episodes, the
@@ -54,48 +34,10 @@ fn pipeline() -> &'static Pipeline {
         let p = Pipeline {
             dir: tempfile::tempdir().unwrap(),
         };
-        let (ds, latents, model) = (p.path("ds"), p.path("latents"), p.path("model"));
-        ok(&[
-            "collect",
-            "--tasks",
-            "push",
-            "--mode",
-            "expert",
-            "--episodes",
-            "5",
-            "--seed-base",
-            "0",
-            "--out",
-            &ds,
-        ]);
-        ok(&[
-            "encode",
-            "--encoder",
-            "pixels",
-            "--dataset",
-            &ds,
-            "--out",
-            &latents,
-            "--tokens",
-            "2x4x4",
-        ]);
-        ok(&[
-            "train",
-            "--latents",
-            &latents,
-            "--out",
-            &model,
-            "--epochs",
-            "1",
-            "--width",
-            "32",
-            "--depth",
-            "1",
-            "--heads",
-            "2",
-            "--threads",
-            "1",
-        ]);
+        let path = |name: &str| p.dir.path().join(name);
+        collect_and_encode("push", &[], &path("ds"), &path("latents"));
+        let epoch = ["--epochs", "1", "--threads", "1"];
+        train_tiny(&path("latents"), &path("model"), &epoch);
         p
     })
 }
@@ -109,7 +51,7 @@ fn identify_writes_its_result_folder_deterministically() {
     let p = pipeline();
     let models = format!("trained={},random-init", p.path("model"));
     let run = |out: &str| {
-        ok(&[
+        stdout(&[
             "identify",
             "--checkpoint",
             &models,
@@ -135,17 +77,7 @@ fn identify_writes_its_result_folder_deterministically() {
     ] {
         assert!(printed.contains(row), "{row} in {printed}");
     }
-    for file in [
-        "manifest.json",
-        "identify.json",
-        "identify.md",
-        "identify.csv",
-        "windows.csv",
-        "identification_by_lookahead.svg",
-        "identification_by_lookahead.png",
-    ] {
-        assert!(a.join(file).is_file(), "{file} missing");
-    }
+    assert_result_folder(&a, "identify", "windows", &["identification_by_lookahead"]);
     assert_eq!(read(&a, "windows.csv"), read(&b, "windows.csv"));
     assert_eq!(read(&a, "identify.csv"), read(&b, "identify.csv"));
     assert!(read(&a, "identification_by_lookahead.svg").contains("chance (1/16)"));
@@ -163,7 +95,7 @@ fn identify_writes_its_result_folder_deterministically() {
 fn probe_writes_its_result_folder_with_the_baselines() {
     let p = pipeline();
     let out = p.dir.path().join("probe");
-    let printed = ok(&[
+    let printed = stdout(&[
         "probe",
         "--checkpoint",
         &format!("trained={},random-init", p.path("model")),
@@ -186,17 +118,7 @@ fn probe_writes_its_result_folder_with_the_baselines() {
     ] {
         assert!(printed.contains(row), "{row} in {printed}");
     }
-    for file in [
-        "manifest.json",
-        "probe.json",
-        "probe.md",
-        "probe.csv",
-        "transitions.csv",
-        "error_by_lookahead.svg",
-        "error_by_lookahead.png",
-    ] {
-        assert!(out.join(file).is_file(), "{file} missing");
-    }
+    assert_result_folder(&out, "probe", "transitions", &["error_by_lookahead"]);
     let json: serde_json::Value = serde_json::from_str(&read(&out, "probe.json")).unwrap();
     // 4 training episodes: all their states fit the decoder (fewer than 8000).
     let decoder = &json["decoders"][0];
@@ -232,7 +154,7 @@ fn bad_input_is_refused_in_one_sentence() {
             out,
         ];
         args.extend_from_slice(extra);
-        input_error(&args)
+        refused(plannable().args(args))
     };
     let cases = [
         (

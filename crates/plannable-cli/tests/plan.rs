@@ -6,10 +6,11 @@
 mod common;
 
 use common::{
-    assert_same_outcomes, by_key, error_line, kill_after_episodes, plannable, stderr, TINY_SEARCH,
+    assert_same_outcomes, by_key, kill_after_episodes, plannable, refused, stderr, tiny_plan,
+    TINY_SEARCH,
 };
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 /// `plan` with the tiny budget on reach and door-open, plus `extra`.
 fn plan(extra: &[&str], out: &Path) -> Command {
@@ -17,15 +18,7 @@ fn plan(extra: &[&str], out: &Path) -> Command {
 }
 
 fn plan_on(tasks: &str, extra: &[&str], out: &Path) -> Command {
-    let mut cmd = plannable();
-    cmd.arg("plan")
-        .args(TINY_SEARCH)
-        .args(["--tasks", tasks])
-        .args(extra)
-        .arg("--out")
-        .arg(out);
-    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
-    cmd
+    tiny_plan(&[], tasks, extra, out)
 }
 
 #[test]
@@ -95,13 +88,8 @@ fn runs_are_deterministic_and_shards_merge_into_the_single_run() {
         .status()
         .unwrap()
         .success());
-    let none = cli(&["compare", &one, &other.display().to_string()]);
-    assert_eq!(none.status.code(), Some(2));
-    assert!(
-        error_line(&none).contains("share no"),
-        "{}",
-        error_line(&none)
-    );
+    let line = refused(plannable().args(["compare", &one, &other.display().to_string()]));
+    assert!(line.contains("share no"), "{line}");
 }
 
 #[test]
@@ -138,50 +126,30 @@ fn bad_inputs_are_refused_with_one_sentence_and_no_data_lost() {
     let before = std::fs::read(&out).unwrap();
 
     // A results file of another condition (another lookahead) passed to --resume.
-    let other = plannable()
-        .arg("plan")
-        .args(TINY_SEARCH)
-        .args([
-            "--episodes",
-            "1",
-            "--tasks",
-            "reach",
-            "--lookahead",
-            "20",
-            "--resume",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert_eq!(other.status.code(), Some(2));
-    assert!(
-        error_line(&other).contains("condition"),
-        "{}",
-        error_line(&other)
+    let line = refused(
+        plannable()
+            .arg("plan")
+            .args(TINY_SEARCH)
+            .args(["--episodes", "1", "--tasks", "reach"])
+            .args(["--lookahead", "20", "--resume"])
+            .arg(&out),
     );
+    assert!(line.contains("condition"), "{line}");
     assert_eq!(std::fs::read(&out).unwrap(), before);
 
     // A malformed line.
     let broken = dir.path().join("broken.jsonl");
     std::fs::write(&broken, [before.clone(), b"{oops}\n".to_vec()].concat()).unwrap();
-    let bad = plan_on("reach", &["--episodes", "1"], &broken)
-        .output()
-        .unwrap();
-    assert_eq!(bad.status.code(), Some(2));
-    assert!(error_line(&bad).contains("line 2"), "{}", error_line(&bad));
+    let line = refused(&mut plan_on("reach", &["--episodes", "1"], &broken));
+    assert!(line.contains("line 2"), "{line}");
 
-    let shard = plan(&["--shard", "3/2"], &dir.path().join("s.jsonl"))
-        .output()
-        .unwrap();
-    assert_eq!(shard.status.code(), Some(2));
-    let line = error_line(&shard);
+    let line = refused(&mut plan(&["--shard", "3/2"], &dir.path().join("s.jsonl")));
     assert!(line.contains("--shard") && line.contains("3/2"), "{line}");
 
-    let critic = plan(&["--critic", "oracle"], &dir.path().join("c.jsonl"))
-        .output()
-        .unwrap();
-    assert_eq!(critic.status.code(), Some(2));
-    let line = error_line(&critic);
+    let line = refused(&mut plan(
+        &["--critic", "oracle"],
+        &dir.path().join("c.jsonl"),
+    ));
     assert!(
         line.contains("'oracle'") && line.contains("--critic"),
         "{line}"

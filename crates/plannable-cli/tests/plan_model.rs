@@ -8,11 +8,12 @@
 mod common;
 
 use common::{
-    assert_same_outcomes, by_key, error_line, kill_after_episodes, ok, pipeline, plannable, stderr,
-    TINY_SEARCH,
+    assert_same_outcomes, by_key, error_line, kill_after_episodes, ok, pipeline, plannable,
+    refused, stderr, tiny_plan, TINY_SEARCH,
 };
 use plannable_results::episodes::same_outcome;
 use plannable_results::EpisodeRecord;
+use std::ffi::OsStr;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
@@ -31,17 +32,10 @@ fn plan(tasks: &str, extra: &[&str], out: &Path) -> Command {
 }
 
 /// [`plan`] with another `--checkpoint` value (e.g. `random-init:DIR`).
-fn plan_with(spec: &std::ffi::OsStr, tasks: &str, extra: &[&str], out: &Path) -> Command {
-    let mut cmd = plannable();
-    cmd.args(["plan", "--critic", "model", "--checkpoint"])
-        .arg(spec)
-        .args(TINY_SEARCH)
-        .args(LEARNED)
-        .args(["--tasks", tasks])
-        .args(extra)
-        .arg("--out")
-        .arg(out);
-    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+fn plan_with(spec: &OsStr, tasks: &str, extra: &[&str], out: &Path) -> Command {
+    let critic = ["--critic", "model", "--checkpoint"].map(OsStr::new);
+    let mut cmd = tiny_plan(&[&critic[..], &[spec]].concat(), tasks, &LEARNED, out);
+    cmd.args(extra);
     cmd
 }
 
@@ -235,11 +229,6 @@ fn the_control_step_benchmark_reports_the_share_of_each_part() {
 fn bad_inputs_are_refused_with_one_sentence() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n);
-    let refused = |cmd: &mut Command| {
-        let out = cmd.output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{cmd:?}: {}", stderr(&out));
-        error_line(&out)
-    };
     let with_checkpoint = |ckpt: &Path, extra: &[&str]| {
         let mut cmd = plannable();
         cmd.args([
@@ -258,10 +247,8 @@ fn bad_inputs_are_refused_with_one_sentence() {
     };
 
     // A folder that is not a checkpoint.
-    std::fs::create_dir_all(p("empty")).unwrap();
-    let e = refused(&mut with_checkpoint(&p("empty"), &[]));
-    assert!(e.contains("is not a predictor checkpoint"), "{e}");
-
+    let empty = p("empty");
+    std::fs::create_dir_all(&empty).unwrap();
     // A checkpoint whose encoder this build lacks, or that needs weights.
     let copy = |name: &str, encoder: &str, sha: Option<&str>| {
         let to = p(name);
@@ -277,61 +264,55 @@ fn bad_inputs_are_refused_with_one_sentence() {
         to
     };
     let unknown = copy("unknown", "clip-vitl14", None);
-    let e = refused(&mut with_checkpoint(&unknown, &[]));
-    assert!(
-        e.contains("`clip-vitl14`, which this build does not have"),
-        "{e}"
-    );
     let weighted = copy("weighted", "dinov2-vitl14", Some("ab12"));
-    let e = refused(&mut with_checkpoint(&weighted, &[]));
-    assert!(e.contains("--encoder-weights"), "{e}");
-    let e = refused(&mut with_checkpoint(
-        &weighted,
-        &[
-            "--encoder-weights",
-            &p("no-such-weights").display().to_string(),
-        ],
-    ));
-    assert!(
-        e.contains("--encoder-weights") && e.contains("no-such-weights"),
-        "{e}"
-    );
-    let e = refused(&mut with_checkpoint(
-        checkpoint(),
-        &["--encoder-weights", "/tmp"],
-    ));
-    assert!(e.contains("weight-free"), "{e}");
-
-    // Bad flag values and combinations.
-    let e = refused(&mut with_checkpoint(
-        checkpoint(),
-        &["--observe-every", "0"],
-    ));
-    assert!(e.contains("--observe-every 0"), "{e}");
-    let e = refused(&mut with_checkpoint(
-        checkpoint(),
-        &["--feedback", "none", "--observe-every", "5"],
-    ));
-    assert!(
-        e.contains("--observe-every 5 applies to MPC feedback"),
-        "{e}"
-    );
-    let e = refused(&mut with_checkpoint(
-        checkpoint(),
-        &["--target", "goal-image", "--goal-reset", "previous"],
-    ));
-    assert!(
-        e.contains("'previous'") && e.contains("--goal-reset"),
-        "{e}"
-    );
-    let e = refused(&mut with_checkpoint(
-        checkpoint(),
-        &["--goal-reset", "other"],
-    ));
-    assert!(
-        e.contains("--goal-reset applies to --target goal-image"),
-        "{e}"
-    );
+    let no_weights = p("no-such-weights").display().to_string();
+    // Each checkpoint with its flags, and what the error line must say.
+    let cases: [(&Path, &[&str], &[&str]); 9] = [
+        (&empty, &[], &["is not a predictor checkpoint"]),
+        (
+            &unknown,
+            &[],
+            &["`clip-vitl14`, which this build does not have"],
+        ),
+        (&weighted, &[], &["--encoder-weights"]),
+        (
+            &weighted,
+            &["--encoder-weights", &no_weights],
+            &["--encoder-weights", "no-such-weights"],
+        ),
+        (
+            checkpoint(),
+            &["--encoder-weights", "/tmp"],
+            &["weight-free"],
+        ),
+        // Bad flag values and combinations.
+        (
+            checkpoint(),
+            &["--observe-every", "0"],
+            &["--observe-every 0"],
+        ),
+        (
+            checkpoint(),
+            &["--feedback", "none", "--observe-every", "5"],
+            &["--observe-every 5 applies to MPC feedback"],
+        ),
+        (
+            checkpoint(),
+            &["--target", "goal-image", "--goal-reset", "previous"],
+            &["'previous'", "--goal-reset"],
+        ),
+        (
+            checkpoint(),
+            &["--goal-reset", "other"],
+            &["--goal-reset applies to --target goal-image"],
+        ),
+    ];
+    for (ckpt, extra, expected) in cases {
+        let e = refused(&mut with_checkpoint(ckpt, extra));
+        for part in expected {
+            assert!(e.contains(part), "{part} in {e}");
+        }
+    }
     let missing = plannable()
         .args(["plan", "--critic", "model", "--tasks", "reach", "--out"])
         .arg(p("r.jsonl"))

@@ -4,71 +4,64 @@
 //! refusals of bad input (settings named by their flags); `plannable
 //! report` indexing a range folder.
 
-use plannable_data::synthetic::write_random_walk_cache;
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn plannable(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_plannable"))
-        .args(args)
-        .output()
-        .unwrap()
-}
+use common::{assert_result_folder, plannable, stderr, train_tiny};
+use plannable_data::synthetic::write_random_walk_cache;
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
+/// A synthetic cache of random-walk episodes of `lengths` blocks (`mode`
+/// `expert` or `random`), pooled latents of width `dim`, in `dir/name`.
+fn cache_in(dir: &Path, name: &str, lengths: &[usize], mode: &str, dim: usize) -> PathBuf {
+    let cache = dir.join(name);
+    write_random_walk_cache(&cache, lengths, mode, 1, dim).unwrap();
+    cache
+}
+
+/// The stderr of a command refused as bad input: exit status 2, one line.
+fn one_sentence(o: &Output) -> String {
+    let err = stderr(o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
+    err
 }
 
 /// A tiny predictor trained for one epoch on `cache`.
 fn train(cache: &Path, out: &Path) {
-    let o = plannable(&[
-        "train",
-        "--latents",
-        path(cache),
-        "--out",
-        path(out),
-        "--width",
-        "16",
-        "--depth",
-        "1",
-        "--heads",
-        "2",
-        "--epochs",
-        "1",
-        "--threads",
-        "1",
-    ]);
+    train_tiny(cache, out, &["--epochs", "1", "--threads", "1"]);
+}
+
+/// `plannable range` of `checkpoint` on `cache` into `out`, plus `extra`.
+fn range(checkpoint: &str, cache: &Path, out: &Path, extra: &[&str]) -> Output {
+    plannable()
+        .args(["range", "--checkpoint", checkpoint, "--cache", path(cache)])
+        .args(["--out", path(out)])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+/// What a command that must succeed printed.
+fn printed(o: Output) -> String {
     assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8(o.stdout).unwrap()
 }
 
 #[test]
 fn writes_the_result_folder_for_several_models_deterministically() {
     let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_random_walk_cache(&cache, &[30, 26, 34, 28, 31], "expert", 1, 6).unwrap();
+    let cache = cache_in(dir.path(), "cache", &[30, 26, 34, 28, 31], "expert", 6);
     let ckpt = dir.path().join("trained");
     train(&cache, &ckpt);
+    let models = format!("trained={},random-init", path(&ckpt));
     let run = |out: &Path| {
-        let models = format!("trained={},random-init", path(&ckpt));
-        let o = plannable(&[
-            "range",
-            "--checkpoint",
-            &models,
-            "--cache",
-            path(&cache),
-            "--out",
-            path(out),
-            "--lookahead",
-            "1,3,10",
-            "--candidates",
-            "20",
-        ]);
-        assert!(o.status.success(), "{}", stderr(&o));
-        String::from_utf8(o.stdout).unwrap()
+        let extra = ["--lookahead", "1,3,10", "--candidates", "20"];
+        printed(range(&models, &cache, out, &extra))
     };
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
     let printed = run(&a);
@@ -77,19 +70,12 @@ fn writes_the_result_folder_for_several_models_deterministically() {
         printed.contains("| trained | 5 |") && printed.contains("| random-init | 5 |"),
         "{printed}"
     );
-    for file in [
-        "manifest.json",
-        "range.json",
-        "range.md",
-        "range.csv",
-        "windows.csv",
-        "percentile_by_lookahead.svg",
-        "percentile_by_lookahead.png",
-        "range_vs_task_length.svg",
-        "dispersion_by_lookahead.png",
-    ] {
-        assert!(a.join(file).is_file(), "{file} missing");
-    }
+    let figures = [
+        "percentile_by_lookahead",
+        "range_vs_task_length",
+        "dispersion_by_lookahead",
+    ];
+    assert_result_folder(&a, "range", "windows", &figures);
     let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
     assert_eq!(read(&a, "windows.csv"), read(&b, "windows.csv"));
     assert_eq!(read(&a, "range.csv"), read(&b, "range.csv"));
@@ -107,27 +93,23 @@ fn writes_the_result_folder_for_several_models_deterministically() {
 #[test]
 fn a_horizon_sweep_draws_the_family_of_curves() {
     let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_random_walk_cache(&cache, &[45, 40], "expert", 1, 4).unwrap();
+    let cache = cache_in(dir.path(), "cache", &[45, 40], "expert", 4);
     let out = dir.path().join("out");
-    let o = plannable(&[
-        "range",
-        "--checkpoint",
+    printed(range(
         "random-init",
-        "--cache",
-        path(&cache),
-        "--out",
-        path(&out),
-        "--horizon",
-        "5,10,20",
-        "--lookahead",
-        "1,5",
-        "--candidates",
-        "10",
-        "--score",
-        "sqeuclidean",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
+        &cache,
+        &out,
+        &[
+            "--horizon",
+            "5,10,20",
+            "--lookahead",
+            "1,5",
+            "--candidates",
+            "10",
+            "--score",
+            "sqeuclidean",
+        ],
+    ));
     assert!(out.join("horizon_sweep.svg").is_file());
     let svg = std::fs::read_to_string(out.join("horizon_sweep.svg")).unwrap();
     assert!(svg.contains("random-init, K=20"), "one curve per horizon");
@@ -142,26 +124,17 @@ fn a_horizon_sweep_draws_the_family_of_curves() {
 #[test]
 fn bad_inputs_are_refused_with_one_sentence() {
     let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_random_walk_cache(&cache, &[12, 14], "expert", 1, 6).unwrap();
-    let random = dir.path().join("random");
-    write_random_walk_cache(&random, &[30], "random", 1, 6).unwrap();
-    let other = dir.path().join("other");
-    write_random_walk_cache(&other, &[30, 30, 30, 30, 30], "expert", 1, 5).unwrap();
+    let cache = cache_in(dir.path(), "cache", &[12, 14], "expert", 6);
+    let random = cache_in(dir.path(), "random", &[30], "random", 6);
+    let other = cache_in(dir.path(), "other", &[30, 30, 30, 30, 30], "expert", 5);
     let other_ckpt = dir.path().join("other-ckpt");
     train(&other, &other_ckpt);
     let out = dir.path().join("out");
-    let range = |cache: &Path, checkpoint: &str, extra: &[&str]| {
-        let mut args = vec!["range", "--cache", path(cache), "--out", path(&out)];
-        args.extend_from_slice(&["--checkpoint", checkpoint]);
-        args.extend_from_slice(extra);
-        plannable(&args)
-    };
-    let untrained = |extra: &[&str]| range(&cache, "random-init", extra);
+    let untrained = |extra: &[&str]| range("random-init", &cache, &out, extra);
     let both = format!("random-init,{}", path(&other_ckpt));
     let cases: Vec<(Output, &str)> = vec![
         (
-            range(&random, "random-init", &[]),
+            range("random-init", &random, &out, &[]),
             "no successful expert episode",
         ),
         (
@@ -172,7 +145,7 @@ fn bad_inputs_are_refused_with_one_sentence() {
             untrained(&["--thresholds", "10,150"]),
             "--thresholds 150 is not a percentile in (0, 100]",
         ),
-        (range(&cache, &both, &[]), "latent_dim"),
+        (range(&both, &cache, &out, &[]), "latent_dim"),
         (
             untrained(&["--horizon", "0"]),
             "--horizon must list positive rollout horizons",
@@ -189,13 +162,11 @@ fn bad_inputs_are_refused_with_one_sentence() {
             untrained(&["--distance", "cosine", "--candidates", "0"]),
             "--candidates must be at least 1",
         ),
-        (range(&cache, "/nonexistent", &[]), "/nonexistent"),
+        (range("/nonexistent", &cache, &out, &[]), "/nonexistent"),
     ];
     for (o, expected) in cases {
-        let err = stderr(&o);
-        assert_eq!(o.status.code(), Some(2), "{err}");
+        let err = one_sentence(&o);
         assert!(err.contains(expected), "expected `{expected}` in: {err}");
-        assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
     }
     // Values the command line cannot parse are refused by clap, which names
     // the flag and adds its pointer to --help.
@@ -234,26 +205,13 @@ fn bad_inputs_are_refused_with_one_sentence() {
 #[test]
 fn report_indexes_a_results_folder_and_refuses_a_missing_one() {
     let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_random_walk_cache(&cache, &[30, 26], "expert", 1, 4).unwrap();
+    let cache = cache_in(dir.path(), "cache", &[30, 26], "expert", 4);
     let results = dir.path().join("results");
     let out = results.join("range");
-    let o = plannable(&[
-        "range",
-        "--checkpoint",
-        "random-init",
-        "--cache",
-        path(&cache),
-        "--out",
-        path(&out),
-        "--lookahead",
-        "1,3",
-        "--candidates",
-        "10",
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = plannable(&["report", path(&results), "--title", "Range <test>"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let extra = ["--lookahead", "1,3", "--candidates", "10"];
+    printed(range("random-init", &cache, &out, &extra));
+    let report = |args: &[&str]| plannable().arg("report").args(args).output().unwrap();
+    printed(report(&[path(&results), "--title", "Range <test>"]));
     let page = std::fs::read_to_string(results.join("index.html")).unwrap();
     assert!(page.contains("<title>Range &lt;test&gt;</title>"));
     assert!(
@@ -263,9 +221,6 @@ fn report_indexes_a_results_folder_and_refuses_a_missing_one() {
     assert!(page.contains("href=\"range/windows.csv\""));
 
     let missing = dir.path().join("missing");
-    let o = plannable(&["report", path(&missing)]);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
+    let err = one_sentence(&report(&[path(&missing)]));
     assert!(err.contains("not a folder"), "{err}");
-    assert_eq!(err.trim().lines().count(), 1, "one sentence: {err}");
 }

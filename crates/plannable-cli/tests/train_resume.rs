@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{error_line, ok, plannable, stderr};
+use common::{ok, refused, train_tiny_cmd};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -61,25 +61,9 @@ fn write_cache(dir: &Path) {
     writer.finish().unwrap();
 }
 
+/// `plannable train` of the tiny predictor (`h_train` 2, one thread), plus `extra`.
 fn train_cmd(cache: &Path, out: &Path, extra: &[&str]) -> Command {
-    let mut cmd = plannable();
-    cmd.arg("train")
-        .arg("--latents")
-        .arg(cache)
-        .arg("--out")
-        .arg(out);
-    cmd.args([
-        "--width",
-        "32",
-        "--depth",
-        "1",
-        "--heads",
-        "2",
-        "--h-train",
-        "2",
-        "--threads",
-        "1",
-    ]);
+    let mut cmd = train_tiny_cmd(cache, out, &["--h-train", "2", "--threads", "1"]);
     cmd.args(extra);
     cmd
 }
@@ -95,13 +79,6 @@ fn log_without_seconds(dir: &Path) -> Vec<serde_json::Value> {
             v
         })
         .collect()
-}
-
-/// The single `error:` line of a refused run, which must exit with 2.
-fn refusal(mut cmd: Command) -> String {
-    let out = cmd.output().unwrap();
-    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
-    error_line(&out)
 }
 
 #[test]
@@ -135,9 +112,13 @@ fn a_killed_run_resumes_to_the_same_bytes_and_a_finished_one_is_left_alone() {
     let logged = log_without_seconds(&parts).len();
     assert!(logged < 8, "the run finished before it was killed");
 
-    let message = refusal(train_cmd(&cache, &parts, &epochs));
+    let message = refused(&mut train_cmd(&cache, &parts, &epochs));
     assert!(message.contains("pass --resume"), "{message}");
-    let message = refusal(train_cmd(&cache, &parts, &["--epochs", "9", "--resume"]));
+    let message = refused(&mut train_cmd(
+        &cache,
+        &parts,
+        &["--epochs", "9", "--resume"],
+    ));
     assert!(message.contains("settings.epochs = 8"), "{message}");
 
     let mut resume = epochs.to_vec();

@@ -10,7 +10,7 @@
 //! and runs the rest; a kill loses at most the episodes in flight.
 
 use crate::episode::{run_episode, EpisodeSpec, Mode, RandomActions, RecordedEpisode};
-use plannable_core::protocol::{OBS_DIM, STATE_DIM};
+use plannable_core::protocol::{EPISODE_ENV_STEPS, EVAL_SEED_BASE, OBS_DIM, STATE_DIM};
 use plannable_core::Classify;
 use plannable_data::columns::{
     ACTION_KEY, DONE_KEY, ENV_STATE_KEY, FPS, IMAGE_KEY, REWARD_KEY, STATE_KEY, SUCCESS_KEY,
@@ -50,6 +50,25 @@ pub struct CollectConfig {
     pub action_seed: u64,
     /// Rendering asked for.
     pub render: RenderSettings,
+}
+
+impl Default for CollectConfig {
+    /// Nothing to collect yet (no task, no episode), with the protocol's
+    /// settings: reset seeds from the evaluation base, episodes of the
+    /// protocol's length ending at the first success, uniform random actions
+    /// from seed 0, the default rendering.
+    fn default() -> CollectConfig {
+        CollectConfig {
+            tasks: Vec::new(),
+            episodes: BTreeMap::new(),
+            seed_base: EVAL_SEED_BASE,
+            max_steps: EPISODE_ENV_STEPS,
+            stop_on_success: true,
+            random_actions: RandomActions::default(),
+            action_seed: 0,
+            render: RenderSettings::default(),
+        }
+    }
 }
 
 impl CollectConfig {
@@ -412,10 +431,7 @@ mod tests {
             episodes: BTreeMap::from([(Mode::Random, 1), (Mode::Expert, 2)]),
             seed_base: 7,
             max_steps: 24,
-            stop_on_success: true,
-            random_actions: RandomActions::default(),
-            action_seed: 0,
-            render: RenderSettings::default(),
+            ..CollectConfig::default()
         }
     }
 

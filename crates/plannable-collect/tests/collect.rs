@@ -3,11 +3,11 @@
 //! resume; the same settings give the same bytes; a folder holding another
 //! collection is refused untouched.
 
+use plannable_collect::Mode;
 use plannable_collect::{collect, CollectConfig, CollectError};
-use plannable_collect::{Mode, RandomActions};
 use plannable_core::Classify;
 use plannable_data::lerobot::LeRobotDataset;
-use plannable_sim::{parse_task_list, PythonEnv, RenderSettings};
+use plannable_sim::{parse_task_list, PythonEnv};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::Command;
@@ -23,10 +23,7 @@ fn config(tasks: &str, expert: u64, random: u64) -> CollectConfig {
         episodes: BTreeMap::from([(Mode::Expert, expert), (Mode::Random, random)]),
         seed_base: 0,
         max_steps: 24,
-        stop_on_success: true,
-        random_actions: RandomActions::Uniform,
-        action_seed: 0,
-        render: RenderSettings::default(),
+        ..CollectConfig::default()
     }
 }
 

@@ -245,6 +245,12 @@ fn check_with_rust_reader(dir: &Path, tasks: &[&str], episodes: &[Episode]) {
     ));
 }
 
+/// `dir` holds `episodes` of `tasks`, as the Rust reader and pyarrow read it.
+fn check_read_back(dir: &Path, tasks: &[&str], episodes: &[Episode]) {
+    check_with_rust_reader(dir, tasks, episodes);
+    run_python_checker(dir, &expectations(&info(), tasks, episodes));
+}
+
 #[test]
 fn episodes_round_trip_through_rust_and_pyarrow() {
     let root = tempfile::tempdir().unwrap();
@@ -257,8 +263,7 @@ fn episodes_round_trip_through_rust_and_pyarrow() {
     }
     assert_eq!(writer.total_frames(), 12);
     let tasks = ["reach the goal", "push the puck"];
-    check_with_rust_reader(&dir, &tasks, &episodes);
-    run_python_checker(&dir, &expectations(&info(), &tasks, &episodes));
+    check_read_back(&dir, &tasks, &episodes);
 }
 
 #[test]
@@ -308,8 +313,7 @@ fn resume_skips_complete_episodes_and_cleans_an_interrupted_write() {
     // The interrupted episode's task stays in the task table (indices never change).
     let tasks = ["reach the goal", "push the puck", "open the drawer"];
     assert_eq!(writer.tasks(), tasks);
-    check_with_rust_reader(&dir, &tasks, &episodes);
-    run_python_checker(&dir, &expectations(&info(), &tasks, &episodes));
+    check_read_back(&dir, &tasks, &episodes);
 }
 
 #[test]

@@ -9,19 +9,23 @@ mod common;
 use plannable_core::Classify;
 use std::path::Path;
 
-use common::{refused_setting, Oracle, SERIAL};
+use common::{refused_setting, Frozen, Oracle, SERIAL};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
-use plannable_eval::episodes::ExpertEpisode;
 use plannable_eval::identify::run_identify;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::{load_models, ModelInfo};
-use plannable_model::Standardiser;
 use plannable_results::diagnostics::identify::{IdentifyConfig, IdentifyResult, Protocol};
-use tch::{Device, Tensor};
+use tch::Device;
 
 fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
     write_random_walk_cache(dir, lengths, mode, 2, 3).unwrap()
+}
+
+/// The identification of `model` on `cache` with the protocol's settings.
+fn identify(cache: &LatentCache, model: impl Imaginer) -> IdentifyResult<ModelInfo> {
+    let cfg = IdentifyConfig::default();
+    run_identify(cache, &[model], &cfg, |_, _| {}).unwrap()
 }
 
 fn rates(result: &IdentifyResult<ModelInfo>, protocol: Protocol) -> Vec<(usize, Option<f64>)> {
@@ -40,13 +44,7 @@ fn an_oracle_identifies_the_recorded_sequence_at_every_lookahead_when_unrolled()
     tch::manual_seed(0);
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 30, 36, 25], "expert");
-    let result = run_identify(
-        &cache,
-        &[Oracle::new(&cache)],
-        &IdentifyConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let result = identify(&cache, Oracle::new(&cache));
     assert_eq!(result.findings.chance, 1.0 / 16.0);
     for (l, rate) in rates(&result, Protocol::Unrolled) {
         assert_eq!(rate, Some(1.0), "unrolled, L = {l}");
@@ -70,40 +68,12 @@ fn an_oracle_identifies_the_recorded_sequence_at_every_lookahead_when_unrolled()
     assert_eq!(result.findings.curves[1].key.label(), "oracle, fixed (K=5)");
 }
 
-/// Imagines the same future (the real next state) for every candidate.
-struct Blind(Oracle);
-
-impl Imaginer for Blind {
-    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
-        let (b, k) = (candidates.size()[0], candidates.size()[1]);
-        let next = episode.latents.get(start as i64 + 1);
-        next.unsqueeze(0)
-            .unsqueeze(0)
-            .expand([b, k, next.size()[0], next.size()[1]], false)
-            .contiguous()
-    }
-    fn history(&self) -> usize {
-        self.0.history()
-    }
-    fn info(&self) -> &ModelInfo {
-        self.0.info()
-    }
-    fn standardiser(&self) -> &Standardiser {
-        self.0.standardiser()
-    }
-}
-
 #[test]
 fn ties_count_as_failures() {
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30, 26], "expert");
-    let result = run_identify(
-        &cache,
-        &[Blind(Oracle::new(&cache))],
-        &IdentifyConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    // The real next state for every candidate.
+    let result = identify(&cache, Frozen::new(&cache, 1));
     // At L = 1 the shared future is exactly the target: distance 0 for all
     // sixteen candidates, and still no identification.
     assert!(result
@@ -130,13 +100,7 @@ fn windows_follow_the_range_rules_for_each_protocol() {
     let dir = tempfile::tempdir().unwrap();
     // 25 blocks: fraction starts 3, 8, 12, 16, 21.
     let cache = write_cache(dir.path(), &[25], "expert");
-    let result = run_identify(
-        &cache,
-        &[Oracle::new(&cache)],
-        &IdentifyConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let result = identify(&cache, Oracle::new(&cache));
     let starts = |protocol: Protocol, l: usize| -> Vec<usize> {
         result
             .findings

@@ -12,18 +12,17 @@ use plannable_core::Classify;
 use std::path::Path;
 use std::process::Command;
 
-use common::{refused_setting, Oracle, SERIAL};
+use common::{refused_setting, Frozen, Oracle, SERIAL};
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{EpisodeEntry, LatentCache, LatentCacheWriter, LatentEpisode, Split};
 use plannable_data::synthetic::synthetic_manifest;
-use plannable_eval::episodes::{expert_episodes, ExpertEpisode};
+use plannable_eval::episodes::expert_episodes;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::probe::linalg::RidgeDecoder;
 use plannable_eval::probe::rows::training_rows;
 use plannable_eval::probe::run_probe;
 use plannable_eval::rollouts::{imagine_windows_by_horizon, recorded_blocks, Window};
-use plannable_model::Standardiser;
 use plannable_results::diagnostics::probe::{ErrorCurve, Estimate, ProbeConfig, ProbeResult};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -115,6 +114,12 @@ fn moving_cache(dir: &Path) -> LatentCache {
     write_cache(dir, &motions)
 }
 
+/// The probe of `model` on `cache` with the protocol's settings.
+fn probe(cache: &LatentCache, model: impl Imaginer) -> ProbeResult<ModelInfo> {
+    let cfg = ProbeConfig::default();
+    run_probe(cache, &[model], &cfg, Device::Cpu, |_, _| {}).unwrap()
+}
+
 fn curve<'a>(result: &'a ProbeResult<ModelInfo>, estimate: &Estimate) -> &'a ErrorCurve {
     result
         .findings
@@ -136,14 +141,7 @@ fn errors(result: &ProbeResult<ModelInfo>, estimate: &Estimate) -> Vec<(usize, O
 fn baselines_and_an_oracle_on_constant_velocity_motion() {
     let dir = tempfile::tempdir().unwrap();
     let cache = moving_cache(dir.path());
-    let result = run_probe(
-        &cache,
-        &[Oracle::new(&cache)],
-        &ProbeConfig::default(),
-        Device::Cpu,
-        |_, _| {},
-    )
-    .unwrap();
+    let result = probe(&cache, Oracle::new(&cache));
     let oracle = "oracle".to_string();
     // Transitions: 2 mm (task-a) and 3 mm (task-b) per block; more than 5 mm
     // needs L >= 3 for task-a and L >= 2 for task-b. Starts 3..=30-L.
@@ -197,41 +195,12 @@ fn baselines_and_an_oracle_on_constant_velocity_motion() {
     assert!(result.findings.curves.iter().all(|c| c.tasks.len() == 2));
 }
 
-/// Imagines every candidate standing still at the window's start.
-struct Still(Oracle);
-
-impl Imaginer for Still {
-    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
-        let (b, k) = (candidates.size()[0], candidates.size()[1]);
-        let z = episode.latents.get(start as i64);
-        z.unsqueeze(0)
-            .unsqueeze(0)
-            .expand([b, k, TOKENS as i64, DIM as i64], false)
-            .contiguous()
-    }
-    fn history(&self) -> usize {
-        self.0.history()
-    }
-    fn info(&self) -> &ModelInfo {
-        self.0.info()
-    }
-    fn standardiser(&self) -> &Standardiser {
-        self.0.standardiser()
-    }
-}
-
 #[test]
 fn a_predictor_that_imagines_no_motion_is_as_wrong_as_the_no_motion_baseline() {
     let dir = tempfile::tempdir().unwrap();
     let cache = moving_cache(dir.path());
-    let result = run_probe(
-        &cache,
-        &[Still(Oracle::new(&cache))],
-        &ProbeConfig::default(),
-        Device::Cpu,
-        |_, _| {},
-    )
-    .unwrap();
+    // Every candidate standing still at the window's start.
+    let result = probe(&cache, Frozen::new(&cache, 0));
     let imagined = errors(
         &result,
         &Estimate::Imagined {

@@ -12,9 +12,9 @@ use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::expert_episodes;
 use plannable_eval::imagine::Imaginer;
-use plannable_eval::measured::load_models;
+use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::range::run_range;
-use plannable_results::diagnostics::range::{Horizons, RangeConfig};
+use plannable_results::diagnostics::range::{Horizons, RangeConfig, RangeResult};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;
@@ -22,6 +22,11 @@ const DIM: usize = 6;
 /// Expert (or random) episodes of `lengths` blocks, pooled latents of width `DIM`.
 fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
     write_random_walk_cache(dir, lengths, mode, 1, DIM).unwrap()
+}
+
+/// The range of the oracle on `cache` with `cfg`.
+fn oracle_range(cache: &LatentCache, cfg: &RangeConfig) -> RangeResult<ModelInfo> {
+    run_range(cache, &[Oracle::new(cache)], cfg, |_, _| {}).unwrap()
 }
 
 #[test]
@@ -34,7 +39,7 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
         horizons: Horizons::List(vec![5]),
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &cfg);
     let curve = &result.findings.curves[0];
     for p in &curve.points {
         if p.lookahead <= 5 {
@@ -61,13 +66,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
     let dir = tempfile::tempdir().unwrap();
     // 25 blocks: windows at 3, 8, 12, 16 (21 fails t + 5 < 25? 21 + 5 = 26: out).
     let cache = write_cache(dir.path(), &[25], "expert");
-    let result = run_range(
-        &cache,
-        &[Oracle::new(&cache)],
-        &RangeConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let result = oracle_range(&cache, &RangeConfig::default());
     let count = |l: usize| {
         result.findings.curves[0]
             .points
@@ -85,7 +84,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
         fixed_windows: true,
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &fixed, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &fixed);
     assert!(result.findings.curves[0]
         .points
         .iter()
@@ -102,7 +101,7 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
         lookaheads: vec![1, 5],
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &cfg);
     let windows_of = |k: usize| -> Vec<(u64, usize, usize)> {
         result
             .findings
@@ -165,35 +164,40 @@ fn refusals_name_the_problem() {
     assert!(err.contains("no successful expert episode"), "{err}");
 
     let short = write_cache(&dir.path().join("short"), &[12], "expert");
-    let too_far = RangeConfig {
-        lookaheads: vec![15, 20],
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &too_far, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "lookaheads");
-    assert!(err.contains("12 control steps"), "{err}");
-
-    let bad_threshold = RangeConfig {
-        thresholds: vec![10.0, 0.0],
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &bad_threshold, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "thresholds");
-    assert!(err.contains("(0, 100]"), "{err}");
-
-    let too_long = RangeConfig {
-        horizons: Horizons::List(vec![12]),
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &too_long, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "horizons");
-    assert!(err.contains("12 leaves no window"), "{err}");
+    // Settings refused for this cache or alone: the key and the reason.
+    let refusals = [
+        (
+            RangeConfig {
+                lookaheads: vec![15, 20],
+                ..RangeConfig::default()
+            },
+            "lookaheads",
+            "12 control steps",
+        ),
+        (
+            RangeConfig {
+                thresholds: vec![10.0, 0.0],
+                ..RangeConfig::default()
+            },
+            "thresholds",
+            "(0, 100]",
+        ),
+        (
+            RangeConfig {
+                horizons: Horizons::List(vec![12]),
+                ..RangeConfig::default()
+            },
+            "horizons",
+            "12 leaves no window",
+        ),
+    ];
+    for (cfg, key, reason) in refusals {
+        let (setting, err) = refused_setting(
+            run_range(&short, &[Oracle::new(&short)], &cfg, |_, _| {}).unwrap_err(),
+        );
+        assert_eq!(setting, key);
+        assert!(err.contains(reason), "{err}");
+    }
 
     let err = load_models(
         &["a=random-init".into(), "a=random-init".into()],

@@ -176,16 +176,11 @@ impl Checkpoint {
     /// Loads a checkpoint folder onto `device`, checking every tensor's name,
     /// shape and dtype against `config.json`.
     pub fn load(dir: &Path, device: Device) -> Result<Checkpoint, CheckpointError> {
-        let config_path = dir.join(CONFIG_FILE);
-        let text = std::fs::read_to_string(&config_path).map_err(|source| CheckpointError::Io {
-            path: config_path.clone(),
-            source,
-        })?;
+        let (config_path, mut value) = read_config_json(dir)?;
         let json_error = |source| CheckpointError::Json {
             path: config_path.clone(),
             source,
         };
-        let mut value: serde_json::Value = serde_json::from_str(&text).map_err(json_error)?;
         if let Some(object) = value.as_object_mut() {
             object.remove(TRAINING_KEY);
         }
@@ -269,5 +264,21 @@ impl Checkpoint {
             }
         }
         Ok(checkpoint)
+    }
+}
+
+/// The path of `dir/config.json` and its JSON (the configuration, with the
+/// training record if it has one).
+pub(crate) fn read_config_json(
+    dir: &Path,
+) -> Result<(PathBuf, serde_json::Value), CheckpointError> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    match serde_json::from_str(&text) {
+        Ok(value) => Ok((path, value)),
+        Err(source) => Err(CheckpointError::Json { path, source }),
     }
 }

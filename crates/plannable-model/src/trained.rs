@@ -19,7 +19,7 @@ use plannable_data::latents::CacheManifest;
 use serde::{Deserialize, Serialize};
 use tch::Device;
 
-use crate::checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
+use crate::checkpoint::{read_config_json, Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
 use crate::config::{ConfigError, PredictorConfig};
 use crate::standardise::{Standardiser, StatsError};
 use crate::train::TrainConfig;
@@ -150,19 +150,13 @@ pub fn write_config(
 /// The training record of the checkpoint in `dir`; `None` for a
 /// `config.json` that has none (a bare [`Checkpoint::save`]).
 pub fn read_training_record(dir: &Path) -> Result<Option<TrainingRecord>, CheckpointError> {
-    let path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
-        path: path.clone(),
-        source,
-    })?;
-    let json_error = |source| CheckpointError::Json {
-        path: path.clone(),
-        source,
-    };
-    let value: serde_json::Value = serde_json::from_str(&text).map_err(json_error)?;
+    let (path, value) = read_config_json(dir)?;
     value
         .get(TRAINING_KEY)
-        .map(|record| serde_json::from_value(record.clone()).map_err(json_error))
+        .map(|record| {
+            serde_json::from_value(record.clone())
+                .map_err(|source| CheckpointError::Json { path, source })
+        })
         .transpose()
 }
 

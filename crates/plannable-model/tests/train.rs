@@ -4,8 +4,8 @@
 
 use plannable_core::Classify;
 use std::ops::ControlFlow;
-use std::path::Path;
-use std::sync::Mutex;
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, MutexGuard};
 
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{
@@ -87,6 +87,33 @@ fn write_cache(dir: &Path, dim: usize, poison: bool) {
     writer.finish().unwrap();
 }
 
+/// A test's scratch folder holding the 8-d synthetic cache at `cache`, and
+/// the lock that keeps its training from interleaving with another test's.
+struct Scratch {
+    dir: tempfile::TempDir,
+    cache: PathBuf,
+    _serial: MutexGuard<'static, ()>,
+}
+
+impl Scratch {
+    fn new() -> Scratch {
+        let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = tempfile::tempdir().unwrap();
+        let cache = dir.path().join("cache");
+        write_cache(&cache, 8, false);
+        Scratch {
+            dir,
+            cache,
+            _serial: serial,
+        }
+    }
+
+    /// `name` in the folder.
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+}
+
 /// Records what a run reports; stops it after epoch `stop_after`.
 #[derive(Default)]
 struct Recorder {
@@ -126,13 +153,11 @@ fn tiny(epochs: usize) -> TrainConfig {
 
 #[test]
 fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let (cache, out) = (dir.path().join("cache"), dir.path().join("out"));
-    write_cache(&cache, 8, false);
+    let s = Scratch::new();
+    let (cache, out) = (&s.cache, s.path("out"));
     let mut recorder = Recorder::default();
     let summary = train(
-        &cache,
+        cache,
         &out,
         &TrainConfig {
             lr: 3e-3,
@@ -205,65 +230,47 @@ fn learns_well_below_the_no_motion_baseline_and_logs_each_epoch() {
 
 #[test]
 fn the_same_seed_gives_the_same_weights() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_cache(&cache, 8, false);
+    let s = Scratch::new();
+    let cache = &s.cache;
     let weights: Vec<Vec<u8>> = ["a", "b"]
         .iter()
         .map(|name| {
-            let out = dir.path().join(name);
-            train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
+            let out = s.path(name);
+            train(cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
             std::fs::read(out.join(WEIGHTS_FILE)).unwrap()
         })
         .collect();
     assert_eq!(weights[0], weights[1]);
-    let out = dir.path().join("c");
+    let out = s.path("c");
     let cfg = TrainConfig { seed: 1, ..tiny(2) };
-    train(&cache, &out, &cfg, RunMode::New, &mut ()).unwrap();
+    train(cache, &out, &cfg, RunMode::New, &mut ()).unwrap();
     assert_ne!(std::fs::read(out.join(WEIGHTS_FILE)).unwrap(), weights[0]);
 }
 
 #[test]
 fn an_empty_training_split_a_too_long_h_train_and_a_nan_are_refused() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_cache(&cache, 8, false);
+    let s = Scratch::new();
+    let cache = &s.cache;
 
     let cfg = TrainConfig {
         h_train: STATES,
         ..tiny(1)
     };
-    let err = train(
-        &cache,
-        &dir.path().join("long"),
-        &cfg,
-        RunMode::New,
-        &mut (),
-    )
-    .unwrap_err();
+    let err = train(cache, &s.path("long"), &cfg, RunMode::New, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::NoWindow { .. }), "{err}");
     assert!(err.to_string().contains("lower h_train"), "{err}");
 
     let index = cache.join("index.json");
     let text = std::fs::read_to_string(&index).unwrap();
     std::fs::write(&index, text.replace("\"train\"", "\"validation\"")).unwrap();
-    let err = train(
-        &cache,
-        &dir.path().join("empty"),
-        &tiny(1),
-        RunMode::New,
-        &mut (),
-    )
-    .unwrap_err();
+    let err = train(cache, &s.path("empty"), &tiny(1), RunMode::New, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::EmptyTrainSplit { .. }), "{err}");
 
-    let poisoned = dir.path().join("nan");
+    let poisoned = s.path("nan");
     write_cache(&poisoned, 8, true);
     let err = train(
         &poisoned,
-        &dir.path().join("nan-out"),
+        &s.path("nan-out"),
         &tiny(1),
         RunMode::New,
         &mut (),
@@ -312,25 +319,23 @@ fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn an_interrupted_run_resumes_to_the_same_bytes() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let cache = dir.path().join("cache");
-    write_cache(&cache, 8, false);
+    let s = Scratch::new();
+    let cache = &s.cache;
     let cfg = TrainConfig {
         threads: Some(1),
         ..tiny(6)
     };
-    let whole = dir.path().join("whole");
-    let full = train(&cache, &whole, &cfg, RunMode::New, &mut ()).unwrap();
+    let whole = s.path("whole");
+    let full = train(cache, &whole, &cfg, RunMode::New, &mut ()).unwrap();
     assert!(full.finished && full.epochs_run > 4, "{full:?}");
 
     // Stopped after epoch 2, then after epoch 4, then run to the end.
-    let parts = dir.path().join("parts");
+    let parts = s.path("parts");
     let mut first = Recorder {
         stop_after: Some(2),
         ..Recorder::default()
     };
-    let summary = train(&cache, &parts, &cfg, RunMode::New, &mut first).unwrap();
+    let summary = train(cache, &parts, &cfg, RunMode::New, &mut first).unwrap();
     assert!(!summary.finished && summary.epochs_run == 2, "{summary:?}");
     assert!(parts.join(RESUME_FILE).is_file());
     // What a kill during epoch 3 could leave: a logged line the resume state
@@ -344,10 +349,10 @@ fn an_interrupted_run_resumes_to_the_same_bytes() {
         stop_after: Some(4),
         ..Recorder::default()
     };
-    let summary = train(&cache, &parts, &cfg, RunMode::Resume, &mut second).unwrap();
+    let summary = train(cache, &parts, &cfg, RunMode::Resume, &mut second).unwrap();
     assert_eq!((summary.resumed_after, summary.epochs_run), (2, 4));
     assert_eq!(second.epochs.first().map(|r| r.epoch), Some(3));
-    let rest = train(&cache, &parts, &cfg, RunMode::Resume, &mut ()).unwrap();
+    let rest = train(cache, &parts, &cfg, RunMode::Resume, &mut ()).unwrap();
     assert_eq!(rest.resumed_after, 4);
 
     for file in [WEIGHTS_FILE, CONFIG_FILE] {
@@ -364,31 +369,29 @@ fn an_interrupted_run_resumes_to_the_same_bytes() {
 
 #[test]
 fn a_finished_run_resumes_as_a_no_op_and_an_occupied_or_different_run_is_refused() {
-    let _guard = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = tempfile::tempdir().unwrap();
-    let (cache, out) = (dir.path().join("cache"), dir.path().join("out"));
-    write_cache(&cache, 8, false);
-    let done = train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
+    let s = Scratch::new();
+    let (cache, out) = (&s.cache, s.path("out"));
+    let done = train(cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap();
     let before = snapshot(&out);
 
     let mut recorder = Recorder::default();
-    let again = train(&cache, &out, &tiny(2), RunMode::Resume, &mut recorder).unwrap();
+    let again = train(cache, &out, &tiny(2), RunMode::Resume, &mut recorder).unwrap();
     assert_eq!(again.resumed_after, again.epochs_run);
     assert!(again.finished && recorder.epochs.is_empty() && recorder.steps.is_empty());
     assert_eq!(again.best_val_loss.to_bits(), done.best_val_loss.to_bits());
     assert_eq!(again.epochs.len(), done.epochs.len());
     assert!(snapshot(&out) == before, "a no-op resume changed files");
 
-    let err = train(&cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap_err();
+    let err = train(cache, &out, &tiny(2), RunMode::New, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::RunExists { .. }), "{err}");
     assert!(err.to_string().contains("resume it"), "{err}");
 
-    let err = train(&cache, &out, &tiny(3), RunMode::Resume, &mut ()).unwrap_err();
+    let err = train(cache, &out, &tiny(3), RunMode::Resume, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::ResumeMismatch { .. }), "{err}");
     assert!(err.to_string().contains("settings.epochs = 2"), "{err}");
     assert!(err.to_string().contains("settings.epochs = 3"), "{err}");
 
-    let other = dir.path().join("cache4");
+    let other = s.path("cache4");
     write_cache(&other, 4, false);
     let err = train(&other, &out, &tiny(2), RunMode::Resume, &mut ()).unwrap_err();
     assert!(err.to_string().contains("latents.dim = 8"), "{err}");
@@ -396,6 +399,6 @@ fn a_finished_run_resumes_as_a_no_op_and_an_occupied_or_different_run_is_refused
     assert!(err.is_input_error());
 
     std::fs::write(out.join(RESUME_FILE), b"not safetensors").unwrap();
-    let err = train(&cache, &out, &tiny(2), RunMode::Resume, &mut ()).unwrap_err();
+    let err = train(cache, &out, &tiny(2), RunMode::Resume, &mut ()).unwrap_err();
     assert!(matches!(err, TrainError::Resume { .. }), "{err}");
 }

@@ -5,8 +5,8 @@
 //! frame history of the live loop and for a recorded rollout (the
 //! demonstration path).
 
+use plannable_collect::Mode;
 use plannable_collect::{collect, CollectConfig};
-use plannable_collect::{Mode, RandomActions};
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentDtype, Split};
 use plannable_encoders::stage::{encode_dataset, EncodeConfig, LatentSource};
@@ -35,10 +35,7 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
         episodes: BTreeMap::from([(Mode::Expert, 5)]),
         seed_base: 0,
         max_steps: 24,
-        stop_on_success: true,
-        random_actions: RandomActions::Uniform,
-        action_seed: 0,
-        render: RenderSettings::default(),
+        ..CollectConfig::default()
     };
     collect(&python, &[task], &collect_cfg, &ds, 2, |_, _| {}).unwrap();
     let pixels = plannable_encoders::zoo::load("pixels", None, Device::Cpu).unwrap();

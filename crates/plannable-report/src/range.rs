@@ -180,41 +180,50 @@ fn threshold_line<M>(result: &RangeResult<M>, threshold: f64) -> Series {
 pub fn percentile_chart<M>(result: &RangeResult<M>) -> LineChart {
     let curves = &result.findings.curves;
     let first = curves.first().and_then(|c| c.key.horizon);
-    let mut series: Vec<Series> = curves
-        .iter()
-        .filter(|c| c.key.horizon == first)
-        .map(|c| series_of(c, c.key.label(false), |p| p.percentile))
-        .collect();
-    series.push(threshold_line(result, middle_threshold(result)));
-    LineChart {
-        title: format!(
+    percentile_lines(
+        result,
+        curves.iter().filter(|c| c.key.horizon == first),
+        false,
+        format!(
             "Expert percentile by target lookahead ({}, K = {})",
             encoder_label(result),
             first.map_or_else(|| "L".into(), |k| k.to_string())
         ),
-        x_label: "target lookahead L (control steps)".into(),
-        y_label: "expert percentile (lower is better; chance 50)".into(),
-        series,
-        log_y: false,
-    }
+        "expert percentile (lower is better; chance 50)",
+    )
 }
 
 /// Every model at every horizon: the K-sweep family of curves.
 pub fn horizon_sweep_chart<M>(result: &RangeResult<M>) -> LineChart {
-    let mut series: Vec<Series> = result
-        .findings
-        .curves
-        .iter()
-        .map(|c| series_of(c, c.key.label(true), |p| p.percentile))
-        .collect();
-    series.push(threshold_line(result, middle_threshold(result)));
-    LineChart {
-        title: format!(
+    percentile_lines(
+        result,
+        result.findings.curves.iter(),
+        true,
+        format!(
             "Expert percentile by rollout horizon K ({})",
             encoder_label(result)
         ),
+        "expert percentile (lower is better)",
+    )
+}
+
+/// The expert percentile by lookahead of `curves` (labelled with their
+/// horizon or not), with the `P*` threshold line at the middle threshold.
+fn percentile_lines<'a, M>(
+    result: &RangeResult<M>,
+    curves: impl Iterator<Item = &'a RangeCurve>,
+    with_horizon: bool,
+    title: String,
+    y_label: &str,
+) -> LineChart {
+    let mut series: Vec<Series> = curves
+        .map(|c| series_of(c, c.key.label(with_horizon), |p| p.percentile))
+        .collect();
+    series.push(threshold_line(result, middle_threshold(result)));
+    LineChart {
+        title,
         x_label: "target lookahead L (control steps)".into(),
-        y_label: "expert percentile (lower is better)".into(),
+        y_label: y_label.into(),
         series,
         log_y: false,
     }

@@ -102,21 +102,26 @@ impl NdArray {
 
     /// The values of a float64 array.
     pub fn to_f64(&self, field: &str) -> Result<Vec<f64>, String> {
-        self.check(field, "f8", 8)?;
-        Ok(self
-            .data
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().expect("8-byte chunk")))
-            .collect())
+        self.values(field, "f8", f64::from_le_bytes)
     }
 
     /// The values of a float32 array.
     pub fn to_f32(&self, field: &str) -> Result<Vec<f32>, String> {
-        self.check(field, "f4", 4)?;
+        self.values(field, "f4", f32::from_le_bytes)
+    }
+
+    /// The values of an array of `dtype`, `N` little-endian bytes each.
+    fn values<T, const N: usize>(
+        &self,
+        field: &str,
+        dtype: &str,
+        from_le_bytes: fn([u8; N]) -> T,
+    ) -> Result<Vec<T>, String> {
+        self.check(field, dtype, N)?;
         Ok(self
             .data
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4-byte chunk")))
+            .chunks_exact(N)
+            .map(|c| from_le_bytes(c.try_into().expect("chunks of N bytes")))
             .collect())
     }
 

@@ -5,7 +5,6 @@ use crate::exit::CliResult;
 use crate::progress;
 use clap::Args;
 use plannable_collect::{collect, CollectConfig, Mode, RandomActions};
-use plannable_core::protocol::{EPISODE_ENV_STEPS, EVAL_SEED_BASE};
 use plannable_sim::{default_jobs, PythonEnv, RenderSettings};
 use std::path::{Path, PathBuf};
 
@@ -33,19 +32,19 @@ pub struct CollectArgs {
     random_episodes: Option<u64>,
     /// Reset seed of episode 0; episode e uses seed-base + e. The evaluation
     /// episodes use 10000 + e, so collect training data with another base.
-    #[arg(long, default_value_t = EVAL_SEED_BASE)]
+    #[arg(long, default_value_t = CollectConfig::default().seed_base)]
     seed_base: u64,
     /// Env-step limit per episode (200 = 100 control steps).
-    #[arg(long, value_name = "N", default_value_t = EPISODE_ENV_STEPS, value_parser = at_least_one::<usize>)]
+    #[arg(long, value_name = "N", default_value_t = CollectConfig::default().max_steps, value_parser = at_least_one::<usize>)]
     max_steps: usize,
     /// Keep stepping after the first success, up to --max-steps.
     #[arg(long)]
     no_stop_on_success: bool,
     /// How random-mode actions are drawn.
-    #[arg(long, value_enum, default_value_t = RandomActions::default())]
+    #[arg(long, value_enum, default_value_t = CollectConfig::default().random_actions)]
     random_actions: RandomActions,
     /// Seed of the random-action streams.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = CollectConfig::default().action_seed)]
     action_seed: u64,
     /// Image size in pixels (square).
     #[arg(long, value_name = "PIXELS", default_value_t = RenderSettings::default().width, value_parser = at_least_one::<u32>)]

@@ -1,7 +1,7 @@
 //! What the CLI's test files share: the binary, its stderr and its one
-//! `error:` line; one tiny checkpoint made through the binary (collect ->
-//! encode with `pixels` -> train), built once per test binary; and the
-//! planner tests' reading and comparison of results files.
+//! `error:` line; the tiny pipeline (collect -> encode with `pixels` ->
+//! train) and one tiny checkpoint made through it, built once per test
+//! binary; and the planner tests' reading and comparison of results files.
 
 // Each test binary compiles this module and uses only some of it.
 #![allow(dead_code)]
@@ -9,8 +9,9 @@
 use plannable_results::episodes::{read_records, same_outcome};
 use plannable_results::EpisodeRecord;
 use std::collections::BTreeMap;
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
@@ -28,6 +29,22 @@ pub const TINY_SEARCH: [&str; 10] = [
     "--jobs",
     "2",
 ];
+
+/// `plannable plan` with `critic` (its flags; none for the default critic)
+/// and the tiny search on `tasks`, plus `extra`, writing `out`; its stdout
+/// discarded, its stderr kept.
+pub fn tiny_plan(critic: &[&OsStr], tasks: &str, extra: &[&str], out: &Path) -> Command {
+    let mut cmd = plannable();
+    cmd.arg("plan")
+        .args(critic)
+        .args(TINY_SEARCH)
+        .args(["--tasks", tasks])
+        .args(extra)
+        .arg("--out")
+        .arg(out);
+    cmd.stdout(Stdio::null()).stderr(Stdio::piped());
+    cmd
+}
 
 /// The `plannable` binary under test.
 pub fn plannable() -> Command {
@@ -54,6 +71,28 @@ pub fn error_line(out: &Output) -> String {
     errors[0].to_string()
 }
 
+/// Runs `cmd`, which must be refused as bad input (exit status 2), and
+/// returns its one `error:` line.
+pub fn refused(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "{cmd:?}: {}", stderr(&out));
+    error_line(&out)
+}
+
+/// `dir` holds a diagnostic's result folder: `manifest.json`, `NAME.json`,
+/// `NAME.md`, `NAME.csv`, the per-row `ROWS.csv` and each of `figures` as
+/// SVG and PNG.
+pub fn assert_result_folder(dir: &Path, name: &str, rows: &str, figures: &[&str]) {
+    let mut files = vec!["manifest.json".to_string(), format!("{rows}.csv")];
+    files.extend(["json", "md", "csv"].map(|ext| format!("{name}.{ext}")));
+    for figure in figures {
+        files.extend(["svg", "png"].map(|ext| format!("{figure}.{ext}")));
+    }
+    for file in files {
+        assert!(dir.join(&file).is_file(), "{file} missing");
+    }
+}
+
 /// The tiny pipeline's folders: 5 collected expert reach episodes of 24 env
 /// steps, their `pixels` 2x4x4 cache (the fifth episode validating), and a
 /// 2-epoch predictor of width 32 trained on it, with what its training
@@ -77,17 +116,7 @@ pub fn pipeline() -> &'static Pipeline {
         let _ = std::fs::remove_dir_all(&dir);
         let (dataset, latents, checkpoint) =
             (dir.join("ds"), dir.join("latents"), dir.join("model"));
-        ok(plannable()
-            .args(["collect", "--tasks", "reach", "--mode", "expert"])
-            .args(["--episodes", "5", "--max-steps", "24", "--seed-base", "0"])
-            .arg("--out")
-            .arg(&dataset));
-        ok(plannable()
-            .args(["encode", "--encoder", "pixels", "--tokens", "2x4x4"])
-            .arg("--dataset")
-            .arg(&dataset)
-            .arg("--out")
-            .arg(&latents));
+        collect_and_encode("reach", &["--max-steps", "24"], &dataset, &latents);
         let train = train_tiny(&latents, &checkpoint, &["--epochs", "2", "--h-train", "2"]);
         Pipeline {
             latents,
@@ -97,16 +126,41 @@ pub fn pipeline() -> &'static Pipeline {
     })
 }
 
-/// Trains a predictor of width 32, one block and two heads on `latents` into
-/// `out`, with `extra` flags; it must succeed.
-pub fn train_tiny(latents: &Path, out: &Path, extra: &[&str]) -> Output {
+/// Collects 5 expert episodes of `task` (seed base 0, `collect_extra` added)
+/// into `dataset` and encodes them with `pixels` at 2x4x4 tokens into
+/// `latents` (the fifth episode validating); both must succeed.
+pub fn collect_and_encode(task: &str, collect_extra: &[&str], dataset: &Path, latents: &Path) {
     ok(plannable()
-        .args(["train", "--width", "32", "--depth", "1", "--heads", "2"])
+        .args(["collect", "--tasks", task, "--mode", "expert"])
+        .args(["--episodes", "5", "--seed-base", "0"])
+        .args(collect_extra)
+        .arg("--out")
+        .arg(dataset));
+    ok(plannable()
+        .args(["encode", "--encoder", "pixels", "--tokens", "2x4x4"])
+        .arg("--dataset")
+        .arg(dataset)
+        .arg("--out")
+        .arg(latents));
+}
+
+/// `plannable train` of a predictor of width 32, one block and two heads on
+/// `latents` into `out`, with `extra` flags.
+pub fn train_tiny_cmd(latents: &Path, out: &Path, extra: &[&str]) -> Command {
+    let mut cmd = plannable();
+    cmd.args(["train", "--width", "32", "--depth", "1", "--heads", "2"])
         .args(extra)
         .arg("--latents")
         .arg(latents)
         .arg("--out")
-        .arg(out))
+        .arg(out);
+    cmd
+}
+
+/// Trains a predictor of width 32, one block and two heads on `latents` into
+/// `out`, with `extra` flags; it must succeed.
+pub fn train_tiny(latents: &Path, out: &Path, extra: &[&str]) -> Output {
+    ok(&mut train_tiny_cmd(latents, out, extra))
 }
 
 /// Runs the planner command `cmd` until its results file `out` holds `n`

@@ -92,14 +92,7 @@ impl ColumnData {
 
     /// The number of frames the column holds.
     pub fn frames(&self) -> usize {
-        let values = match self {
-            ColumnData::Float32 { values, .. } => values.len(),
-            ColumnData::Float64 { values, .. } => values.len(),
-            ColumnData::Int64 { values, .. } => values.len(),
-            ColumnData::Bool { values, .. } => values.len(),
-            ColumnData::Image(images) => images.len(),
-        };
-        values.checked_div(self.width()).unwrap_or(0)
+        self.len_values().checked_div(self.width()).unwrap_or(0)
     }
 
     /// The values if this is a float32 column.

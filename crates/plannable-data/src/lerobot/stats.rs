@@ -72,9 +72,9 @@ impl FeatureStats {
         })
     }
 
-    /// Statistics of per-entry samples; `samples[d]` holds every frame's value of entry `d`.
-    fn of_samples(mut samples: Vec<Vec<f64>>, count: u64) -> Self {
-        let mut stats = FeatureStats {
+    /// No entry yet, over `count` frames.
+    fn empty(count: u64) -> Self {
+        FeatureStats {
             min: Vec::new(),
             max: Vec::new(),
             mean: Vec::new(),
@@ -84,41 +84,42 @@ impl FeatureStats {
                 .iter()
                 .map(|(k, _)| (k.to_string(), Vec::new()))
                 .collect(),
-        };
+        }
+    }
+
+    /// Adds one entry (a vector entry, an image channel) of `n` values with
+    /// this `mean` and variance `var`, given the value at each rank of the
+    /// sorted values.
+    fn push_entry(&mut self, n: usize, mean: f64, var: f64, at_rank: impl Fn(usize) -> f64) {
+        self.min.push(at_rank(0));
+        self.max.push(at_rank(n - 1));
+        self.mean.push(mean);
+        self.std.push(var.sqrt());
+        for (key, q) in QUANTILES {
+            let value = quantile(n, q, &at_rank);
+            self.quantiles
+                .get_mut(key)
+                .expect("all keys inserted")
+                .push(value);
+        }
+    }
+
+    /// Statistics of per-entry samples; `samples[d]` holds every frame's value of entry `d`.
+    fn of_samples(mut samples: Vec<Vec<f64>>, count: u64) -> Self {
+        let mut stats = FeatureStats::empty(count);
         for entry in &mut samples {
             entry.sort_by(f64::total_cmp);
             let n = entry.len() as f64;
             let mean = entry.iter().sum::<f64>() / n;
             let var = entry.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-            stats.min.push(entry[0]);
-            stats.max.push(entry[entry.len() - 1]);
-            stats.mean.push(mean);
-            stats.std.push(var.sqrt());
-            for (key, q) in QUANTILES {
-                let value = quantile(entry.len(), q, |i| entry[i]);
-                stats
-                    .quantiles
-                    .get_mut(key)
-                    .expect("all keys inserted")
-                    .push(value);
-            }
+            stats.push_entry(entry.len(), mean, var, |i| entry[i]);
         }
         stats
     }
 
     /// Per-channel statistics of pixel values / 255 from one 256-bin histogram per channel.
     fn of_histograms(histograms: &[[u64; 256]; 3], frames: u64) -> Self {
-        let mut stats = FeatureStats {
-            min: Vec::new(),
-            max: Vec::new(),
-            mean: Vec::new(),
-            std: Vec::new(),
-            count: frames,
-            quantiles: QUANTILES
-                .iter()
-                .map(|(k, _)| (k.to_string(), Vec::new()))
-                .collect(),
-        };
+        let mut stats = FeatureStats::empty(frames);
         for histogram in histograms {
             let level = |v: usize| v as f64 / 255.0;
             let n: u64 = histogram.iter().sum();
@@ -142,18 +143,7 @@ impl FeatureStats {
                 })
                 .collect();
             let at_rank = |rank: usize| level(cumulative.partition_point(|&c| c <= rank as u64));
-            stats.min.push(at_rank(0));
-            stats.max.push(at_rank(n as usize - 1));
-            stats.mean.push(mean);
-            stats.std.push(var.sqrt());
-            for (key, q) in QUANTILES {
-                let value = quantile(n as usize, q, at_rank);
-                stats
-                    .quantiles
-                    .get_mut(key)
-                    .expect("all keys inserted")
-                    .push(value);
-            }
+            stats.push_entry(n as usize, mean, var, at_rank);
         }
         stats
     }

@@ -1,5 +1,9 @@
 //! Test doubles shared by the diagnostics' tests: an oracle world model that
-//! knows the recorded futures; the setting a refusal names.
+//! knows the recorded futures, and one that imagines a single recorded state
+//! for every candidate; the setting a refusal names.
+
+// Each test binary compiles this module and uses only some of it.
+#![allow(dead_code)]
 
 use plannable_core::Classify;
 use plannable_data::latents::LatentCache;
@@ -65,6 +69,47 @@ impl Imaginer for Oracle {
 
     fn standardiser(&self) -> &Standardiser {
         &self.standardiser
+    }
+}
+
+/// Imagines the same future for every candidate at every step: the recorded
+/// state `offset` blocks after the window's start (0: standing still at the
+/// start; 1: the real next state). It describes itself as the oracle does.
+pub struct Frozen {
+    oracle: Oracle,
+    offset: i64,
+}
+
+impl Frozen {
+    /// For the latents of `cache`, the state `offset` blocks after each start.
+    pub fn new(cache: &LatentCache, offset: i64) -> Frozen {
+        Frozen {
+            oracle: Oracle::new(cache),
+            offset,
+        }
+    }
+}
+
+impl Imaginer for Frozen {
+    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        let (b, k) = (candidates.size()[0], candidates.size()[1]);
+        let z = episode.latents.get(start as i64 + self.offset);
+        z.unsqueeze(0)
+            .unsqueeze(0)
+            .expand([b, k, z.size()[0], z.size()[1]], false)
+            .contiguous()
+    }
+
+    fn history(&self) -> usize {
+        self.oracle.history()
+    }
+
+    fn info(&self) -> &ModelInfo {
+        self.oracle.info()
+    }
+
+    fn standardiser(&self) -> &Standardiser {
+        self.oracle.standardiser()
     }
 }
 

@@ -249,12 +249,11 @@ pub type IdentifyResult<M> = DiagnosticResult<IdentifyConfig, IdentifyFindings, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diagnostics::refused_setting;
 
     /// The setting `change` makes the protocol's settings refuse.
     fn refused(change: impl FnOnce(&mut IdentifyConfig)) -> Result<(), &'static str> {
-        let mut cfg = IdentifyConfig::default();
-        change(&mut cfg);
-        cfg.validate().map_err(|e| e.setting)
+        refused_setting(IdentifyConfig::validate, change)
     }
 
     #[test]

@@ -78,6 +78,19 @@ pub fn list(values: &[usize]) -> String {
         .join(",")
 }
 
+/// The setting `validate` names when `change` is made to the protocol's
+/// settings (`C::default()`); `Ok` if it accepts them. The settings' tests
+/// ask this of each diagnostic's configuration.
+#[cfg(test)]
+pub(crate) fn refused_setting<C: Default>(
+    validate: fn(&C) -> Result<(), InvalidSetting>,
+    change: impl FnOnce(&mut C),
+) -> Result<(), &'static str> {
+    let mut cfg = C::default();
+    change(&mut cfg);
+    validate(&cfg).map_err(|e| e.setting)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

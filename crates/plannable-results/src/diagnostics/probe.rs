@@ -57,25 +57,29 @@ impl ProbeConfig {
                 "must be at least 1: the decoder keeps a principal component",
             ));
         }
-        if !(self.alpha.is_finite() && self.alpha >= 0.0) {
-            return Err(InvalidSetting::new(
-                "alpha",
-                format!(
-                    "{} is not a ridge penalty (a finite number >= 0)",
-                    self.alpha
-                ),
-            ));
-        }
-        if !(self.min_displacement_mm.is_finite() && self.min_displacement_mm >= 0.0) {
-            return Err(InvalidSetting::new(
-                "min_displacement_mm",
-                format!(
-                    "{} is not a displacement in mm (a finite number >= 0, e.g. 5)",
-                    self.min_displacement_mm
-                ),
-            ));
-        }
+        non_negative(
+            "alpha",
+            self.alpha,
+            "a ridge penalty (a finite number >= 0)",
+        )?;
+        non_negative(
+            "min_displacement_mm",
+            self.min_displacement_mm,
+            "a displacement in mm (a finite number >= 0, e.g. 5)",
+        )
+    }
+}
+
+/// Refuses `value` for `setting` unless it is a finite number >= 0 (`what`
+/// says what it must be, for the message).
+fn non_negative(setting: &'static str, value: f64, what: &str) -> Result<(), InvalidSetting> {
+    if value.is_finite() && value >= 0.0 {
         Ok(())
+    } else {
+        Err(InvalidSetting::new(
+            setting,
+            format!("{value} is not {what}"),
+        ))
     }
 }
 
@@ -309,6 +313,7 @@ pub type ProbeResult<M> = DiagnosticResult<ProbeConfig, ProbeFindings, M>;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diagnostics::refused_setting;
 
     fn transition(task: &str, imagined_mm: f64) -> TransitionRecord {
         TransitionRecord {
@@ -351,9 +356,7 @@ mod tests {
 
     /// The setting `change` makes the protocol's settings refuse.
     fn refused(change: impl FnOnce(&mut ProbeConfig)) -> Result<(), &'static str> {
-        let mut cfg = ProbeConfig::default();
-        change(&mut cfg);
-        cfg.validate().map_err(|e| e.setting)
+        refused_setting(ProbeConfig::validate, change)
     }
 
     #[test]

@@ -30,8 +30,8 @@ pub fn binomial_two_sided_p(k: u64, n: u64, p: f64) -> Result<f64, StatsError> {
     Ok(two_sided(k, n, p))
 }
 
-/// The two-sided p-value at `p = 0.5`: `min(1, 2 · P(X <= min(k, n - k)))`.
-/// Requires `k <= n`.
+/// The two-sided p-value at `p = 0.5`: `min(1, 2 · P(X <= min(k, n - k)))`,
+/// 1 when `k = n / 2` (in particular for `n = 0`). Requires `k <= n`.
 pub(crate) fn two_sided_half(k: u64, n: u64) -> f64 {
     debug_assert!(k <= n);
     let m = k.min(n - k);
@@ -108,14 +108,27 @@ fn first_true(mut lo: u64, hi: u64, pred: impl Fn(u64) -> bool) -> Option<u64> {
 /// `P(X <= k)` for `X ~ Binomial(n, p)`, valid when `k` is at or below the
 /// mode (so the terms decrease from `k` downwards).
 fn lower_tail(k: u64, n: u64, p: f64) -> f64 {
-    let q = 1.0 - p;
-    let r = q / p;
+    let r = (1.0 - p) / p;
     // Terms relative to P(X = k): w(j - 1) = w(j) * j / (n - j + 1) * q / p.
+    let ratios = (1..=k).rev().map(|j| j as f64 / (n - j + 1) as f64 * r);
+    pmf(k, n, p).times(relative_sum(ratios))
+}
+
+/// `P(X >= k)` for `X ~ Binomial(n, p)`, valid when `k` is at or above the
+/// mode (so the terms decrease from `k` upwards).
+fn upper_tail(k: u64, n: u64, p: f64) -> f64 {
+    let r = p / (1.0 - p);
+    // Terms relative to P(X = k): w(j + 1) = w(j) * (n - j) / (j + 1) * p / q.
+    let ratios = (k..n).map(|j| (n - j) as f64 / (j + 1) as f64 * r);
+    pmf(k, n, p).times(relative_sum(ratios))
+}
+
+/// A tail's sum relative to its first term, `1 + w1 + w2 + ...`, from the
+/// ratios of each term to the one before (decreasing away from the mode).
+fn relative_sum(ratios: impl Iterator<Item = f64>) -> f64 {
     let mut w = 1.0f64;
     let mut s = 1.0f64;
-    let mut j = k;
-    while j > 0 {
-        let ratio = j as f64 / (n - j + 1) as f64 * r;
+    for ratio in ratios {
         w *= ratio;
         if w == 0.0 {
             break;
@@ -126,33 +139,8 @@ fn lower_tail(k: u64, n: u64, p: f64) -> f64 {
         if ratio < 1.0 && w * ratio / (1.0 - ratio) < s * 1e-18 {
             break;
         }
-        j -= 1;
     }
-    pmf(k, n, p).times(s)
-}
-
-/// `P(X >= k)` for `X ~ Binomial(n, p)`, valid when `k` is at or above the
-/// mode (so the terms decrease from `k` upwards).
-fn upper_tail(k: u64, n: u64, p: f64) -> f64 {
-    let q = 1.0 - p;
-    let r = p / q;
-    // Terms relative to P(X = k): w(j + 1) = w(j) * (n - j) / (j + 1) * p / q.
-    let mut w = 1.0f64;
-    let mut s = 1.0f64;
-    let mut j = k;
-    while j < n {
-        let ratio = (n - j) as f64 / (j + 1) as f64 * r;
-        w *= ratio;
-        if w == 0.0 {
-            break;
-        }
-        s += w;
-        if ratio < 1.0 && w * ratio / (1.0 - ratio) < s * 1e-18 {
-            break;
-        }
-        j += 1;
-    }
-    pmf(k, n, p).times(s)
+    s
 }
 
 /// `P(X = j)` for `X ~ Binomial(n, p)`, `0 < p < 1`, as a scaled number.
@@ -287,14 +275,19 @@ mod tests {
         (2.0 * tail as f64 / 2f64.powi(n as i32)).min(1.0)
     }
 
-    #[test]
-    fn half_matches_exact_integers() {
-        for n in 0..=100u64 {
+    /// `got(k, n)` is within `tolerance` of `want(k, n)`, relative to
+    /// `want`, for every `k <= n` of each of `ns`.
+    fn agree(
+        ns: impl IntoIterator<Item = u64>,
+        tolerance: f64,
+        got: impl Fn(u64, u64) -> f64,
+        want: impl Fn(u64, u64) -> f64,
+    ) {
+        for n in ns {
             for k in 0..=n {
-                let got = binomial_two_sided_p(k, n, 0.5).unwrap();
-                let want = brute_half(k, n);
+                let (got, want) = (got(k, n), want(k, n));
                 assert!(
-                    (got - want).abs() <= 1e-14 * want,
+                    (got - want).abs() <= tolerance * want,
                     "k={k} n={n}: {got} vs {want}"
                 );
             }
@@ -302,18 +295,16 @@ mod tests {
     }
 
     #[test]
+    fn half_matches_exact_integers() {
+        let p = |k, n| binomial_two_sided_p(k, n, 0.5).unwrap();
+        agree(0..=100, 1e-14, p, brute_half);
+    }
+
+    #[test]
     fn general_p_at_half_agrees_with_the_shortcut() {
         // Run the general branch (not the p = 0.5 shortcut) with p = 0.5.
-        for n in [1u64, 2, 7, 30, 101, 1000] {
-            for k in 0..=n {
-                let general = two_sided_general(k, n, 0.5);
-                let half = two_sided_half(k, n);
-                assert!(
-                    (general - half).abs() <= 1e-13 * half,
-                    "k={k} n={n}: {general} vs {half}"
-                );
-            }
-        }
+        let general = |k, n| two_sided_general(k, n, 0.5);
+        agree([1, 2, 7, 30, 101, 1000], 1e-13, general, two_sided_half);
     }
 
     #[test]

@@ -53,28 +53,16 @@ pub fn mcnemar_exact(pairs: &[(bool, bool)]) -> Result<McNemar, StatsError> {
     if pairs.is_empty() {
         return Err(StatsError::NoPairs);
     }
-    let mut out = McNemar {
-        gains: 0,
-        losses: 0,
-        ties_both_success: 0,
-        ties_both_fail: 0,
-        p_value: 1.0,
-    };
-    for &(baseline, treatment) in pairs {
-        match (baseline, treatment) {
-            (false, true) => out.gains += 1,
-            (true, false) => out.losses += 1,
-            (true, true) => out.ties_both_success += 1,
-            (false, false) => out.ties_both_fail += 1,
-        }
-    }
-    let discordant = out.discordant();
-    out.p_value = if discordant == 0 {
-        1.0
-    } else {
-        two_sided_half(out.gains.min(out.losses), discordant)
-    };
-    Ok(out)
+    let count = |pair: (bool, bool)| pairs.iter().filter(|&&p| p == pair).count() as u64;
+    let (gains, losses) = (count((false, true)), count((true, false)));
+    Ok(McNemar {
+        gains,
+        losses,
+        ties_both_success: count((true, true)),
+        ties_both_fail: count((false, false)),
+        // 1 without a discordant pair: `two_sided_half(0, 0)`.
+        p_value: two_sided_half(gains, gains + losses),
+    })
 }
 
 #[cfg(test)]

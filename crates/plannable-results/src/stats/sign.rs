@@ -35,31 +35,26 @@ pub fn sign_test(differences: &[f64]) -> Result<SignTest, StatsError> {
     if differences.is_empty() {
         return Err(StatsError::NoDifferences);
     }
-    let mut out = SignTest {
-        positive: 0,
-        negative: 0,
-        ties: 0,
-        p_value: 1.0,
-    };
+    let (mut positive, mut negative, mut ties) = (0, 0, 0);
     for (index, &d) in differences.iter().enumerate() {
         if d.is_nan() {
             return Err(StatsError::NanDifference { index });
         }
         if d > 0.0 {
-            out.positive += 1;
+            positive += 1;
         } else if d < 0.0 {
-            out.negative += 1;
+            negative += 1;
         } else {
-            out.ties += 1;
+            ties += 1;
         }
     }
-    let untied = out.positive + out.negative;
-    out.p_value = if untied == 0 {
-        1.0
-    } else {
-        two_sided_half(out.positive.min(out.negative), untied)
-    };
-    Ok(out)
+    Ok(SignTest {
+        positive,
+        negative,
+        ties,
+        // 1 when every difference is a tie: `two_sided_half(0, 0)`.
+        p_value: two_sided_half(positive, positive + negative),
+    })
 }
 
 #[cfg(test)]

@@ -144,12 +144,11 @@ impl RangeConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diagnostics::refused_setting;
 
     /// The setting `change` makes the protocol's settings refuse.
     fn refused(change: impl FnOnce(&mut RangeConfig)) -> Result<(), &'static str> {
-        let mut cfg = RangeConfig::default();
-        change(&mut cfg);
-        cfg.validate().map_err(|e| e.setting)
+        refused_setting(RangeConfig::validate, change)
     }
 
     #[test]
