@@ -294,7 +294,7 @@ fn bad_inputs_are_refused_with_one_sentence() {
         (
             checkpoint(),
             &["--feedback", "none", "--observe-every", "5"],
-            &["--observe-every 5 applies to MPC feedback"],
+            &["applies to --feedback mpc"],
         ),
         (
             checkpoint(),
