@@ -461,6 +461,25 @@ fn versus(rust_ms: f64, pytorch_ms: f64, rate: impl Fn(f64) -> f64) -> String {
     )
 }
 
+/// A Markdown table of Rust against PyTorch: the `leading` columns (with
+/// their `alignment` cells), then [`versus`]'s, rates in `unit`; each of
+/// `rows` the cells of one row.
+fn versus_table(
+    leading: &str,
+    alignment: &str,
+    unit: &str,
+    rows: impl Iterator<Item = String>,
+) -> String {
+    let mut s = format!(
+        "| {leading} | Rust ms | Rust {unit} | PyTorch ms | PyTorch {unit} | Rust / PyTorch |\n\
+         |{alignment}|---:|---:|---:|---:|---:|\n"
+    );
+    for row in rows {
+        let _ = writeln!(s, "| {row} |");
+    }
+    s
+}
+
 impl PredictorBenchReport {
     /// The results as Markdown tables, with what was measured.
     pub fn table(&self) -> String {
@@ -482,35 +501,33 @@ impl PredictorBenchReport {
             "One CEM decision's predictor work ({} candidates x K x {} iterations, KV-cached rollout):\n",
             b.candidates, b.iterations
         );
-        s.push_str("| latents | K | GFLOP | Rust ms | Rust GFLOP/s | PyTorch ms | PyTorch GFLOP/s | Rust / PyTorch |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|\n");
-        for r in &self.decisions {
+        let decisions = self.decisions.iter().map(|r| {
             let rate = |ms: f64| r.flops / (ms * 1e-3) / 1e9;
-            let _ = writeln!(
-                s,
-                "| {} | {} | {:.2} | {} |",
+            format!(
+                "{} | {} | {:.2} | {}",
                 latents(r.tokens),
                 r.horizon,
                 r.flops / 1e9,
                 versus(r.rust_ms, r.pytorch_ms, rate)
-            );
-        }
+            )
+        });
+        s.push_str(&versus_table(
+            "latents | K | GFLOP",
+            "---|---:|---:",
+            "GFLOP/s",
+            decisions,
+        ));
         let _ = writeln!(
             s,
             "\nTraining step (micro-batch {}, H_train {}: recursive rollout, backward, AdamW):\n",
             b.micro_batch, b.h_train
         );
-        s.push_str("| latents | Rust ms | Rust samples/s | PyTorch ms | PyTorch samples/s | Rust / PyTorch |\n");
-        s.push_str("|---|---:|---:|---:|---:|---:|\n");
-        for r in &self.training {
-            let rate = |ms: f64| b.micro_batch as f64 / (ms * 1e-3);
-            let _ = writeln!(
-                s,
-                "| {} | {} |",
-                latents(r.tokens),
-                versus(r.rust_ms, r.pytorch_ms, rate)
-            );
-        }
+        let rate = |ms: f64| b.micro_batch as f64 / (ms * 1e-3);
+        let training = self.training.iter().map(|r| {
+            let times = versus(r.rust_ms, r.pytorch_ms, rate);
+            format!("{} | {times}", latents(r.tokens))
+        });
+        s.push_str(&versus_table("latents", "---", "samples/s", training));
         s.push_str("\nSame model: the reference's rollout of the Rust weights and inputs differs by at most\n");
         for c in &self.checks {
             let _ = writeln!(

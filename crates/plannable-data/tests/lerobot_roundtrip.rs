@@ -251,12 +251,19 @@ fn check_read_back(dir: &Path, tasks: &[&str], episodes: &[Episode]) {
     run_python_checker(dir, &expectations(&info(), tasks, episodes));
 }
 
-#[test]
-fn episodes_round_trip_through_rust_and_pyarrow() {
+/// A new dataset (`info()`) in the folder `dataset` of a temporary folder,
+/// and its writer.
+fn new_dataset() -> (tempfile::TempDir, PathBuf, LeRobotWriter) {
     let root = tempfile::tempdir().unwrap();
     let dir = root.path().join("dataset");
+    let writer = LeRobotWriter::create(&dir, info()).unwrap();
+    (root, dir, writer)
+}
+
+#[test]
+fn episodes_round_trip_through_rust_and_pyarrow() {
+    let (_root, dir, mut writer) = new_dataset();
     let episodes = three_episodes();
-    let mut writer = LeRobotWriter::create(&dir, info()).unwrap();
     for (i, episode) in episodes.iter().enumerate() {
         let meta = writer.write_episode(episode).unwrap();
         assert_eq!(meta.episode_index, i as u64);
@@ -268,10 +275,8 @@ fn episodes_round_trip_through_rust_and_pyarrow() {
 
 #[test]
 fn resume_skips_complete_episodes_and_cleans_an_interrupted_write() {
-    let root = tempfile::tempdir().unwrap();
-    let dir = root.path().join("dataset");
+    let (_root, dir, mut writer) = new_dataset();
     let episodes = three_episodes();
-    let mut writer = LeRobotWriter::create(&dir, info()).unwrap();
     writer.write_episode(&episodes[0]).unwrap();
     writer.write_episode(&episodes[1]).unwrap();
     // Crash while committing a third episode with a new task: its data file, episode record
@@ -343,13 +348,11 @@ fn open_refuses_different_settings_and_create_refuses_an_existing_dataset() {
 
 #[test]
 fn reader_errors_name_the_file() {
-    let root = tempfile::tempdir().unwrap();
+    let (root, dir, mut writer) = new_dataset();
     let err = LeRobotDataset::open(root.path()).unwrap_err();
     assert!(matches!(err, DatasetError::MissingInfo { .. }));
     assert!(err.to_string().contains("meta/info.json"), "{err}");
 
-    let dir = root.path().join("dataset");
-    let mut writer = LeRobotWriter::create(&dir, info()).unwrap();
     writer
         .write_episode(&make_episode(0, "reach the goal", 3))
         .unwrap();

@@ -45,14 +45,22 @@ fn check_encode<E: Encoder>(
     (model, reference)
 }
 
+/// Checks `forward` (an encoder's `forward_pixels`) on the reference's
+/// `CASE_in` against its `CASE_out`; `what` names the check.
+fn check_pixels<E: std::fmt::Debug>(
+    what: &str,
+    forward: impl Fn(&Tensor) -> Result<Tensor, E>,
+    reference: &HashMap<String, Tensor>,
+    case: &str,
+) {
+    let hidden = forward(&reference[&format!("{case}_in")]).unwrap();
+    check(what, &hidden, &reference[&format!("{case}_out")]);
+}
+
 fn check_dinov2(folder: &str, name: &str) {
     let (model, reference) = check_encode(folder, Dinov2::load, name, ([1, 16, 16], 32), 2);
-    let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
-    check(
-        &format!("{folder} forward_pixels 42x70"),
-        &hidden,
-        &reference["pixels_out"],
-    );
+    let case = format!("{folder} forward_pixels 42x70");
+    check_pixels(&case, |x| model.forward_pixels(x), &reference, "pixels");
 }
 
 #[test]
@@ -74,18 +82,18 @@ fn vjepa2_matches_the_reference() {
         ([8, 16, 16], 64),
         1,
     );
-    let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
-    check(
+    let forward = |x: &Tensor| model.forward_pixels(x);
+    check_pixels(
         "vjepa2 forward_pixels 3x64x48",
-        &hidden,
-        &reference["pixels_out"],
+        forward,
+        &reference,
+        "pixels",
     );
-
-    let hidden = model.forward_pixels(&reference["single_in"]).unwrap();
-    check(
+    check_pixels(
         "vjepa2 forward_pixels 1x32x32",
-        &hidden,
-        &reference["single_out"],
+        forward,
+        &reference,
+        "single",
     );
 }
 
@@ -138,11 +146,12 @@ fn videoprism_matches_the_reference() {
         1,
     );
     // 3 frames of 36 x 54 pixels: both position tables interpolated.
-    let hidden = model.forward_pixels(&reference["pixels_in"]).unwrap();
-    check(
+    let forward = |x: &Tensor| model.forward_pixels(x);
+    check_pixels(
         "videoprism forward_pixels 3x36x54",
-        &hidden,
-        &reference["pixels_out"],
+        forward,
+        &reference,
+        "pixels",
     );
 }
 

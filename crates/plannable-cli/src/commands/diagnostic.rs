@@ -114,6 +114,16 @@ impl DiagnosticRun {
     }
 }
 
+/// Prints a diagnostic's last line: what it measured (`counted`, e.g. `12
+/// windows x lookaheads`) in how many `seconds`, and the `files` it wrote to
+/// `out`.
+pub fn print_done(counted: &str, seconds: f64, files: usize, out: &Path) {
+    println!(
+        "{counted} in {seconds:.1} s; wrote {files} files to {}",
+        out.display()
+    );
+}
+
 /// A refused setting as the user gave it: the configuration key becomes the
 /// diagnostic's flag (`lookaheads` is `--lookahead`, `min_displacement_mm`
 /// is `--min-displacement`).

@@ -7,7 +7,7 @@ use plannable_eval::identify::run_identify;
 use plannable_report::identify::{identify_table, write_identify_report};
 use plannable_results::diagnostics::identify::IdentifyConfig;
 
-use super::diagnostic::{flagged, DiagnosticInputs};
+use super::diagnostic::{flagged, print_done, DiagnosticInputs};
 use crate::exit::CliResult;
 
 /// Arguments of `plannable identify`.
@@ -51,11 +51,7 @@ pub fn run(args: IdentifyArgs) -> CliResult {
         100.0 * result.findings.chance
     );
     print!("{}", identify_table(&result).to_markdown());
-    println!(
-        "{} windows x lookaheads in {:.1} s; wrote {files} files to {}",
-        result.findings.windows.len(),
-        result.seconds,
-        args.inputs.out.display()
-    );
+    let counted = format!("{} windows x lookaheads", result.findings.windows.len());
+    print_done(&counted, result.seconds, files, &args.inputs.out);
     Ok(())
 }

@@ -7,7 +7,7 @@ use plannable_eval::probe::run_probe;
 use plannable_report::probe::{probe_table, write_probe_report};
 use plannable_results::diagnostics::probe::ProbeConfig;
 
-use super::diagnostic::{flagged, DiagnosticInputs};
+use super::diagnostic::{flagged, print_done, DiagnosticInputs};
 use crate::exit::CliResult;
 
 /// Arguments of `plannable probe`.
@@ -64,11 +64,7 @@ pub fn run(args: ProbeArgs) -> CliResult {
         cfg.min_displacement_mm
     );
     print!("{}", probe_table(&result).to_markdown());
-    println!(
-        "{} transitions in {:.1} s; wrote {files} files to {}",
-        result.findings.transitions.len(),
-        result.seconds,
-        args.inputs.out.display()
-    );
+    let counted = format!("{} transitions", result.findings.transitions.len());
+    print_done(&counted, result.seconds, files, &args.inputs.out);
     Ok(())
 }

@@ -7,7 +7,7 @@ use plannable_model::Distance;
 use plannable_report::range::{range_table, write_range_report};
 use plannable_results::diagnostics::range::{Alternatives, Horizons, RangeConfig};
 
-use super::diagnostic::{flagged, DiagnosticInputs};
+use super::diagnostic::{flagged, print_done, DiagnosticInputs};
 use crate::exit::CliResult;
 
 /// Arguments of `plannable range`.
@@ -96,12 +96,8 @@ pub fn run(args: RangeArgs) -> CliResult {
     let measured = run_range(&run.cache, &run.models, &cfg, run.progress());
     let (result, files) = run.finish(measured, &args.inputs.out, write_range_report)?;
     print!("{}", range_table(&result).to_markdown());
-    println!(
-        "{} windows x lookaheads in {:.1} s; wrote {files} files to {}",
-        result.findings.windows.len(),
-        result.seconds,
-        args.inputs.out.display()
-    );
+    let counted = format!("{} windows x lookaheads", result.findings.windows.len());
+    print_done(&counted, result.seconds, files, &args.inputs.out);
     Ok(())
 }
 
