@@ -9,7 +9,7 @@ mod common;
 use plannable_core::Classify;
 use std::path::Path;
 
-use common::{refused_setting, Frozen, Oracle, SERIAL};
+use common::{refused_setting, serial, Frozen, Oracle};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::identify::run_identify;
@@ -40,7 +40,7 @@ fn rates(result: &IdentifyResult<ModelInfo>, protocol: Protocol) -> Vec<(usize, 
 
 #[test]
 fn an_oracle_identifies_the_recorded_sequence_at_every_lookahead_when_unrolled() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     tch::manual_seed(0);
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 30, 36, 25], "expert");
@@ -96,7 +96,7 @@ fn ties_count_as_failures() {
 
 #[test]
 fn windows_follow_the_range_rules_for_each_protocol() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     // 25 blocks: fraction starts 3, 8, 12, 16, 21.
     let cache = write_cache(dir.path(), &[25], "expert");
@@ -129,7 +129,7 @@ fn windows_follow_the_range_rules_for_each_protocol() {
 
 #[test]
 fn a_random_init_predictor_is_measured_deterministically_from_one_rollout_per_window() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30, 34], "expert");
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();

@@ -12,7 +12,7 @@ use plannable_core::Classify;
 use std::path::Path;
 use std::process::Command;
 
-use common::{refused_setting, Frozen, Oracle, SERIAL};
+use common::{refused_setting, serial, Frozen, Oracle};
 use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
 use plannable_data::latents::{EpisodeEntry, LatentCache, LatentCacheWriter, LatentEpisode, Split};
 use plannable_data::synthetic::synthetic_manifest;
@@ -218,7 +218,7 @@ fn a_predictor_that_imagines_no_motion_is_as_wrong_as_the_no_motion_baseline() {
 
 #[test]
 fn windows_grouped_by_horizon_are_imagined_as_one_at_a_time() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = moving_cache(dir.path());
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
@@ -377,7 +377,7 @@ fn regression_data(rows: i64, cols: i64, seed: i64) -> (Tensor, Tensor, Tensor) 
 
 #[test]
 fn the_decoder_predicts_what_scikit_learn_predicts() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let Some(python) = venv_python() else {
         eprintln!("skipped: no project virtualenv at .venv/ (make setup) to run scikit-learn");
         return;

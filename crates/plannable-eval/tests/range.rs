@@ -7,7 +7,7 @@ use std::path::Path;
 
 mod common;
 
-use common::{refused_setting, Oracle, SERIAL};
+use common::{refused_setting, serial, Oracle};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::expert_episodes;
@@ -31,7 +31,7 @@ fn oracle_range(cache: &LatentCache, cfg: &RangeConfig) -> RangeResult<ModelInfo
 
 #[test]
 fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     tch::manual_seed(0);
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 30, 36, 25], "expert");
@@ -62,7 +62,7 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
 
 #[test]
 fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     // 25 blocks: windows at 3, 8, 12, 16 (21 fails t + 5 < 25? 21 + 5 = 26: out).
     let cache = write_cache(dir.path(), &[25], "expert");
@@ -93,7 +93,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
 
 #[test]
 fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 22, 31], "expert");
     let cfg = RangeConfig {
@@ -125,7 +125,7 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
 
 #[test]
 fn a_random_init_predictor_is_measured_deterministically() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30, 26], "expert");
     let cfg = RangeConfig {
@@ -212,7 +212,7 @@ fn refusals_name_the_problem() {
 
 #[test]
 fn batched_windows_imagine_what_single_windows_do() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30], "expert");
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();

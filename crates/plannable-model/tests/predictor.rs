@@ -18,6 +18,15 @@ fn randn(shape: &[i64]) -> Tensor {
     Tensor::randn(shape, (Kind::Float, Device::Cpu))
 }
 
+/// `t` with its step `step` (along dimension 1) drawn afresh.
+fn redrawn(t: &Tensor, step: i64) -> Tensor {
+    let mut shape = t.size();
+    shape[1] = 1;
+    let out = t.copy();
+    out.narrow(1, step, 1).copy_(&randn(&shape));
+    out
+}
+
 fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
     assert_eq!(a.size(), b.size());
     (a - b).abs().max().double_value(&[])
@@ -122,22 +131,17 @@ fn mask_is_block_causal_over_time() {
     let base = p.forward_sequence(&latents, &actions);
 
     // Changing step 2's state changes the predictions from step 2 on, never before.
-    let later = latents.copy();
-    later.narrow(1, 2, 1).copy_(&randn(&[2, 1, 3, 16]));
-    let changed = p.forward_sequence(&later, &actions);
+    let changed = p.forward_sequence(&redrawn(&latents, 2), &actions);
     assert!(max_abs_diff(&base.narrow(1, 0, 2), &changed.narrow(1, 0, 2)) == 0.0);
     assert!(max_abs_diff(&base.narrow(1, 2, 2), &changed.narrow(1, 2, 2)) > 1e-3);
 
     // Changing a_2 changes the prediction of z_3 (made at step 2) but not of z_1, z_2.
-    let acted = actions.copy();
-    acted.narrow(1, 2, 1).copy_(&randn(&[2, 1, 8]));
-    let changed = p.forward_sequence(&latents, &acted);
+    let changed = p.forward_sequence(&latents, &redrawn(&actions, 2));
     assert!(max_abs_diff(&base.narrow(1, 0, 2), &changed.narrow(1, 0, 2)) == 0.0);
     assert!(max_abs_diff(&base.select(1, 2), &changed.select(1, 2)) > 1e-3);
 
     // Within the window, the last prediction sees the first step.
-    let first = latents.copy();
-    first.narrow(1, 0, 1).copy_(&randn(&[2, 1, 3, 16]));
+    let first = redrawn(&latents, 0);
     let window = p.forward_window(&latents, &actions);
     assert!(max_abs_diff(&window, &p.forward_window(&first, &actions)) > 1e-3);
     assert!(max_abs_diff(&window, &base.select(1, 3)) < 1e-5);
@@ -156,9 +160,7 @@ fn attention_window_spans_history_steps() {
     let latents = randn(&[1, 6, 2, 16]);
     let actions = randn(&[1, 6, 8]);
     let base = p.forward_sequence(&latents, &actions);
-    let old = latents.copy();
-    old.narrow(1, 1, 1).copy_(&randn(&[1, 1, 2, 16]));
-    let changed = p.forward_sequence(&old, &actions);
+    let changed = p.forward_sequence(&redrawn(&latents, 1), &actions);
     // Step 4 sees steps 1..=4, step 5 sees 2..=5.
     assert!(max_abs_diff(&base.select(1, 4), &changed.select(1, 4)) > 1e-3);
     assert!(max_abs_diff(&base.select(1, 5), &changed.select(1, 5)) == 0.0);

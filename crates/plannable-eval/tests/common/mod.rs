@@ -1,6 +1,7 @@
 //! Test doubles shared by the diagnostics' tests: an oracle world model that
 //! knows the recorded futures, and one that imagines a single recorded state
-//! for every candidate; the setting a refusal names.
+//! for every candidate; the setting a refusal names; and the lock that keeps
+//! their use of libtorch's generator apart.
 
 // Each test binary compiles this module and uses only some of it.
 #![allow(dead_code)]
@@ -12,11 +13,18 @@ use plannable_eval::error::DiagError;
 use plannable_eval::imagine::Imaginer;
 use plannable_eval::measured::ModelInfo;
 use plannable_model::{PredictorConfig, Standardiser};
+use std::sync::{Mutex, MutexGuard};
 use tch::{Device, Kind, Tensor};
 
 /// libtorch's global RNG (the oracle's noise, random-init weights) must not
 /// be shared by tests running at the same time.
-pub static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Holds [`SERIAL`] for as long as the guard lives (a test that panicked
+/// while holding it does not block the others).
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// Imagines the true future for the recorded blocks and noise for any other
 /// candidate.
