@@ -26,6 +26,25 @@ pub(crate) fn escape(s: &str) -> String {
         .replace('>', "&gt;")
 }
 
+/// The opening of an SVG figure of `width` x `height` pixels: the document
+/// element, a white background and the bold `title` at `at` (x, y).
+pub(crate) fn svg_start(width: f64, height: f64, title: &str, at: (f64, f64)) -> String {
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="DejaVu Sans, Arial, sans-serif" font-size="11">"#
+    );
+    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        svg,
+        r#"<text x="{:.0}" y="{:.0}" font-size="13" font-weight="bold">{}</text>"#,
+        at.0,
+        at.1,
+        escape(title)
+    );
+    svg
+}
+
 /// The success-per-task bar chart of a summary: per-task rows and the pooled
 /// row (`all`), every condition side by side, with Wilson error bars.
 pub fn success_chart(summary: &Summary, title: &str) -> String {
@@ -50,18 +69,7 @@ pub fn success_chart(summary: &Summary, title: &str) -> String {
     let width = (MARGIN_LEFT + scopes.len() as f64 * group_width + 20.0).max(MIN_WIDTH);
     let height = MARGIN_TOP + PLOT_HEIGHT + LABEL_SPACE + LEGEND_LINE * conditions.len() as f64;
     let y = |rate: f64| MARGIN_TOP + PLOT_HEIGHT * (1.0 - rate);
-    let mut svg = String::new();
-    let _ = writeln!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="DejaVu Sans, Arial, sans-serif" font-size="11">"#
-    );
-    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        svg,
-        r#"<text x="{:.0}" y="20" font-size="13" font-weight="bold">{}</text>"#,
-        MARGIN_LEFT,
-        escape(title)
-    );
+    let mut svg = svg_start(width, height, title, (MARGIN_LEFT, 20.0));
     for tick in 0..=5 {
         let rate = f64::from(tick) / 5.0;
         let _ = writeln!(

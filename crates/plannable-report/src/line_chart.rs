@@ -2,7 +2,7 @@
 //! curves now; percentile-by-lookahead curves later), with an optional
 //! horizontal reference line.
 
-use crate::chart::{escape, PALETTE};
+use crate::chart::{escape, svg_start, PALETTE};
 use std::fmt::Write;
 
 /// One named series of (x, y) points.
@@ -90,17 +90,7 @@ impl LineChart {
         let height = H + legend;
         let px = |x: f64| LEFT + (W - LEFT - RIGHT) * (x - x0) / (x1 - x0);
         let py = |y: f64| TOP + (H - TOP - BOTTOM) * (1.0 - (ty(self.log_y, y) - y0) / (y1 - y0));
-        let mut svg = String::new();
-        let _ = writeln!(
-            svg,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{height}" viewBox="0 0 {W} {height}" font-family="DejaVu Sans, Arial, sans-serif" font-size="11">"#
-        );
-        let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
-        let _ = writeln!(
-            svg,
-            r#"<text x="{LEFT}" y="22" font-size="13" font-weight="bold">{}</text>"#,
-            escape(&self.title)
-        );
+        let mut svg = svg_start(W, height, &self.title, (LEFT, 22.0));
         for t in y_ticks(y0, y1, self.log_y) {
             let value = if self.log_y { 10f64.powf(t) } else { t };
             let y = TOP + (H - TOP - BOTTOM) * (1.0 - (t - y0) / (y1 - y0));
