@@ -7,14 +7,14 @@ use std::path::Path;
 
 mod common;
 
-use common::{refused_setting, Oracle, SERIAL};
+use common::{refused_setting, serial, Oracle};
 use plannable_data::latents::LatentCache;
 use plannable_data::synthetic::write_random_walk_cache;
 use plannable_eval::episodes::expert_episodes;
 use plannable_eval::imagine::Imaginer;
-use plannable_eval::measured::load_models;
+use plannable_eval::measured::{load_models, ModelInfo};
 use plannable_eval::range::run_range;
-use plannable_results::diagnostics::range::{Horizons, RangeConfig};
+use plannable_results::diagnostics::range::{Horizons, RangeConfig, RangeResult};
 use tch::{Device, Tensor};
 
 const DIM: usize = 6;
@@ -24,9 +24,14 @@ fn write_cache(dir: &Path, lengths: &[usize], mode: &str) -> LatentCache {
     write_random_walk_cache(dir, lengths, mode, 1, DIM).unwrap()
 }
 
+/// The range of the oracle on `cache` with `cfg`.
+fn oracle_range(cache: &LatentCache, cfg: &RangeConfig) -> RangeResult<ModelInfo> {
+    run_range(cache, &[Oracle::new(cache)], cfg, |_, _| {}).unwrap()
+}
+
 #[test]
 fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     tch::manual_seed(0);
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 30, 36, 25], "expert");
@@ -34,7 +39,7 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
         horizons: Horizons::List(vec![5]),
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &cfg);
     let curve = &result.findings.curves[0];
     for p in &curve.points {
         if p.lookahead <= 5 {
@@ -57,17 +62,11 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
 
 #[test]
 fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     // 25 blocks: windows at 3, 8, 12, 16 (21 fails t + 5 < 25? 21 + 5 = 26: out).
     let cache = write_cache(dir.path(), &[25], "expert");
-    let result = run_range(
-        &cache,
-        &[Oracle::new(&cache)],
-        &RangeConfig::default(),
-        |_, _| {},
-    )
-    .unwrap();
+    let result = oracle_range(&cache, &RangeConfig::default());
     let count = |l: usize| {
         result.findings.curves[0]
             .points
@@ -85,7 +84,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
         fixed_windows: true,
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &fixed, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &fixed);
     assert!(result.findings.curves[0]
         .points
         .iter()
@@ -94,7 +93,7 @@ fn targets_beyond_the_episode_are_omitted_and_windows_counted() {
 
 #[test]
 fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[40, 22, 31], "expert");
     let cfg = RangeConfig {
@@ -102,7 +101,7 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
         lookaheads: vec![1, 5],
         ..RangeConfig::default()
     };
-    let result = run_range(&cache, &[Oracle::new(&cache)], &cfg, |_, _| {}).unwrap();
+    let result = oracle_range(&cache, &cfg);
     let windows_of = |k: usize| -> Vec<(u64, usize, usize)> {
         result
             .findings
@@ -126,7 +125,7 @@ fn a_horizon_sweep_uses_the_same_windows_for_every_horizon() {
 
 #[test]
 fn a_random_init_predictor_is_measured_deterministically() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30, 26], "expert");
     let cfg = RangeConfig {
@@ -165,35 +164,40 @@ fn refusals_name_the_problem() {
     assert!(err.contains("no successful expert episode"), "{err}");
 
     let short = write_cache(&dir.path().join("short"), &[12], "expert");
-    let too_far = RangeConfig {
-        lookaheads: vec![15, 20],
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &too_far, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "lookaheads");
-    assert!(err.contains("12 control steps"), "{err}");
-
-    let bad_threshold = RangeConfig {
-        thresholds: vec![10.0, 0.0],
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &bad_threshold, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "thresholds");
-    assert!(err.contains("(0, 100]"), "{err}");
-
-    let too_long = RangeConfig {
-        horizons: Horizons::List(vec![12]),
-        ..RangeConfig::default()
-    };
-    let (setting, err) = refused_setting(
-        run_range(&short, &[Oracle::new(&short)], &too_long, |_, _| {}).unwrap_err(),
-    );
-    assert_eq!(setting, "horizons");
-    assert!(err.contains("12 leaves no window"), "{err}");
+    // Settings refused for this cache or alone: the key and the reason.
+    let refusals = [
+        (
+            RangeConfig {
+                lookaheads: vec![15, 20],
+                ..RangeConfig::default()
+            },
+            "lookaheads",
+            "12 control steps",
+        ),
+        (
+            RangeConfig {
+                thresholds: vec![10.0, 0.0],
+                ..RangeConfig::default()
+            },
+            "thresholds",
+            "(0, 100]",
+        ),
+        (
+            RangeConfig {
+                horizons: Horizons::List(vec![12]),
+                ..RangeConfig::default()
+            },
+            "horizons",
+            "12 leaves no window",
+        ),
+    ];
+    for (cfg, key, reason) in refusals {
+        let (setting, err) = refused_setting(
+            run_range(&short, &[Oracle::new(&short)], &cfg, |_, _| {}).unwrap_err(),
+        );
+        assert_eq!(setting, key);
+        assert!(err.contains(reason), "{err}");
+    }
 
     let err = load_models(
         &["a=random-init".into(), "a=random-init".into()],
@@ -208,7 +212,7 @@ fn refusals_name_the_problem() {
 
 #[test]
 fn batched_windows_imagine_what_single_windows_do() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30], "expert");
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
