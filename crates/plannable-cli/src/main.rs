@@ -60,7 +60,30 @@ enum Command {
     Bench(commands::bench::BenchCommand),
 }
 
+/// `plannable ... | head` ends quietly when the reader closes the pipe, as
+/// Unix tools do. Rust ignores SIGPIPE (so that a closed pipe to a simulator
+/// worker is an error the pool handles, not a silent death), and `print!`
+/// then panics on a closed stdout: that panic, and only that one, exits
+/// with status 141 (128 + SIGPIPE, what a shell reports for a tool the
+/// signal ended) and no message. Every other panic is reported as before.
+fn quiet_on_closed_stdout() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or_default();
+        if message.starts_with("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        report(info);
+    }));
+}
+
 fn main() -> std::process::ExitCode {
+    quiet_on_closed_stdout();
     let args = commands::plan::critic_flag_as_subcommand(std::env::args_os().collect())
         .unwrap_or_else(|e| e.exit());
     let cli = Cli::parse_from(args);

@@ -28,19 +28,26 @@ pub fn run(args: CompareArgs) -> CliResult {
     let b = read_records(&args.b)?;
     let cmp = compare(&a, &b).map_err(|e| UsageError(e.to_string()))?;
     let markdown = format!("{}\n{}", cmp.headline(), cmp.table().to_markdown());
-    print!("{markdown}");
-    if let Some(out) = &args.out {
-        let md = out.with_extension("md");
-        if md == *out {
-            return Err(UsageError(format!(
-                "--out {}: expected a JSON file name (its Markdown goes beside it as .md)",
-                out.display()
-            ))
-            .into());
+    // The files first: a reader that closes stdout early loses no file.
+    let written = match &args.out {
+        Some(out) => {
+            let md = out.with_extension("md");
+            if md == *out {
+                return Err(UsageError(format!(
+                    "--out {}: expected a JSON file name (its Markdown goes beside it as .md)",
+                    out.display()
+                ))
+                .into());
+            }
+            crate::exit::write_json(out, &cmp)?;
+            plannable_core::fsutil::write_atomic(&md, markdown.as_bytes())?;
+            Some(format!("wrote {} and {}", out.display(), md.display()))
         }
-        crate::exit::write_json(out, &cmp)?;
-        plannable_core::fsutil::write_atomic(&md, markdown.as_bytes())?;
-        println!("wrote {} and {}", out.display(), md.display());
+        None => None,
+    };
+    print!("{markdown}");
+    if let Some(written) = written {
+        println!("{written}");
     }
     Ok(())
 }
