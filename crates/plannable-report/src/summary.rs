@@ -11,7 +11,7 @@ use crate::chart::success_chart;
 use crate::line_chart::{LineChart, Series};
 use crate::result_folder::ResultFiles;
 use crate::table::{pct, Table};
-use plannable_results::stats::SuccessRate;
+use plannable_results::stats::{quantile_linear, SuccessRate};
 use plannable_results::EpisodeRecord;
 use plannable_sim::{Task, TaskGroup};
 use serde::Serialize;
@@ -84,15 +84,10 @@ impl Counts {
     }
 }
 
-/// The median of `values` (the mean of the middle two for an even count).
-fn median(mut values: Vec<f64>) -> Option<f64> {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    match n {
-        0 => None,
-        _ if n % 2 == 1 => Some(values[n / 2]),
-        _ => Some((values[n / 2 - 1] + values[n / 2]) / 2.0),
-    }
+/// The median of `values` (numpy's, the mean of the middle two for an
+/// even count); `None` when there are none.
+fn median(values: Vec<f64>) -> Option<f64> {
+    quantile_linear(&values, 0.5).ok()
 }
 
 fn group_of(task: &str) -> TaskGroup {
