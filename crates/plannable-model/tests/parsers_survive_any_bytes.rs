@@ -12,7 +12,7 @@ mod outside_bytes;
 #[path = "../../plannable-core/tests/support/wrong_json.rs"]
 mod wrong_json;
 
-use plannable_data::latents::{CacheManifest, LatentDtype};
+use plannable_data::synthetic::synthetic_manifest;
 use plannable_model::trained::{read_training_record, write_config, TrainingRecord, STATS_FILE};
 use plannable_model::{
     Checkpoint, CheckpointError, PredictorChoice, PredictorConfig, TrainConfig, TrainedModel,
@@ -41,21 +41,7 @@ fn config() -> PredictorConfig {
 fn record() -> TrainingRecord {
     TrainingRecord {
         settings: TrainConfig::default(),
-        latents: CacheManifest {
-            encoder: "pixels".into(),
-            pretrained: false,
-            weights_sha256: None,
-            tokens: "pooled".into(),
-            tokens_per_state: 1,
-            dim: 2,
-            dtype: LatentDtype::F32,
-            dataset: "/data".into(),
-            dataset_sha256: "abc".into(),
-            preprocessing: "none".into(),
-            env_steps_per_state: 2,
-            history_frames: 16,
-            plannable_version: "0".into(),
-        },
+        latents: synthetic_manifest(1, 2),
         stats: "/cache/stats.safetensors".into(),
         stats_copy: STATS_FILE.into(),
         seed: 0,
