@@ -12,12 +12,13 @@ use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
 use plannable_model::{Checkpoint, Distance, PredictorChoice, PredictorConfig, Standardiser};
-use plannable_plan::cem::CemConfig;
+use plannable_plan::cem::{Cem, CemConfig};
 use plannable_plan::closed_loop::{
     record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
 };
 use plannable_plan::live_encoder::LiveEncoder;
 use plannable_plan::model_planner::{Feedback, ModelLoopConfig, ModelPlanError, ModelPlanner};
+use plannable_plan::select::Search;
 use plannable_plan::targets::TargetSpec;
 use plannable_plan::world_model::{LiveWorldModel, WorldModelError, WorldModelSpec, ENCODE_BATCH};
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
@@ -229,7 +230,7 @@ pub fn bench_control_step(
             };
             let mut planner = ModelPlanner::new(
                 &model,
-                cfg.cem.clone(),
+                Search::Cem(Cem::new(cfg.cem.clone())),
                 target.clone(),
                 model_loop.clone(),
                 &demos,

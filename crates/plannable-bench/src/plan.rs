@@ -2,13 +2,15 @@
 //! planner on one worker and on several in parallel, and the share of the
 //! critic's time spent in IPC rather than simulation.
 
-use plannable_plan::cem::{env_actions, CemConfig};
+use plannable_plan::cem::{env_actions, Cem, CemConfig};
 use plannable_plan::closed_loop::{
     record_demonstration, Controller, Demonstrations, LoopConfig, PlanEpisode,
 };
+use plannable_plan::run::PlanError;
+use plannable_plan::select::Search;
 use plannable_plan::sim_planner::SimPlanner;
 use plannable_plan::targets::TargetSpec;
-use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, SimError, Task};
+use plannable_sim::{Env, Pool, PoolItem, PythonEnv, RenderWhen, Task};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -46,7 +48,7 @@ pub fn bench_plan(
     cem: &CemConfig,
     decisions: usize,
     jobs_list: &[usize],
-) -> Result<Vec<PlanBenchRow>, SimError> {
+) -> Result<Vec<PlanBenchRow>, PlanError> {
     let cfg = LoopConfig {
         max_steps: 200,
         plan_seed: 0,
@@ -72,7 +74,13 @@ pub fn bench_plan(
                     own: record_demonstration(env, task, item.0.seed, cfg.max_steps, false)?,
                     other: None,
                 };
-                let mut planner = SimPlanner::new(cem.clone(), target, &demos, &cfg, &item.0);
+                let mut planner = SimPlanner::new(
+                    Search::Cem(Cem::new(cem.clone())),
+                    target,
+                    &demos,
+                    &cfg,
+                    &item.0,
+                );
                 let (mut obs, _) = env.reset(item.0.seed, false)?;
                 let t = Instant::now();
                 for _ in 0..decisions {
@@ -85,7 +93,7 @@ pub fn bench_plan(
                 }
                 let spent = t.elapsed();
                 let (simulate, ipc) = planner.critic_time();
-                Ok::<_, SimError>((spent, simulate, ipc))
+                Ok::<_, PlanError>((spent, simulate, ipc))
             },
             || {},
         )?;

@@ -38,6 +38,9 @@ enum Command {
     ConvertWeights(commands::convert::ConvertArgs),
     /// Train the action-conditioned predictor on a latent cache.
     Train(commands::train::TrainArgs),
+    /// Train the built-in proposal policy (flow-matching action chunks on
+    /// state and task, by behaviour cloning; not a VLA) on a collected dataset.
+    TrainPolicy(commands::train_policy::TrainPolicyArgs),
     /// The plannable range: expert percentile by target lookahead, P*, dispersion.
     Range(commands::range::RangeArgs),
     /// Action identification: is the recorded action sequence imagined closest to the real future?
@@ -97,6 +100,7 @@ fn main() -> std::process::ExitCode {
         Command::Encode(args) => commands::encode::run(args),
         Command::ConvertWeights(args) => commands::convert::run(venv, args),
         Command::Train(args) => commands::train::run(args),
+        Command::TrainPolicy(args) => commands::train_policy::run(args),
         Command::Range(args) => commands::range::run(args),
         Command::Identify(args) => commands::identify::run(args),
         Command::Probe(args) => commands::probe::run(args),

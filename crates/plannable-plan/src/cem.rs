@@ -101,6 +101,8 @@ pub struct Decision {
     pub mean: Vec<f32>,
     /// The best score seen in the last iteration.
     pub best_score: f64,
+    /// With selection, the index of the chosen proposal.
+    pub proposal: Option<usize>,
 }
 
 /// A CEM planner that remembers its previous solution for the warm start.
@@ -183,6 +185,7 @@ impl Cem {
             block,
             mean,
             best_score,
+            proposal: None,
         })
     }
 }

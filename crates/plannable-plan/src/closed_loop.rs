@@ -152,8 +152,11 @@ pub struct Choice {
     pub located: Located,
     /// The 7-d state of the targeted demonstration point.
     pub target_state: State7,
-    /// The chosen plan's predicted score (the lowest of the last CEM iteration).
+    /// The chosen plan's predicted score (the lowest of the last CEM
+    /// iteration, or of the proposals).
     pub score: f64,
+    /// With selection, the index of the chosen proposal.
+    pub proposal: Option<usize>,
 }
 
 /// Chooses the block to execute at each control step. The loop tells it
@@ -233,6 +236,7 @@ pub fn run_closed_loop<E: Env, C: Controller<E>>(
             localised: choice.located.nearest,
             target: choice.located.target,
             score: choice.score,
+            proposal: choice.proposal,
         });
         let block = choice.block;
         let n = ENV_STEPS_PER_BLOCK.min(cfg.max_steps - out.steps);

@@ -9,6 +9,9 @@
 //!   ([`sim_planner`], real-simulator branch rollouts) or the learned world
 //!   model ([`model_planner`]: a [`LiveWorldModel`], i.e. a
 //!   `plannable_model::TrainedModel` with its [`live_encoder::LiveEncoder`]);
+//! - [`select`]: what a planner searches with: CEM, or a policy's
+//!   proposals scored by the critic (PROTOCOL.md section 6), or the policy
+//!   alone;
 //! - [`run`] and [`model_run`] run a whole condition over tasks and episodes
 //!   into an append-only results file (`plannable_results`), resumable and
 //!   shardable.
@@ -22,6 +25,7 @@ pub mod model_critic;
 pub mod model_planner;
 pub mod model_run;
 pub mod run;
+pub mod select;
 pub mod sim_critic;
 pub mod sim_planner;
 pub mod targets;

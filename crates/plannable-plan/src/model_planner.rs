@@ -16,7 +16,6 @@
 //! latent state as the demonstration state of highest cosine similarity and
 //! advances `L` control steps (capped); a goal is the final frame's state.
 
-use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
     record_demonstrations, run_closed_loop, Choice, Controller, Demonstrations, LoopConfig,
     PlanEpisode,
@@ -26,6 +25,7 @@ use crate::latent_history::LatentHistory;
 use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::run::PlanSettings;
+use crate::select::{render_union, Search};
 use crate::sim_planner::cem_rng;
 use crate::targets::{locate_by_similarity, Located, TargetSpec};
 use crate::video::{start_filming, VideoError};
@@ -131,6 +131,9 @@ pub enum ModelPlanError {
     /// The episode's video could not be written.
     #[error(transparent)]
     Video(#[from] VideoError),
+    /// The proposal policy failed.
+    #[error(transparent)]
+    Policy(#[from] plannable_policy::ProposalError),
 }
 
 impl plannable_core::Classify for ModelPlanError {
@@ -140,6 +143,7 @@ impl plannable_core::Classify for ModelPlanError {
         match self {
             ModelPlanError::Sim(e) => e.is_input_error(),
             ModelPlanError::Video(e) => e.is_input_error(),
+            ModelPlanError::Policy(e) => e.is_input_error(),
             _ => false,
         }
     }
@@ -213,7 +217,7 @@ struct Timers {
 pub struct ModelPlanner<'m> {
     model: &'m LiveWorldModel,
     cfg: ModelLoopConfig,
-    cem: Cem,
+    search: Search,
     rng: ChaCha8Rng,
     target: TargetSpec,
     targets: LatentTargets,
@@ -226,11 +230,11 @@ pub struct ModelPlanner<'m> {
 }
 
 impl<'m> ModelPlanner<'m> {
-    /// A planner for one episode, encoding the target latents of `demos`
-    /// (which must have been recorded with frames).
+    /// A planner for one episode searching with `search`, encoding the
+    /// target latents of `demos` (which must have been recorded with frames).
     pub fn new(
         model: &'m LiveWorldModel,
-        cem: CemConfig,
+        search: Search,
         target: TargetSpec,
         cfg: ModelLoopConfig,
         demos: &Demonstrations,
@@ -242,7 +246,7 @@ impl<'m> ModelPlanner<'m> {
         Ok(ModelPlanner {
             model,
             cfg,
-            cem: Cem::new(cem),
+            search,
             rng: cem_rng(loop_cfg, ep),
             target,
             targets,
@@ -307,17 +311,19 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
     type Error = ModelPlanError;
 
     fn frames_wanted(&self) -> RenderWhen {
-        if !self.model.encoder.needs_frames() {
+        let encoder = if !self.model.encoder.needs_frames() {
             RenderWhen::Never
         } else if self.history.is_none() || self.cfg.renders_after(self.control_step) {
             RenderWhen::Every
         } else {
             RenderWhen::Never
-        }
+        };
+        render_union(encoder, self.search.frames_wanted())
     }
 
     fn start(&mut self, obs: &Observation, frame: Option<Frame>) -> Result<(), ModelPlanError> {
         self.observation = Some(*obs);
+        self.search.start(frame.as_ref());
         if self.model.encoder.needs_frames() {
             self.frames
                 .push(0, frame.ok_or(MissingFrame { end: 0, missing: 0 })?);
@@ -328,19 +334,23 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         Ok(())
     }
 
-    fn decide(&mut self, _env: &mut E, _obs: &Observation) -> Result<Choice, ModelPlanError> {
+    fn decide(&mut self, _env: &mut E, obs: &Observation) -> Result<Choice, ModelPlanError> {
         let current = self.history().latest();
         let (target, located) = self.target_latent(&current)?;
         let history = self.history.as_ref().expect(NOT_STARTED);
         let predictor = &self.model.checkpoint.predictor;
         let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance);
-        let decision = self.cem.decide(&mut critic, &mut self.rng)?;
+        let decision = self
+            .search
+            .decide(&mut critic, &mut self.rng, obs)
+            .map_err(|e| e.into_error::<ModelPlanError>())?;
         self.timers.predict += critic.elapsed;
         Ok(Choice {
             block: decision.block,
             located,
             target_state: self.targets.states[located.target],
             score: decision.best_score,
+            proposal: decision.proposal,
         })
     }
 
@@ -350,9 +360,14 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         step: StepOutcome,
     ) -> Result<(), ModelPlanError> {
         self.observation = step.obs.last().copied().or(self.observation);
-        let first_frame = self.control_step * ENV_STEPS_PER_BLOCK + 1;
-        for (i, frame) in step.frames.into_iter().enumerate() {
-            self.frames.push(first_frame + i, frame);
+        self.search.observe(&step);
+        // Frames go into the encoder's history only where every env step
+        // rendered one (a policy's lone last frame is not the encoder's).
+        if step.frames.len() == step.obs.len() {
+            let first_frame = self.control_step * ENV_STEPS_PER_BLOCK + 1;
+            for (i, frame) in step.frames.into_iter().enumerate() {
+                self.frames.push(first_frame + i, frame);
+            }
         }
         self.control_step += 1;
         let next = if self.cfg.observes(self.control_step) {
@@ -378,7 +393,7 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
             ("encode_demo".into(), t.encode_demo),
             ("localise".into(), t.localise),
             ("predict".into(), t.predict),
-            ("cem".into(), self.cem.bookkeeping()),
+            self.search.timing(),
         ]
     }
 }
@@ -391,6 +406,7 @@ pub fn run_model_episode<E: Env>(
     model: &LiveWorldModel,
     plan: &PlanSettings,
     cfg: &ModelLoopConfig,
+    policy: Option<&plannable_policy::PolicySpec>,
     video: Option<&Path>,
 ) -> Result<EpisodeOutcome, ModelPlanError> {
     let (target, loop_cfg) = (&plan.target, &plan.episode_loop);
@@ -399,9 +415,10 @@ pub fn run_model_episode<E: Env>(
         Ok(demos) => demos,
         Err(omitted) => return Ok(omitted),
     };
+    let search = Search::open(&plan.controller, &plan.cem, policy, loop_cfg, ep)?;
     let mut planner = ModelPlanner::new(
         model,
-        plan.cem.clone(),
+        search,
         target.clone(),
         cfg.clone(),
         &demos,

@@ -11,6 +11,7 @@ use crate::closed_loop::PlanEpisode;
 use crate::model_planner::{run_model_episode, ModelLoopConfig};
 use crate::run::{run_condition, PlanError, PlanReport, PlanSettings, RunScope};
 use crate::world_model::{LiveWorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
+use plannable_policy::PolicySpec;
 use plannable_results::Condition;
 use plannable_results::EpisodeOutcome;
 use plannable_sim::PythonEnv;
@@ -90,7 +91,10 @@ pub fn run_model_condition(
     let plan = &condition.plan;
     run_condition(
         python,
-        scope.render_settings(!condition.world_model.is_privileged_state()),
+        scope.render_settings(
+            !condition.world_model.is_privileged_state()
+                || scope.policy.as_ref().is_some_and(PolicySpec::needs_image),
+        ),
         scope.jobs,
         scope.episodes(plan.seed_base),
         Condition::of(condition),
@@ -103,6 +107,7 @@ pub fn run_model_condition(
                 &model,
                 plan,
                 &condition.model_loop,
+                scope.policy.as_ref(),
                 scope.video_of(ep).as_deref(),
             )?)
         },

@@ -6,10 +6,12 @@
 use crate::cem::CemConfig;
 use crate::closed_loop::{LoopConfig, PlanEpisode};
 use crate::model_planner::ModelPlanError;
+use crate::select::ControllerSpec;
 use crate::sim_planner::run_sim_episode;
 use crate::targets::TargetSpec;
 use crate::video::{VideoError, VideoSettings};
 use crate::world_model::WorldModelError;
+use plannable_policy::{PolicySpec, ProposalError};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, ResultsError, ResultsFile, Shard};
 use plannable_sim::{
@@ -27,8 +29,12 @@ pub struct PlanSettings {
     pub target: TargetSpec,
     /// The CEM search.
     pub cem: CemConfig,
-    /// The budget, candidates x rollout steps x iterations.
+    /// The budget, candidates x rollout steps x iterations (or the proposals).
     pub budget: String,
+    /// What searches: CEM, or a policy's proposals (left out for CEM, so
+    /// that CEM conditions keep the hash they had before selection existed).
+    #[serde(skip_serializing_if = "ControllerSpec::is_cem")]
+    pub controller: ControllerSpec,
     /// The episode loop.
     pub episode_loop: LoopConfig,
     /// Episode `e` resets with `seed_base + e`.
@@ -58,6 +64,9 @@ pub struct RunScope {
     pub jobs: usize,
     /// The episodes filmed, if any (not part of the condition).
     pub video: Option<VideoSettings>,
+    /// Where a proposal controller's policy comes from (its identity is in
+    /// the condition).
+    pub policy: Option<PolicySpec>,
 }
 
 impl RunScope {
@@ -108,6 +117,9 @@ pub enum PlanError {
     /// A worker could not load the world model.
     #[error(transparent)]
     WorldModel(#[from] WorldModelError),
+    /// The proposal policy failed.
+    #[error(transparent)]
+    Policy(#[from] ProposalError),
 }
 
 impl plannable_core::Classify for PlanError {
@@ -118,6 +130,7 @@ impl plannable_core::Classify for PlanError {
             PlanError::Video(e) => e.is_input_error(),
             PlanError::Episode(e) => e.is_input_error(),
             PlanError::WorldModel(e) => e.is_input_error(),
+            PlanError::Policy(e) => e.is_input_error(),
         }
     }
 }
@@ -227,14 +240,14 @@ pub fn run_sim_condition(
     let plan = &condition.plan;
     run_condition(
         python,
-        scope.render_settings(false),
+        scope.render_settings(scope.policy.as_ref().is_some_and(PolicySpec::needs_image)),
         scope.jobs,
         scope.episodes(plan.seed_base),
         Condition::of(condition),
         out,
         |env, ep| {
             let video = scope.video_of(ep);
-            run_sim_episode(env, ep, plan, video.as_deref())
+            run_sim_episode(env, ep, plan, scope.policy.as_ref(), video.as_deref())
         },
         on_episode,
     )
@@ -252,6 +265,7 @@ mod tests {
                 target: TargetSpec::Subgoal { lookahead: 5 },
                 cem: CemConfig::default(),
                 budget: CemConfig::default().budget(),
+                controller: ControllerSpec::Cem,
                 episode_loop: LoopConfig {
                     max_steps: 200,
                     plan_seed: 0,
@@ -284,6 +298,7 @@ mod tests {
             shard: Shard::parse("1/2").unwrap(),
             jobs: 1,
             video: None,
+            policy: None,
         };
         let eps = scope.episodes(100);
         let keys: Vec<(&str, u64, u64)> = eps

@@ -3,18 +3,20 @@
 //! space (nearest demonstrated state under the Euclidean distance, advanced
 //! `L` control steps).
 
-use crate::cem::{Cem, CemConfig};
 use crate::closed_loop::{
     record_demonstrations, run_closed_loop, Choice, Controller, Demonstrations, LoopConfig,
     PlanEpisode,
 };
 use crate::run::{PlanError, PlanSettings};
+use crate::select::{render_union, Search};
 use crate::sim_critic::SimCritic;
 use crate::targets::{locate, neg_euclidean, Located, TargetSpec};
 use crate::video::start_filming;
+use plannable_core::protocol::BLOCK_DIM;
 use plannable_core::seeding::rng_for;
+use plannable_policy::PolicySpec;
 use plannable_results::EpisodeOutcome;
-use plannable_sim::{Env, Observation, SimError, State7};
+use plannable_sim::{Env, Frame, Observation, RenderWhen, State7, StepOutcome};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 use std::time::Duration;
@@ -22,7 +24,7 @@ use std::time::Duration;
 /// The exact-dynamics planner: CEM over real-simulator branch rollouts,
 /// targets in 7-d state space.
 pub struct SimPlanner {
-    cem: Cem,
+    search: Search,
     target: TargetSpec,
     demo_states: Vec<State7>,
     goal: State7,
@@ -44,9 +46,10 @@ pub fn cem_rng(cfg: &LoopConfig, ep: &PlanEpisode) -> ChaCha8Rng {
 
 impl SimPlanner {
     /// A planner for one episode with its demonstrations (the goal of
-    /// another reset is that demonstration's final state).
+    /// another reset is that demonstration's final state), searching with
+    /// `search`.
     pub fn new(
-        cem: CemConfig,
+        search: Search,
         target: TargetSpec,
         demos: &Demonstrations,
         cfg: &LoopConfig,
@@ -57,7 +60,7 @@ impl SimPlanner {
         let goal_states = goal_demo.states();
         let goal = *goal_states.last().expect("a demonstration point");
         SimPlanner {
-            cem: Cem::new(cem),
+            search,
             target,
             demo_states,
             goal,
@@ -95,12 +98,29 @@ impl SimPlanner {
 }
 
 impl<E: Env> Controller<E> for SimPlanner {
-    type Error = SimError;
+    type Error = PlanError;
 
-    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<Choice, SimError> {
+    fn frames_wanted(&self) -> RenderWhen {
+        render_union(RenderWhen::Never, self.search.frames_wanted())
+    }
+
+    fn start(&mut self, _obs: &Observation, frame: Option<Frame>) -> Result<(), PlanError> {
+        self.search.start(frame.as_ref());
+        Ok(())
+    }
+
+    fn observe(&mut self, _block: &[f32; BLOCK_DIM], step: StepOutcome) -> Result<(), PlanError> {
+        self.search.observe(&step);
+        Ok(())
+    }
+
+    fn decide(&mut self, env: &mut E, obs: &Observation) -> Result<Choice, PlanError> {
         let (target, located) = self.target_state(&obs.state7());
         let mut critic = SimCritic::new(env, target);
-        let decision = self.cem.decide(&mut critic, &mut self.rng)?;
+        let decision = self
+            .search
+            .decide(&mut critic, &mut self.rng, obs)
+            .map_err(|e| e.into_error::<PlanError>())?;
         self.branch += critic.elapsed;
         self.simulate += critic.simulated;
         Ok(Choice {
@@ -108,6 +128,7 @@ impl<E: Env> Controller<E> for SimPlanner {
             located,
             target_state: target,
             score: decision.best_score,
+            proposal: decision.proposal,
         })
     }
 
@@ -116,17 +137,19 @@ impl<E: Env> Controller<E> for SimPlanner {
         vec![
             ("simulate".into(), simulate),
             ("ipc".into(), ipc),
-            ("cem".into(), self.cem.bookkeeping()),
+            self.search.timing(),
         ]
     }
 }
 
 /// Runs one exact-dynamics episode end to end: the demonstrations (no
-/// rendering, unless it is filmed into `video`) and the closed loop.
+/// rendering, unless it is filmed into `video`) and the closed loop, with
+/// `policy` opened for a proposal controller.
 pub fn run_sim_episode<E: Env>(
     env: &mut E,
     ep: &PlanEpisode,
     plan: &PlanSettings,
+    policy: Option<&PolicySpec>,
     video: Option<&Path>,
 ) -> Result<EpisodeOutcome, PlanError> {
     let (target, cfg) = (&plan.target, &plan.episode_loop);
@@ -135,7 +158,8 @@ pub fn run_sim_episode<E: Env>(
         Ok(demos) => demos,
         Err(omitted) => return Ok(omitted),
     };
-    let mut planner = SimPlanner::new(plan.cem.clone(), target.clone(), &demos, cfg, ep);
+    let search = Search::open(&plan.controller, &plan.cem, policy, cfg, ep)?;
+    let mut planner = SimPlanner::new(search, target.clone(), &demos, cfg, ep);
     let mut filming = start_filming(video, ep, &demos, target)?;
     let outcome = run_closed_loop(env, ep, &demos.own, cfg, &mut planner, filming.as_mut())?;
     if let Some(filming) = filming {

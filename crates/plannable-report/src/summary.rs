@@ -452,6 +452,7 @@ pub(crate) mod tests {
                 localised: Some(0),
                 target: 5,
                 score: 0.1,
+                proposal: None,
             })
             .collect();
         r.outcome.final_distance_to_goal = Some(last);

@@ -187,6 +187,9 @@ pub struct StepTrace {
     /// The chosen plan's predicted score `J`: the lowest score of the last
     /// CEM iteration, in the critic's own units.
     pub score: f64,
+    /// With selection among a policy's proposals, the chosen one's index.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub proposal: Option<usize>,
 }
 
 impl EpisodeOutcome {

@@ -40,6 +40,7 @@ fn write_valid_file() -> Vec<u8> {
             localised: Some(3),
             target: 4,
             score: -1.0,
+            proposal: Some(2),
         }];
         outcome.final_distance_to_goal = Some(0.125);
         file.append("reach", episode, 1000 + episode, outcome)

@@ -19,3 +19,4 @@ pub mod report;
 pub mod summary;
 pub mod tasks;
 pub mod train;
+pub mod train_policy;

@@ -15,9 +15,11 @@ use plannable_plan::model_run::{
     identify_world_model, run_model_condition, threads_per_job, ModelCondition,
 };
 use plannable_plan::run::{run_sim_condition, PlanReport, PlanSettings, RunScope, SimCondition};
+use plannable_plan::select::{ControllerSpec, PolicyBaseline};
 use plannable_plan::video::VideoSettings;
 use plannable_plan::world_model::WorldModelError;
 use plannable_plan::{Feedback, GoalReset, ModelLoopConfig, TargetSpec, WorldModelSpec};
+use plannable_policy::{PolicyIdentity, PolicySpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, Shard};
 use plannable_sim::{default_jobs, PythonEnv};
@@ -41,10 +43,13 @@ pub struct PlanArgs {
 enum PlanCommand {
     /// The exact-dynamics reference: real-simulator rollouts, scored by the
     /// 7-d state distance to the target.
-    Sim(RunArgs),
+    Sim(SimPlanArgs),
     /// The learned world model: the checkpoint's encoder and predictor,
     /// scored in latent space.
     Model(ModelPlanArgs),
+    /// The proposal policy alone (the selection baselines): no critic
+    /// chooses; the executed block is scored by exact dynamics for the trace.
+    Policy(PolicyPlanArgs),
 }
 
 /// `plan --critic sim|model FLAGS` as `plan sim|model FLAGS`, and `plan
@@ -180,7 +185,11 @@ fn existing_file(path: &str) -> Result<PathBuf, UsageError> {
 
 impl RunArgs {
     /// The plan, the episodes it runs and the results file.
-    fn settings(self) -> CliResult<(PlanSettings, RunScope, PathBuf)> {
+    fn settings(
+        self,
+        controller: (ControllerSpec, Option<PolicySpec>),
+    ) -> CliResult<(PlanSettings, RunScope, PathBuf)> {
+        let (controller, policy) = controller;
         let cem = self.cem.config()?;
         let target = match (self.target, self.goal_reset) {
             (TargetKind::Subgoal, Some(_)) => {
@@ -201,7 +210,8 @@ impl RunArgs {
             .or(self.resume)
             .ok_or_else(|| UsageError("name the results file with --out FILE".into()))?;
         let plan = PlanSettings {
-            budget: cem.budget(),
+            budget: controller.budget(&cem),
+            controller,
             target,
             cem,
             episode_loop: LoopConfig {
@@ -219,9 +229,19 @@ impl RunArgs {
                 dir,
                 episodes: self.video_episodes,
             }),
+            policy,
         };
         Ok((plan, scope, out))
     }
+}
+
+/// Arguments of `plannable plan sim`.
+#[derive(Args)]
+struct SimPlanArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    #[command(flatten)]
+    select: SelectArgs,
 }
 
 /// Arguments of `plannable plan model`.
@@ -231,6 +251,92 @@ struct ModelPlanArgs {
     run: RunArgs,
     #[command(flatten)]
     model: ModelArgs,
+    #[command(flatten)]
+    select: SelectArgs,
+}
+
+/// Arguments of `plannable plan policy`.
+#[derive(Args)]
+struct PolicyPlanArgs {
+    #[command(flatten)]
+    run: RunArgs,
+    /// Which baseline: one chunk's first two actions, or the first action of
+    /// each of two independent draws (the policy queried once per env step).
+    #[arg(long, value_enum, default_value_t = PolicyBaseline::Chunk)]
+    baseline: PolicyBaseline,
+    #[command(flatten)]
+    policy: PolicyArgs,
+}
+
+/// What searches with a critic.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ControllerKind {
+    /// The cross-entropy method over the critic.
+    Cem,
+    /// The critic picks the best of a policy's proposals (--policy).
+    Select,
+}
+
+/// The controller flags of the critics.
+#[derive(Args)]
+struct SelectArgs {
+    /// The controller: CEM, or selection among --num-proposals chunks of --policy.
+    #[arg(long, value_enum, default_value_t = ControllerKind::Cem)]
+    controller: ControllerKind,
+    /// With --controller select: action chunks proposed per control step.
+    #[arg(long, value_name = "N", default_value_t = 8)]
+    num_proposals: usize,
+    #[command(flatten)]
+    policy: PolicyArgs,
+}
+
+/// Where proposals come from.
+#[derive(Args)]
+struct PolicyArgs {
+    /// The proposal policy: a built-in policy folder (`plannable
+    /// train-policy`), answering in-process.
+    #[arg(long, value_name = "DIR")]
+    policy: Option<String>,
+    /// Scale of the proposals' initial noise (1: the policy's own distribution).
+    #[arg(long, value_name = "T", default_value_t = 1.0)]
+    temperature: f32,
+}
+
+impl PolicyArgs {
+    /// The policy named by --policy, opened once to check it and record its identity.
+    fn open(&self, why: &str) -> CliResult<(PolicySpec, PolicyIdentity)> {
+        let text = self
+            .policy
+            .as_deref()
+            .ok_or_else(|| UsageError(format!("{why} needs --policy DIR")))?;
+        let spec = PolicySpec::parse(text);
+        let identity = spec.open().context("--policy")?.identity();
+        Ok((spec, identity))
+    }
+}
+
+impl SelectArgs {
+    /// The controller and, for selection, its policy.
+    fn controller(&self) -> CliResult<(ControllerSpec, Option<PolicySpec>)> {
+        if self.controller == ControllerKind::Cem {
+            if self.policy.policy.is_some() {
+                return Err(UsageError(
+                    "--policy applies to --controller select (CEM searches without a policy)"
+                        .into(),
+                )
+                .into());
+            }
+            return Ok((ControllerSpec::Cem, None));
+        }
+        let (spec, policy) = self.policy.open("--controller select")?;
+        let controller = ControllerSpec::Select {
+            num_proposals: self.num_proposals,
+            temperature: self.policy.temperature,
+            policy,
+        };
+        controller.validate().map_err(flag)?;
+        Ok((controller, Some(spec)))
+    }
 }
 
 /// The learned critic's own flags.
@@ -269,21 +375,43 @@ struct ModelArgs {
 /// Runs the condition and reports where its results went.
 pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
     match args.critic {
-        PlanCommand::Sim(run) => run_sim(venv, run),
+        PlanCommand::Sim(args) => {
+            let controller = args.select.controller()?;
+            run_sim(venv, args.run.settings(controller)?, None)
+        }
         PlanCommand::Model(args) => run_model(venv, args),
+        PlanCommand::Policy(args) => {
+            let (spec, policy) = args.policy.open("plan policy")?;
+            let controller = ControllerSpec::Policy {
+                baseline: args.baseline,
+                temperature: args.policy.temperature,
+                policy,
+            };
+            controller.validate().map_err(flag)?;
+            let settings = args.run.settings((controller, Some(spec)))?;
+            run_sim(venv, settings, Some("none"))
+        }
     }
 }
 
-/// `plan sim`: the exact-dynamics reference.
-fn run_sim(venv: Option<&Path>, run: RunArgs) -> CliResult {
-    let (plan, scope, out) = run.settings()?;
+/// `plan sim`: the exact-dynamics reference (and `plan policy`, whose
+/// critic only scores the executed block: `critic` says so).
+fn run_sim(
+    venv: Option<&Path>,
+    (plan, scope, out): (PlanSettings, RunScope, PathBuf),
+    critic: Option<&'static str>,
+) -> CliResult {
     let python = PythonEnv::discover(venv)?;
     let condition = SimCondition {
-        critic: "sim",
+        critic: critic.unwrap_or("sim"),
         plan,
     };
     let hash = Condition::of(&condition).hash;
-    announce(&hash, "exact dynamics", &condition.plan, &scope);
+    let label = match critic {
+        Some(_) => "the policy alone",
+        None => "exact dynamics",
+    };
+    announce(&hash, label, &condition.plan, &scope);
     let report = with_progress(|on_episode| {
         Ok(run_sim_condition(
             &python, &scope, &condition, &out, on_episode,
@@ -295,7 +423,8 @@ fn run_sim(venv: Option<&Path>, run: RunArgs) -> CliResult {
 /// `plan model`: load the world model once here (to check it and to name
 /// the condition), then run the episodes, each worker with its own copy.
 fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
-    let (plan, scope, out) = args.run.settings()?;
+    let controller = args.select.controller()?;
+    let (plan, scope, out) = args.run.settings(controller)?;
     let m = args.model;
     if matches!(m.checkpoint, ModelSpec::Trained(_)) && m.init_seed.is_some() {
         return Err(
@@ -381,10 +510,31 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
 }
 
 fn announce(hash: &str, critic: &str, plan: &PlanSettings, scope: &RunScope) {
+    let search = match &plan.controller {
+        ControllerSpec::Cem => format!(
+            "CEM {} (candidates x rollout steps x iterations)",
+            plan.budget
+        ),
+        ControllerSpec::Select {
+            temperature,
+            policy,
+            ..
+        } => format!(
+            "selecting among {} of {} (temperature {temperature})",
+            plan.budget, policy.source
+        ),
+        ControllerSpec::Policy {
+            temperature,
+            policy,
+            ..
+        } => format!(
+            "{} of {} (temperature {temperature})",
+            plan.budget, policy.source
+        ),
+    };
     println!(
-        "condition {hash}: {critic}, {}, CEM {} (candidates x rollout steps x iterations), {} tasks x {} episodes{}",
+        "condition {hash}: {critic}, {}, {search}, {} tasks x {} episodes{}",
         plan.target.label(),
-        plan.budget,
         scope.tasks.len(),
         scope.episodes,
         if scope.shard.count > 1 {

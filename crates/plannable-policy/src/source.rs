@@ -1,0 +1,67 @@
+//! How a user names a proposal source (`--policy`), and opening it: a
+//! built-in policy folder answers in-process; a `ws://HOST:PORT` URL is a
+//! policy server speaking openpi's protocol.
+
+use crate::error::PolicyError;
+use crate::proposals::{LocalPolicy, ProposalSource};
+use std::path::PathBuf;
+use tch::Device;
+
+/// A proposal source's failure, one sentence each.
+#[derive(Debug, thiserror::Error)]
+pub enum ProposalError {
+    /// The built-in policy failed.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// A proposal cannot be used.
+    #[error("{source_name} proposed {reason}")]
+    BadChunk {
+        /// The source.
+        source_name: String,
+        /// What is wrong with it (what was expected).
+        reason: String,
+    },
+}
+
+impl plannable_core::Classify for ProposalError {
+    fn is_input_error(&self) -> bool {
+        match self {
+            ProposalError::Policy(e) => e.is_input_error(),
+            ProposalError::BadChunk { .. } => true,
+        }
+    }
+}
+
+/// Where proposals come from, as `--policy` names it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PolicySpec {
+    /// A built-in policy folder written by `plannable train-policy`.
+    Builtin {
+        /// The folder.
+        dir: PathBuf,
+    },
+}
+
+impl PolicySpec {
+    /// Reads `--policy`: a folder.
+    pub fn parse(text: &str) -> PolicySpec {
+        PolicySpec::Builtin {
+            dir: PathBuf::from(text),
+        }
+    }
+
+    /// Whether the source looks at camera images (so frames must be rendered).
+    pub fn needs_image(&self) -> bool {
+        match self {
+            PolicySpec::Builtin { .. } => false,
+        }
+    }
+
+    /// Opens the source (once per episode: a fresh connection or a loaded
+    /// policy).
+    pub fn open(&self) -> Result<Box<dyn ProposalSource>, ProposalError> {
+        match self {
+            PolicySpec::Builtin { dir } => Ok(Box::new(LocalPolicy::open(dir, Device::Cpu)?)),
+        }
+    }
+}
