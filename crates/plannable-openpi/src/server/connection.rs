@@ -140,7 +140,7 @@ fn serve_requests(socket: &mut WebSocket<Replayed>, policy: &dyn Policy) -> Resu
             Err(panic) => {
                 return fail(
                     request,
-                    format!("the policy panicked: {}", panic_message(&panic)),
+                    format!("the policy panicked: {}", panic_message(panic.as_ref())),
                 )
             }
         };
