@@ -24,7 +24,7 @@ if ! "$python" -c 'import sys; sys.exit(sys.version_info[:2] < (3, 10))' 2>/dev/
   exit 2
 fi
 stamp=.venv/.plannable-setup
-want=$(cat requirements.txt python/pyproject.toml | sha256sum | cut -c1-16)
+want=$(cat requirements.txt python/pyproject.toml scripts/setup.sh | sha256sum | cut -c1-16)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ] && [ -x .venv/bin/python ]; then
   exit 0
 fi
@@ -35,6 +35,12 @@ fi
 echo "setup: installing Python packages into .venv/ (torch, metaworld, ...)"
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -r requirements.txt
+# openpi's websocket client and server, the peers of crates/plannable-openpi's
+# tests. --no-deps: openpi-client 0.1.2 pins numpy<2 (and pulls dm-tree)
+# although its msgpack_numpy and websocket client work with the numpy 2.x
+# installed above; their real needs (msgpack, numpy, websockets,
+# typing_extensions) are in requirements.txt.
+.venv/bin/python -m pip install -q --no-deps openpi-client==0.1.2 openpi-server==0.1.0
 .venv/bin/python -m pip install -q --no-deps -e python
 echo "$want" > "$stamp"
 echo "setup: done"
