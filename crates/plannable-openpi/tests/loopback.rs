@@ -266,3 +266,44 @@ fn invalid_urls_are_refused_with_what_was_expected() {
         ));
     }
 }
+
+#[test]
+fn on_the_wire_metadata_comes_first_and_errors_close_with_1011() {
+    use tungstenite::protocol::frame::coding::CloseCode;
+    use tungstenite::Message;
+    let url = start_server(TestPolicy::default(), ServerLimits::default());
+    let (mut socket, _) = tungstenite::connect(url.as_str()).unwrap();
+    match socket.read().unwrap() {
+        Message::Binary(bytes) => {
+            assert_eq!(bytes.as_ref(), plannable_openpi::pack(&test_metadata()))
+        }
+        other => panic!("expected the metadata frame, got {other:?}"),
+    }
+    // an array of two with only one element: truncated msgpack
+    socket
+        .send(Message::Binary(vec![0x92, 0x01].into()))
+        .unwrap();
+    match socket.read().unwrap() {
+        Message::Text(text) => {
+            let last = text.as_str().lines().last().unwrap().to_string();
+            assert!(
+                last.starts_with(
+                    "the request is not msgpack-numpy: the bytes are not valid msgpack"
+                ),
+                "{last}"
+            );
+        }
+        other => panic!("expected the error text frame, got {other:?}"),
+    }
+    match socket.read().unwrap() {
+        Message::Close(Some(frame)) => {
+            assert_eq!(frame.code, CloseCode::Error);
+            assert_eq!(u16::from(frame.code), 1011);
+            assert_eq!(
+                frame.reason.as_str(),
+                "Internal server error. Traceback included in previous frame."
+            );
+        }
+        other => panic!("expected close 1011, got {other:?}"),
+    }
+}

@@ -30,6 +30,9 @@ pub fn pack(value: &Value) -> Vec<u8> {
 
 /// Decodes one msgpack value that must fill `bytes` exactly; trailing bytes
 /// are an error, as they are for Python's `msgpack.unpackb`.
+///
+/// One leniency Python lacks: rmpv reads the reserved marker `0xc1` as nil
+/// where Python's msgpack refuses it.
 pub fn unpack(bytes: &[u8]) -> Result<Value, CodecError> {
     let mut rest = bytes;
     let value = rmpv::decode::read_value(&mut rest).map_err(|e| CodecError::Msgpack {
