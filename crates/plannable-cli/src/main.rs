@@ -41,6 +41,9 @@ enum Command {
     /// Train the built-in proposal policy (flow-matching action chunks on
     /// state and task, by behaviour cloning; not a VLA) on a collected dataset.
     TrainPolicy(commands::train_policy::TrainPolicyArgs),
+    /// Serve a built-in policy over openpi's websocket protocol (for `plan
+    /// --policy ws://HOST:PORT` and openpi's own clients).
+    ServePolicy(commands::serve_policy::ServePolicyArgs),
     /// The plannable range: expert percentile by target lookahead, P*, dispersion.
     Range(commands::range::RangeArgs),
     /// Action identification: is the recorded action sequence imagined closest to the real future?
@@ -101,6 +104,7 @@ fn main() -> std::process::ExitCode {
         Command::ConvertWeights(args) => commands::convert::run(venv, args),
         Command::Train(args) => commands::train::run(args),
         Command::TrainPolicy(args) => commands::train_policy::run(args),
+        Command::ServePolicy(args) => commands::serve_policy::run(args),
         Command::Range(args) => commands::range::run(args),
         Command::Identify(args) => commands::identify::run(args),
         Command::Probe(args) => commands::probe::run(args),

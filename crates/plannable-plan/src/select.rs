@@ -130,14 +130,13 @@ impl ControllerSpec {
                 ),
             ));
         }
-        if policy.horizon < SELECT_BLOCKS * ENV_STEPS_PER_BLOCK {
+        let needed = SELECT_BLOCKS * ENV_STEPS_PER_BLOCK;
+        if let Some(horizon) = policy.horizon.filter(|&h| h < needed) {
             return Err(InvalidSetting::new(
                 "policy",
                 format!(
-                    "{} proposes chunks of {} env actions; selection imagines the first {}",
-                    policy.source,
-                    policy.horizon,
-                    SELECT_BLOCKS * ENV_STEPS_PER_BLOCK
+                    "{} proposes chunks of {horizon} env actions; selection imagines the first {needed}",
+                    policy.source
                 ),
             ));
         }

@@ -9,6 +9,9 @@
 //!   dataset's expert episodes; [`checkpoint`]: its folder;
 //! - [`proposals::ProposalSource`]: what the planner asks for `N` chunks,
 //!   answered by the built-in policy in-process ([`proposals::LocalPolicy`]);
+//!   or by a policy server over openpi's protocol ([`remote::RemotePolicy`]:
+//!   a real pi0 server, or the built-in one behind [`serve::ServedPolicy`]);
+//!   [`wire`]: the request and reply of one proposal;
 //! - [`instructions`]: the per-task instruction a policy is prompted with.
 
 #![deny(missing_docs)]
@@ -18,8 +21,11 @@ pub mod chunk_policy;
 pub mod error;
 pub mod instructions;
 pub mod proposals;
+pub mod remote;
+pub mod serve;
 pub mod source;
 pub mod train;
+pub mod wire;
 
 pub use error::PolicyError;
 pub use proposals::{

@@ -63,8 +63,9 @@ pub struct PolicyIdentity {
     pub metadata: Option<serde_json::Value>,
     /// Who draws the noise.
     pub noise: NoiseOrigin,
-    /// Env actions per chunk.
-    pub horizon: usize,
+    /// Env actions per chunk, where the source says.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
 }
 
 /// A proposal: one action chunk, `horizon × 4` values.
@@ -111,7 +112,11 @@ impl LocalPolicy {
         &self.loaded
     }
 
-    /// `noise.len()` proposals for `state` and `task` from the given noise.
+    /// `noise.len()` proposals for `state` and `task` from the given noise,
+    /// one at a time: a batch of one is what the policy's server computes
+    /// per request, so the same noise gives the same chunk bit for bit
+    /// in-process and over the websocket (batched matrix products may round
+    /// differently).
     pub fn sample(
         &self,
         state: &[f32; 7],
@@ -126,15 +131,15 @@ impl LocalPolicy {
                 task: task.to_string(),
                 trained: cfg.tasks.clone(),
             })?;
-        let flat: Vec<f32> = noise.concat();
-        let noise = Tensor::from_slice(&flat).view([
-            noise.len() as i64,
-            cfg.horizon as i64,
-            cfg.action_dim as i64,
-        ]);
-        let chunks = policy.sample(state, index, &noise);
-        let flat = Vec::<f32>::try_from(chunks.reshape([-1]))?;
-        Ok(flat.chunks(cfg.chunk_len()).map(<[f32]>::to_vec).collect())
+        noise
+            .iter()
+            .map(|one| {
+                let one =
+                    Tensor::from_slice(one).view([1, cfg.horizon as i64, cfg.action_dim as i64]);
+                let chunk = policy.sample(state, index, &one);
+                Ok(Vec::<f32>::try_from(chunk.reshape([-1]))?)
+            })
+            .collect()
     }
 }
 
@@ -166,7 +171,7 @@ impl ProposalSource for LocalPolicy {
             weights_sha256: Some(self.loaded.weights_sha256.clone()),
             metadata: None,
             noise: NoiseOrigin::Client,
-            horizon: self.loaded.policy.config.horizon,
+            horizon: Some(self.loaded.policy.config.horizon),
         }
     }
 }

@@ -4,7 +4,10 @@
 
 use crate::error::PolicyError;
 use crate::proposals::{LocalPolicy, ProposalSource};
+use crate::remote::{RemotePolicy, RemoteSpec};
+use crate::wire::ObservationKeys;
 use std::path::PathBuf;
+use std::time::Duration;
 use tch::Device;
 
 /// A proposal source's failure, one sentence each.
@@ -13,6 +16,9 @@ pub enum ProposalError {
     /// The built-in policy failed.
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    /// The policy server failed or cannot be reached.
+    #[error(transparent)]
+    Remote(#[from] plannable_openpi::ClientError),
     /// A proposal cannot be used.
     #[error("{source_name} proposed {reason}")]
     BadChunk {
@@ -28,6 +34,14 @@ impl plannable_core::Classify for ProposalError {
         match self {
             ProposalError::Policy(e) => e.is_input_error(),
             ProposalError::BadChunk { .. } => true,
+            // An unreachable server or a bad URL is the user's to fix; a
+            // server failing mid-run is not.
+            ProposalError::Remote(e) => matches!(
+                e,
+                plannable_openpi::ClientError::InvalidUrl(_)
+                    | plannable_openpi::ClientError::NotListening { .. }
+                    | plannable_openpi::ClientError::Resolve { .. }
+            ),
         }
     }
 }
@@ -40,13 +54,24 @@ pub enum PolicySpec {
         /// The folder.
         dir: PathBuf,
     },
+    /// A policy server speaking openpi's protocol.
+    Remote(RemoteSpec),
 }
 
 impl PolicySpec {
-    /// Reads `--policy`: a folder.
-    pub fn parse(text: &str) -> PolicySpec {
-        PolicySpec::Builtin {
-            dir: PathBuf::from(text),
+    /// Reads `--policy`: a `ws://` URL (with the request's `keys` and the
+    /// `timeout` of every wait), else a built-in policy folder.
+    pub fn parse(text: &str, keys: ObservationKeys, timeout: Duration) -> PolicySpec {
+        if text.contains("://") {
+            PolicySpec::Remote(RemoteSpec {
+                url: text.to_string(),
+                keys,
+                timeout,
+            })
+        } else {
+            PolicySpec::Builtin {
+                dir: PathBuf::from(text),
+            }
         }
     }
 
@@ -54,6 +79,7 @@ impl PolicySpec {
     pub fn needs_image(&self) -> bool {
         match self {
             PolicySpec::Builtin { .. } => false,
+            PolicySpec::Remote(_) => true,
         }
     }
 
@@ -62,6 +88,7 @@ impl PolicySpec {
     pub fn open(&self) -> Result<Box<dyn ProposalSource>, ProposalError> {
         match self {
             PolicySpec::Builtin { dir } => Ok(Box::new(LocalPolicy::open(dir, Device::Cpu)?)),
+            PolicySpec::Remote(spec) => Ok(Box::new(RemotePolicy::connect(spec)?)),
         }
     }
 }

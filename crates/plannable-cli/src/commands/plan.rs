@@ -19,6 +19,7 @@ use plannable_plan::select::{ControllerSpec, PolicyBaseline};
 use plannable_plan::video::VideoSettings;
 use plannable_plan::world_model::WorldModelError;
 use plannable_plan::{Feedback, GoalReset, ModelLoopConfig, TargetSpec, WorldModelSpec};
+use plannable_policy::wire::ObservationKeys;
 use plannable_policy::{PolicyIdentity, PolicySpec};
 use plannable_results::EpisodeOutcome;
 use plannable_results::{Condition, Shard};
@@ -293,13 +294,46 @@ struct SelectArgs {
 /// Where proposals come from.
 #[derive(Args)]
 struct PolicyArgs {
-    /// The proposal policy: a built-in policy folder (`plannable
-    /// train-policy`), answering in-process.
-    #[arg(long, value_name = "DIR")]
+    /// The proposal policy: a policy server speaking openpi's protocol
+    /// (`ws://HOST:PORT`: a pi0 server, or `plannable serve-policy`), or a
+    /// built-in policy folder (`plannable train-policy`), run in-process.
+    #[arg(long, value_name = "ws://HOST:PORT|DIR")]
     policy: Option<String>,
-    /// Scale of the proposals' initial noise (1: the policy's own distribution).
+    /// Scale of the proposals' initial noise (1: the policy's own
+    /// distribution; other values need a source that takes its noise from
+    /// the planner).
     #[arg(long, value_name = "T", default_value_t = 1.0)]
     temperature: f32,
+    /// Seconds to wait for the policy server to connect or reply.
+    #[arg(long, value_name = "S", default_value_t = 30.0)]
+    policy_timeout: f64,
+    #[command(flatten)]
+    keys: ObservationKeyArgs,
+}
+
+/// The keys of an openpi request (default: openpi's LIBERO names).
+#[derive(Args)]
+pub struct ObservationKeyArgs {
+    /// Request key of the 224x224x3 uint8 camera image.
+    #[arg(long, value_name = "KEY", default_value_t = ObservationKeys::default().image)]
+    image_key: String,
+    /// Request key of the 7-d float32 state.
+    #[arg(long, value_name = "KEY", default_value_t = ObservationKeys::default().state)]
+    state_key: String,
+    /// Request key of the task instruction.
+    #[arg(long, value_name = "KEY", default_value_t = ObservationKeys::default().prompt)]
+    prompt_key: String,
+}
+
+impl ObservationKeyArgs {
+    /// The keys asked for.
+    pub fn keys(&self) -> ObservationKeys {
+        ObservationKeys {
+            image: self.image_key.clone(),
+            state: self.state_key.clone(),
+            prompt: self.prompt_key.clone(),
+        }
+    }
 }
 
 impl PolicyArgs {
@@ -309,7 +343,15 @@ impl PolicyArgs {
             .policy
             .as_deref()
             .ok_or_else(|| UsageError(format!("{why} needs --policy DIR")))?;
-        let spec = PolicySpec::parse(text);
+        if !(self.policy_timeout > 0.0) {
+            return Err(UsageError(format!(
+                "--policy-timeout {} must be a positive number of seconds",
+                self.policy_timeout
+            ))
+            .into());
+        }
+        let timeout = std::time::Duration::from_secs_f64(self.policy_timeout);
+        let spec = PolicySpec::parse(text, self.keys.keys(), timeout);
         let identity = spec.open().context("--policy")?.identity();
         Ok((spec, identity))
     }
