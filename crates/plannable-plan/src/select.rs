@@ -164,19 +164,29 @@ impl Proposer {
         loop_cfg: &LoopConfig,
         ep: &PlanEpisode,
     ) -> Result<Proposer, ProposalError> {
-        let source = policy.open()?;
-        Ok(Proposer {
+        let rng = rng_for(
+            loop_cfg.plan_seed,
+            &["proposals", ep.task.name(), &ep.episode.to_string()],
+        );
+        Ok(Proposer::new(policy.reopen()?, temperature, rng, ep.task))
+    }
+
+    /// A proposer around an opened `source`, drawing noise from `rng`.
+    pub fn new(
+        source: Box<dyn ProposalSource>,
+        temperature: f32,
+        rng: ChaCha8Rng,
+        task: Task,
+    ) -> Proposer {
+        Proposer {
             name: source.identity().source,
             source,
             temperature,
-            rng: rng_for(
-                loop_cfg.plan_seed,
-                &["proposals", ep.task.name(), &ep.episode.to_string()],
-            ),
-            task: ep.task,
+            rng,
+            task,
             frame: None,
             inference: Duration::ZERO,
-        })
+        }
     }
 
     /// `count` proposals for the current observation, each at least

@@ -34,8 +34,8 @@ pub struct PolicyTrainingRecord {
     pub settings: crate::train::PolicyTrainConfig,
     /// Mean training loss of each epoch.
     pub train_loss: Vec<f64>,
-    /// Validation loss after each epoch.
-    pub validation_loss: Vec<f64>,
+    /// Validation loss after each epoch (none without validation episodes).
+    pub validation_loss: Vec<Option<f64>>,
 }
 
 /// The contents of `policy.json`.

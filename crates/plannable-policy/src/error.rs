@@ -35,7 +35,7 @@ pub enum PolicyError {
         trained: Vec<String>,
     },
     /// The dataset holds no usable expert demonstration.
-    #[error("{} holds no successful expert episode of at least two frames to clone", dataset.display())]
+    #[error("{} holds no expert episode of at least two frames to clone", dataset.display())]
     NoDemonstrations {
         /// The dataset folder.
         dataset: PathBuf,

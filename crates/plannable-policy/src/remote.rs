@@ -12,6 +12,7 @@ use crate::source::ProposalError;
 use crate::wire::{reply_chunk, request, resize_for_policy, ObservationKeys};
 use plannable_openpi::msgpack_numpy::map_get;
 use plannable_openpi::{Client, ClientError};
+
 use rmpv::Value;
 use std::time::Duration;
 
@@ -86,13 +87,17 @@ impl RemotePolicy {
     }
 
     /// One request, re-opening a lost connection once.
-    fn infer(&mut self, request: &Value) -> Result<Value, ClientError> {
+    fn infer(&mut self, request: &Value) -> Result<Value, ProposalError> {
         match self.client.infer(request) {
             Err(e) if e.is_connection_lost() => {
-                self.client.reconnect()?;
-                self.client.infer(request)
+                let lost = |cause| ProposalError::ConnectionLost {
+                    url: self.spec.url.clone(),
+                    cause,
+                };
+                self.client.reconnect().map_err(lost)?;
+                self.client.infer(request).map_err(lost)
             }
-            other => other,
+            other => Ok(other?),
         }
     }
 }
@@ -118,7 +123,9 @@ impl ProposalSource for RemotePolicy {
         let prompt = instruction(obs.task).unwrap_or(obs.task);
         (0..count)
             .map(|i| {
-                let noise = noise.zip(self.noise_shape).map(|(n, shape)| (&n[i][..], shape));
+                let noise = noise
+                    .zip(self.noise_shape)
+                    .map(|(n, shape)| (&n[i][..], shape));
                 let req = request(&self.spec.keys, image.clone(), &obs.state, prompt, noise);
                 let reply = self.infer(&req)?;
                 let (chunk, _) = reply_chunk(&reply).map_err(|reason| ProposalError::BadChunk {

@@ -92,7 +92,9 @@ impl Policy for ServedPolicy {
             })?;
         let noise = match float_array(&obs, NOISE_KEY, &[h, d])? {
             Some(noise) => noise,
-            None => (0..h * d).map(|_| StandardNormal.sample(&mut *rng)).collect(),
+            None => (0..h * d)
+                .map(|_| StandardNormal.sample(&mut *rng))
+                .collect(),
         };
         let start = Instant::now();
         let state: [f32; 7] = state.try_into().expect("7 values");

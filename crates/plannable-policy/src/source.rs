@@ -19,6 +19,15 @@ pub enum ProposalError {
     /// The policy server failed or cannot be reached.
     #[error(transparent)]
     Remote(#[from] plannable_openpi::ClientError),
+    /// The server went away mid-run and could not be reached again.
+    #[error("lost the policy server at {url} mid-run, and connecting again failed")]
+    ConnectionLost {
+        /// The server.
+        url: String,
+        /// Why reconnecting failed.
+        #[source]
+        cause: plannable_openpi::ClientError,
+    },
     /// A proposal cannot be used.
     #[error("{source_name} proposed {reason}")]
     BadChunk {
@@ -34,6 +43,7 @@ impl plannable_core::Classify for ProposalError {
         match self {
             ProposalError::Policy(e) => e.is_input_error(),
             ProposalError::BadChunk { .. } => true,
+            ProposalError::ConnectionLost { .. } => false,
             // An unreachable server or a bad URL is the user's to fix; a
             // server failing mid-run is not.
             ProposalError::Remote(e) => matches!(
@@ -83,8 +93,23 @@ impl PolicySpec {
         }
     }
 
-    /// Opens the source (once per episode: a fresh connection or a loaded
-    /// policy).
+    /// Opens the source again during a run (once per episode: a fresh
+    /// connection or a loaded policy). A server that cannot be reached now
+    /// was reachable when the run began, so it is reported as lost (a
+    /// failure of the run, not of its settings).
+    pub fn reopen(&self) -> Result<Box<dyn ProposalSource>, ProposalError> {
+        self.open().map_err(|e| match (self, e) {
+            (PolicySpec::Remote(spec), ProposalError::Remote(cause)) => {
+                ProposalError::ConnectionLost {
+                    url: spec.url.clone(),
+                    cause,
+                }
+            }
+            (_, e) => e,
+        })
+    }
+
+    /// Opens the source.
     pub fn open(&self) -> Result<Box<dyn ProposalSource>, ProposalError> {
         match self {
             PolicySpec::Builtin { dir } => Ok(Box::new(LocalPolicy::open(dir, Device::Cpu)?)),

@@ -1,5 +1,7 @@
 //! `plannable train-policy`: behaviour cloning of the built-in policy on a
-//! collected dataset's successful expert episodes. Every env step `s` of an
+//! collected dataset's expert episodes (all of them: the scripted expert's
+//! actions demonstrate the task whether or not success came within the
+//! collection's step limit; random-action episodes are left out). Every env step `s` of an
 //! episode gives one sample: the state at `s`, the task, and the chunk of
 //! the next `horizon` demonstrated actions (past the episode's last action,
 //! the last one repeated). Every `validation_every`-th expert episode is held
@@ -153,8 +155,8 @@ pub struct Demonstrations {
     pub episodes: usize,
 }
 
-/// Reads the successful expert episodes of `dataset` (every episode where
-/// the dataset records no mode or success) into chunk samples.
+/// Reads the expert episodes of `dataset` (every episode where the dataset
+/// records no mode) into chunk samples.
 pub fn read_demonstrations(
     dataset: &Path,
     horizon: usize,
@@ -163,10 +165,7 @@ pub fn read_demonstrations(
     let ds = LeRobotDataset::open(dataset)?;
     let is_expert = |extras: &std::collections::BTreeMap<String, ExtraValue>| {
         let mode = extras.get("plannable/mode").and_then(ExtraValue::as_str);
-        let success = extras
-            .get("plannable/success")
-            .and_then(ExtraValue::as_bool);
-        mode.is_none_or(|m| m == "expert") && success != Some(false)
+        mode.is_none_or(|m| m == "expert")
     };
     let task_of = |m: &plannable_data::lerobot::EpisodeMeta| {
         m.extras
@@ -291,8 +290,8 @@ pub struct EpochLosses {
     pub epoch: usize,
     /// Mean training loss.
     pub train: f64,
-    /// Validation loss (NaN without validation samples).
-    pub validation: f64,
+    /// Validation loss (none without validation samples).
+    pub validation: Option<f64>,
 }
 
 /// Trains a policy on `dataset` into `out` (which must not hold one),
@@ -353,7 +352,7 @@ pub fn train_policy(
             total += loss.double_value(&[]) * batch.len() as f64;
         }
         let train_loss = total / order.len() as f64;
-        let validation_loss = validation.as_ref().map_or(f64::NAN, |v| {
+        let validation_loss = validation.as_ref().map(|v| {
             let all = Tensor::arange(v.tasks.size()[0], (Kind::Int64, device));
             tch::no_grad(|| v.loss(&policy, &all)).double_value(&[])
         });

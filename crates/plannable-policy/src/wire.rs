@@ -67,10 +67,7 @@ pub fn resize_for_policy(rgb: &[u8], width: u32, height: u32) -> Vec<u8> {
     let side = i64::from(IMAGE_SIDE);
     let canvas = Tensor::zeros([1, 3, side, side], (Kind::Uint8, tch::Device::Cpu));
     let (top, left) = ((side - h) / 2, (side - w) / 2);
-    canvas
-        .narrow(2, top, h)
-        .narrow(3, left, w)
-        .copy_(&resized);
+    canvas.narrow(2, top, h).narrow(3, left, w).copy_(&resized);
     Vec::<u8>::try_from(canvas.permute([0, 2, 3, 1]).contiguous().reshape([-1]))
         .expect("uint8 pixels")
 }
@@ -103,13 +100,16 @@ pub fn request(
 /// float32 or float64 values; the error says what was expected.
 pub fn reply_chunk(reply: &Value) -> Result<(Vec<f32>, usize), String> {
     let expected = "an `actions` array of shape [horizon, 4] (float32 or float64)";
-    let actions = map_get(reply, ACTIONS_KEY).ok_or_else(|| {
-        format!("a reply without `actions` where {expected} was expected")
-    })?;
+    let actions = map_get(reply, ACTIONS_KEY)
+        .ok_or_else(|| format!("a reply without `actions` where {expected} was expected"))?;
     let array = match NdArray::from_value(actions) {
         Some(Ok(array)) => array,
         Some(Err(e)) => return Err(format!("`actions` that do not decode ({e})")),
-        None => return Err(format!("`actions` that are no array where {expected} was expected")),
+        None => {
+            return Err(format!(
+                "`actions` that are no array where {expected} was expected"
+            ))
+        }
     };
     if array.shape.len() != 2 || array.shape[1] != 4 {
         return Err(format!(
@@ -117,9 +117,12 @@ pub fn reply_chunk(reply: &Value) -> Result<(Vec<f32>, usize), String> {
             array.shape
         ));
     }
-    let values = array
-        .to_f32()
-        .map_err(|_| format!("`actions` of dtype {} where {expected} was expected", array.dtype))?;
+    let values = array.to_f32().map_err(|_| {
+        format!(
+            "`actions` of dtype {} where {expected} was expected",
+            array.dtype
+        )
+    })?;
     Ok((values, array.shape[0]))
 }
 
@@ -165,16 +168,25 @@ mod tests {
         )]);
         assert_eq!(reply_chunk(&ok).unwrap(), (vec![0.5; 8], 2));
         let none = Value::Map(vec![]);
-        assert!(reply_chunk(&none).unwrap_err().contains("without `actions`"));
+        assert!(reply_chunk(&none)
+            .unwrap_err()
+            .contains("without `actions`"));
         let seven = Value::Map(vec![(
             Value::from("actions"),
-            NdArray::from_f32(vec![2, 7], &[0.0; 14]).unwrap().to_value(),
+            NdArray::from_f32(vec![2, 7], &[0.0; 14])
+                .unwrap()
+                .to_value(),
         )]);
         let err = reply_chunk(&seven).unwrap_err();
-        assert!(err.contains("[2, 7]") && err.contains("[horizon, 4]"), "{err}");
+        assert!(
+            err.contains("[2, 7]") && err.contains("[horizon, 4]"),
+            "{err}"
+        );
         let ints = Value::Map(vec![(
             Value::from("actions"),
-            NdArray::new("<i8", vec![1, 4], vec![0; 32]).unwrap().to_value(),
+            NdArray::new("<i8", vec![1, 4], vec![0; 32])
+                .unwrap()
+                .to_value(),
         )]);
         assert!(reply_chunk(&ints).unwrap_err().contains("dtype <i8"));
     }

@@ -68,7 +68,11 @@ fn proposals_over_the_websocket_equal_the_in_process_ones_for_the_same_noise() {
     };
     let mut remote = RemotePolicy::connect(&spec).unwrap();
     let mut local = LocalPolicy::open(dir.path(), Device::Cpu).unwrap();
-    assert_eq!(remote.noise_shape(), Some((12, 4)), "the metadata announces the noise");
+    assert_eq!(
+        remote.noise_shape(),
+        Some((12, 4)),
+        "the metadata announces the noise"
+    );
     let identity = remote.identity();
     assert_eq!(identity.noise, NoiseOrigin::Client);
     assert_eq!(identity.horizon, Some(12));
@@ -77,7 +81,11 @@ fn proposals_over_the_websocket_equal_the_in_process_ones_for_the_same_noise() {
         serde_json::Value::from(local.loaded().weights_sha256.clone())
     );
     let noise: Vec<Vec<f32>> = (0..3)
-        .map(|p| (0..48).map(|i| ((i * 7 + p * 13) as f32 * 0.37).sin()).collect())
+        .map(|p| {
+            (0..48)
+                .map(|i| ((i * 7 + p * 13) as f32 * 0.37).sin())
+                .collect()
+        })
         .collect();
     let rgb = vec![90u8; 256 * 256 * 3];
     let obs = PolicyObservation {
@@ -92,7 +100,10 @@ fn proposals_over_the_websocket_equal_the_in_process_ones_for_the_same_noise() {
     let over_the_wire = remote.propose(&obs, 3, Some(&noise)).unwrap();
     let in_process = local.propose(&obs, 3, Some(&noise)).unwrap();
     assert_eq!(over_the_wire, in_process);
-    assert_ne!(over_the_wire[0], over_the_wire[1], "different noise, different chunks");
+    assert_ne!(
+        over_the_wire[0], over_the_wire[1],
+        "different noise, different chunks"
+    );
     // An unknown task's prompt is refused with the server's reason, and the
     // server keeps serving.
     let unknown = PolicyObservation {
@@ -101,10 +112,13 @@ fn proposals_over_the_websocket_equal_the_in_process_ones_for_the_same_noise() {
     };
     let err = remote.propose(&unknown, 1, Some(&noise[..1])).unwrap_err();
     assert!(
-        err.to_string().contains("not the instruction of a task this policy was trained on"),
+        err.to_string()
+            .contains("not the instruction of a task this policy was trained on"),
         "{err}"
     );
-    let again = RemotePolicy::connect(&spec).unwrap().propose(&obs, 1, Some(&noise[..1]));
+    let again = RemotePolicy::connect(&spec)
+        .unwrap()
+        .propose(&obs, 1, Some(&noise[..1]));
     assert_eq!(again.unwrap()[0], in_process[0]);
 }
 
@@ -126,7 +140,13 @@ fn malformed_requests_get_an_error_frame_naming_what_was_expected() {
         other => panic!("expected the server's error frame, got {other:?}"),
     }
     let mut client = Client::connect(&url, Duration::from_secs(10)).unwrap();
-    let wrong_noise = request(&keys, None, &[0.0; 7], "open the door", Some((&[0.0; 8], (2, 4))));
+    let wrong_noise = request(
+        &keys,
+        None,
+        &[0.0; 7],
+        "open the door",
+        Some((&[0.0; 8], (2, 4))),
+    );
     match client.infer(&wrong_noise) {
         Err(ClientError::Server { last_line, .. }) => {
             assert!(last_line.contains("[12, 4]"), "{last_line}")

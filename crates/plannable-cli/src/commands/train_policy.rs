@@ -12,7 +12,7 @@ use std::path::PathBuf;
 /// [`PolicyTrainConfig::default`]).
 #[derive(Args)]
 pub struct TrainPolicyArgs {
-    /// The collected dataset (its successful expert episodes are cloned).
+    /// The collected dataset (its expert episodes are cloned).
     #[arg(long, value_name = "DIR")]
     data: PathBuf,
     /// The output folder (policy.safetensors and policy.json).
@@ -41,6 +41,13 @@ pub struct TrainPolicyArgs {
     seed: u64,
 }
 
+/// A validation loss, or why there is none.
+fn shown(loss: Option<f64>) -> String {
+    loss.map_or("none (no validation episodes)".into(), |l| {
+        format!("{l:.4}")
+    })
+}
+
 /// Trains the policy and reports its losses.
 pub fn run(args: TrainPolicyArgs) -> CliResult {
     let cfg = PolicyTrainConfig {
@@ -58,8 +65,9 @@ pub fn run(args: TrainPolicyArgs) -> CliResult {
     let record = train_policy(&args.data, &args.out, &cfg, tch::Device::Cpu, |e| {
         bar.set_position(e.epoch as u64);
         bar.set_message(format!(
-            "loss {:.4}, validation {:.4}",
-            e.train, e.validation
+            "loss {:.4}, validation {}",
+            e.train,
+            shown(e.validation)
         ));
     })?;
     bar.finish_and_clear();
@@ -70,9 +78,9 @@ pub fn run(args: TrainPolicyArgs) -> CliResult {
         record.validation_samples
     );
     println!(
-        "final loss {:.4}, validation {:.4}; policy in {}",
+        "final loss {:.4}, validation {}; policy in {}",
         record.train_loss.last().copied().unwrap_or(f64::NAN),
-        record.validation_loss.last().copied().unwrap_or(f64::NAN),
+        shown(record.validation_loss.last().copied().flatten()),
         args.out.display()
     );
     Ok(())

@@ -181,6 +181,11 @@ pub fn kill_after_episodes(cmd: &mut Command, out: &Path, n: usize) -> usize {
     read_records(out).unwrap().len()
 }
 
+/// How many episodes a results file holds (0 while it does not exist).
+pub fn by_key_or_empty(path: &Path) -> usize {
+    read_records(path).map(|r| r.len()).unwrap_or(0)
+}
+
 /// The records of a results file by (task, episode); no episode may appear twice.
 pub fn by_key(path: &Path) -> BTreeMap<(String, u64), EpisodeRecord> {
     let records = read_records(path).unwrap();
