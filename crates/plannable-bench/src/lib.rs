@@ -10,11 +10,14 @@
 //! - [`predictor`] and [`predictor_reference`]: one CEM decision's predictor
 //!   work and one training step, against the same model in PyTorch eager;
 //! - [`control_step`]: one learned-model control step split into encode,
-//!   plan and step.
+//!   plan and step;
+//! - [`policy`]: proposals through openpi's protocol (msgpack-numpy against
+//!   openpi-client's, a loopback request against the in-process proposal).
 
 pub mod control_step;
 pub mod encoder;
 pub mod plan;
+pub mod policy;
 pub mod predictor;
 pub mod predictor_reference;
 pub mod sim;

@@ -1,7 +1,7 @@
 //! `plannable bench ...`.
 
 use crate::args::{at_least_one, CemArgs};
-use crate::exit::{CliResult, Failure};
+use crate::exit::{CliResult, Failure, WithContext};
 use clap::{Args, Subcommand};
 use plannable_bench::plan::bench_plan;
 use plannable_bench::sim::{bench_sim, SimBenchConfig};
@@ -22,6 +22,22 @@ pub enum BenchCommand {
     Predictor(PredictorBenchArgs),
     /// One learned-model control step (encode + plan + step) and the share of each part.
     ControlStep(crate::commands::bench_control_step::ControlStepArgs),
+    /// Proposals through openpi's protocol: msgpack-numpy beside openpi-client's, loopback requests beside in-process proposals.
+    Policy(PolicyBenchArgs),
+}
+
+/// Arguments of `plannable bench policy`.
+#[derive(Args)]
+pub struct PolicyBenchArgs {
+    /// The built-in policy folder (`plannable train-policy`).
+    #[arg(long, value_name = "DIR")]
+    checkpoint: PathBuf,
+    /// Timings per figure, the median reported.
+    #[arg(long, value_name = "N", default_value_t = 100, value_parser = at_least_one::<usize>)]
+    repeats: usize,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
 }
 
 /// The task every simulator benchmark measures on unless told otherwise.
@@ -98,6 +114,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
         BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
         BenchCommand::ControlStep(args) => crate::commands::bench_control_step::run(venv, args),
         BenchCommand::Predictor(args) => bench_predictor_command(venv, args),
+        BenchCommand::Policy(args) => bench_policy_command(venv, args),
         BenchCommand::Sim(args) => {
             let python = PythonEnv::discover(venv)?;
             let cfg = SimBenchConfig {
@@ -151,6 +168,40 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
 
 /// `plannable bench predictor`: Rust and the PyTorch reference script
 /// (`bench/predictor_reference.py`, in the project's Python) side by side.
+fn bench_policy_command(venv: Option<&Path>, args: PolicyBenchArgs) -> CliResult {
+    let python = PythonEnv::discover(venv)?;
+    let r = plannable_bench::policy::bench_policy(&args.checkpoint, &python.python, args.repeats)
+        .context("--checkpoint")?;
+    let ms = |s: f64| s * 1e3;
+    println!("{} ({} repeats, medians)", r.cpu, r.repeats);
+    println!("| part | plannable (Rust) | openpi-client (Python) |");
+    println!("|---|---:|---:|");
+    println!(
+        "| msgpack-numpy encode of one request ({} bytes: 224x224x3 image, state, prompt, noise) | {:.3} ms | {:.3} ms |",
+        r.request_bytes,
+        ms(r.rust_encode_s),
+        ms(r.openpi_encode_s)
+    );
+    println!(
+        "| msgpack-numpy decode | {:.3} ms | {:.3} ms |",
+        ms(r.rust_decode_s),
+        ms(r.openpi_decode_s)
+    );
+    println!("| part | time | proposals/s |");
+    println!("|---|---:|---:|");
+    println!(
+        "| one proposal in-process | {:.3} ms | {:.0} |",
+        ms(r.in_process_s),
+        r.in_process_per_s
+    );
+    println!(
+        "| one request/response to serve-policy on loopback | {:.3} ms | {:.0} |",
+        ms(r.websocket_s),
+        r.websocket_per_s
+    );
+    write_json(args.out.as_deref(), &r)
+}
+
 fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> CliResult {
     use plannable_bench::predictor_reference::{bench_predictor, PredictorBench};
     let threads = args.threads.unwrap_or_else(plannable_sim::default_jobs);
