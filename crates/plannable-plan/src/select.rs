@@ -54,10 +54,14 @@ pub enum ControllerSpec {
     Cem,
     /// The critic selects among a policy's proposals.
     Select {
-        /// Proposals per control step.
+        /// Proposals per observation.
         num_proposals: usize,
         /// Scale of the proposals' noise.
         temperature: f32,
+        /// The policy sees a new observation every this many control steps
+        /// (1: every step; left out of results files when 1).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        observe_every: usize,
         /// The policy.
         policy: PolicyIdentity,
     },
@@ -67,9 +71,30 @@ pub enum ControllerSpec {
         baseline: PolicyBaseline,
         /// Scale of the proposals' noise.
         temperature: f32,
+        /// The policy sees a new observation every this many control steps
+        /// and executes its chunk in between (1: every step).
+        #[serde(default = "one", skip_serializing_if = "is_one")]
+        observe_every: usize,
         /// The policy.
         policy: PolicyIdentity,
     },
+}
+
+/// ", observing every N control steps" unless N is 1.
+fn blind(every: usize) -> String {
+    if every == 1 {
+        String::new()
+    } else {
+        format!(", observing every {every} control steps")
+    }
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(n: &usize) -> bool {
+    *n == 1
 }
 
 impl ControllerSpec {
@@ -82,11 +107,22 @@ impl ControllerSpec {
     pub fn budget(&self, cem: &CemConfig) -> String {
         match self {
             ControllerSpec::Cem => cem.budget(),
-            ControllerSpec::Select { num_proposals, .. } => {
-                format!("{num_proposals} proposals x {SELECT_BLOCKS} blocks")
-            }
-            ControllerSpec::Policy { baseline, .. } => match baseline {
-                PolicyBaseline::Chunk => "policy alone, one chunk".to_string(),
+            ControllerSpec::Select {
+                num_proposals,
+                observe_every,
+                ..
+            } => format!(
+                "{num_proposals} proposals x {SELECT_BLOCKS} blocks{}",
+                blind(*observe_every)
+            ),
+            ControllerSpec::Policy {
+                baseline,
+                observe_every,
+                ..
+            } => match baseline {
+                PolicyBaseline::Chunk => {
+                    format!("policy alone, one chunk{}", blind(*observe_every))
+                }
                 PolicyBaseline::PerStep => "policy alone, one draw per env step".to_string(),
             },
         }
@@ -94,11 +130,12 @@ impl ControllerSpec {
 
     /// Checks the settings against the policy; the error names the setting.
     pub fn validate(&self) -> Result<(), InvalidSetting> {
-        let (temperature, policy) = match self {
+        let (temperature, every, policy, blocks) = match self {
             ControllerSpec::Cem => return Ok(()),
             ControllerSpec::Select {
                 num_proposals,
                 temperature,
+                observe_every,
                 policy,
             } => {
                 if *num_proposals == 0 {
@@ -107,14 +144,32 @@ impl ControllerSpec {
                         "0: selection needs at least one proposal",
                     ));
                 }
-                (*temperature, policy)
+                let blocks = (*observe_every).max(SELECT_BLOCKS);
+                (*temperature, *observe_every, policy, blocks)
             }
             ControllerSpec::Policy {
+                baseline,
                 temperature,
+                observe_every,
                 policy,
-                ..
-            } => (*temperature, policy),
+            } => {
+                if *baseline == PolicyBaseline::PerStep && *observe_every > 1 {
+                    return Err(InvalidSetting::new(
+                        "observe_every",
+                        format!(
+                            "{observe_every} applies to the chunk baseline: the per-step baseline draws anew at every observation"
+                        ),
+                    ));
+                }
+                (*temperature, *observe_every, policy, *observe_every)
+            }
         };
+        if every == 0 {
+            return Err(InvalidSetting::new(
+                "observe_every",
+                "0: observations come every N >= 1 control steps",
+            ));
+        }
         if temperature.is_nan() || temperature <= 0.0 {
             return Err(InvalidSetting::new(
                 "temperature",
@@ -130,12 +185,12 @@ impl ControllerSpec {
                 ),
             ));
         }
-        let needed = SELECT_BLOCKS * ENV_STEPS_PER_BLOCK;
+        let needed = blocks * ENV_STEPS_PER_BLOCK;
         if let Some(horizon) = policy.horizon.filter(|&h| h < needed) {
             return Err(InvalidSetting::new(
                 "policy",
                 format!(
-                    "{} proposes chunks of {horizon} env actions; selection imagines the first {needed}",
+                    "{} proposes chunks of {horizon} env actions; this controller needs {needed} from each",
                     policy.source
                 ),
             ));
@@ -255,24 +310,118 @@ impl Proposer {
     }
 }
 
-/// How a planner searches: CEM, selection among proposals, or the policy alone.
+/// How a planner searches: CEM, or from a policy's proposals.
 pub enum Search {
     /// CEM over the critic.
     Cem(Cem),
-    /// The critic picks the best of `count` proposals.
+    /// Selection among proposals, or the policy alone.
+    Proposals(ProposalSearch),
+}
+
+/// What is done with the proposals.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProposalMode {
+    /// The critic picks the best of `count`.
     Select {
-        /// The proposals' source.
-        proposer: Proposer,
-        /// Proposals per control step.
+        /// Proposals per observation.
         count: usize,
     },
     /// The policy alone.
-    Policy {
-        /// The proposals' source.
-        proposer: Proposer,
-        /// Which baseline.
-        baseline: PolicyBaseline,
-    },
+    Policy(PolicyBaseline),
+}
+
+/// A search from proposals, which holds them between observations: the
+/// policy sees a new observation every `every` control steps; in between,
+/// selection re-scores the held proposals' next blocks from the planner's
+/// current (possibly imagined) state, and the policy alone executes its
+/// chunk's next block.
+pub struct ProposalSearch {
+    proposer: Proposer,
+    mode: ProposalMode,
+    every: usize,
+    step: usize,
+    held: Vec<Chunk>,
+}
+
+impl ProposalSearch {
+    /// A search with `proposer`, observing every `every` control steps.
+    pub fn new(proposer: Proposer, mode: ProposalMode, every: usize) -> ProposalSearch {
+        ProposalSearch {
+            proposer,
+            mode,
+            every: every.max(1),
+            step: 0,
+            held: Vec::new(),
+        }
+    }
+
+    /// One decision; the held proposals are renewed at observation steps.
+    fn decide<C: Critic>(
+        &mut self,
+        critic: &mut C,
+        obs: &Observation,
+    ) -> Result<Decision, SearchError<C::Error>> {
+        let offset = self.step % self.every;
+        self.step += 1;
+        // Env actions each proposal must hold: the blocks up to the next
+        // observation, and (for selection) the imagined ones past the last.
+        let blocks_needed = self.every.max(SELECT_BLOCKS);
+        let (count, actions) = match self.mode {
+            ProposalMode::Select { count } => (count, blocks_needed * ENV_STEPS_PER_BLOCK),
+            ProposalMode::Policy(PolicyBaseline::Chunk) => (1, self.every * ENV_STEPS_PER_BLOCK),
+            ProposalMode::Policy(PolicyBaseline::PerStep) => (ENV_STEPS_PER_BLOCK, 1),
+        };
+        if offset == 0 {
+            self.held = self
+                .proposer
+                .propose(obs, count, actions)
+                .map_err(SearchError::Policy)?;
+        }
+        let start = offset * BLOCK_DIM;
+        match self.mode {
+            ProposalMode::Select { .. } => {
+                let available = self.held[0].len() / BLOCK_DIM - offset;
+                let horizon = SELECT_BLOCKS.min(available);
+                let len = horizon * BLOCK_DIM;
+                let candidates: Vec<f32> = self
+                    .held
+                    .iter()
+                    .flat_map(|c| &c[start..start + len])
+                    .copied()
+                    .collect();
+                let scores = critic
+                    .score(&candidates, horizon)
+                    .map_err(SearchError::Critic)?;
+                let best = best_candidate(&scores);
+                let mean = candidates[best * len..(best + 1) * len].to_vec();
+                Ok(Decision {
+                    block: mean[..BLOCK_DIM].try_into().expect("one block"),
+                    mean,
+                    best_score: scores[best],
+                    proposal: Some(best),
+                })
+            }
+            ProposalMode::Policy(baseline) => {
+                let block: Vec<f32> = match baseline {
+                    PolicyBaseline::Chunk => self.held[0][start..start + BLOCK_DIM].to_vec(),
+                    PolicyBaseline::PerStep => self
+                        .held
+                        .iter()
+                        .flat_map(|c| &c[..ACTION_DIM])
+                        .copied()
+                        .collect(),
+                };
+                // Scored for the trace only: the critic chooses nothing.
+                let score = critic.score(&block, 1).map_err(SearchError::Critic)?[0];
+                Ok(Decision {
+                    block: block[..].try_into().expect("one block"),
+                    mean: block,
+                    best_score: score,
+                    proposal: None,
+                })
+            }
+        }
+    }
 }
 
 /// What can stop a decision: the critic or the policy.
@@ -303,35 +452,42 @@ impl Search {
         loop_cfg: &LoopConfig,
         ep: &PlanEpisode,
     ) -> Result<Search, ProposalError> {
-        let proposer = |temperature: f32| {
-            let spec = policy.expect("a policy comes with every proposal controller");
-            Proposer::open(spec, temperature, loop_cfg, ep)
-        };
-        Ok(match controller {
-            ControllerSpec::Cem => Search::Cem(Cem::new(cem.clone())),
+        let (mode, temperature, every) = match controller {
+            ControllerSpec::Cem => return Ok(Search::Cem(Cem::new(cem.clone()))),
             ControllerSpec::Select {
                 num_proposals,
                 temperature,
+                observe_every,
                 ..
-            } => Search::Select {
-                proposer: proposer(*temperature)?,
-                count: *num_proposals,
-            },
+            } => (
+                ProposalMode::Select {
+                    count: *num_proposals,
+                },
+                *temperature,
+                *observe_every,
+            ),
             ControllerSpec::Policy {
                 baseline,
                 temperature,
+                observe_every,
                 ..
-            } => Search::Policy {
-                proposer: proposer(*temperature)?,
-                baseline: *baseline,
-            },
-        })
+            } => (
+                ProposalMode::Policy(*baseline),
+                *temperature,
+                *observe_every,
+            ),
+        };
+        let spec = policy.expect("a policy comes with every proposal controller");
+        let proposer = Proposer::open(spec, temperature, loop_cfg, ep)?;
+        Ok(Search::Proposals(ProposalSearch::new(
+            proposer, mode, every,
+        )))
     }
 
     fn proposer_mut(&mut self) -> Option<&mut Proposer> {
         match self {
             Search::Cem(_) => None,
-            Search::Select { proposer, .. } | Search::Policy { proposer, .. } => Some(proposer),
+            Search::Proposals(p) => Some(&mut p.proposer),
         }
     }
 
@@ -339,11 +495,7 @@ impl Search {
     /// where the policy looks at images.
     pub fn frames_wanted(&self) -> RenderWhen {
         match self {
-            Search::Select { proposer, .. } | Search::Policy { proposer, .. }
-                if proposer.source.needs_image() =>
-            {
-                RenderWhen::Last
-            }
+            Search::Proposals(p) if p.proposer.source.needs_image() => RenderWhen::Last,
             _ => RenderWhen::Never,
         }
     }
@@ -374,52 +526,7 @@ impl Search {
     ) -> Result<Decision, SearchError<C::Error>> {
         match self {
             Search::Cem(cem) => cem.decide(critic, rng).map_err(SearchError::Critic),
-            Search::Select { proposer, count } => {
-                let actions = SELECT_BLOCKS * ENV_STEPS_PER_BLOCK;
-                let chunks = proposer
-                    .propose(obs, *count, actions)
-                    .map_err(SearchError::Policy)?;
-                let len = actions * ACTION_DIM;
-                let candidates: Vec<f32> = chunks.iter().flat_map(|c| &c[..len]).copied().collect();
-                let scores = critic
-                    .score(&candidates, SELECT_BLOCKS)
-                    .map_err(SearchError::Critic)?;
-                let best = best_candidate(&scores);
-                let mean = candidates[best * len..(best + 1) * len].to_vec();
-                Ok(Decision {
-                    block: mean[..BLOCK_DIM].try_into().expect("one block"),
-                    mean,
-                    best_score: scores[best],
-                    proposal: Some(best),
-                })
-            }
-            Search::Policy { proposer, baseline } => {
-                let block: Vec<f32> = match baseline {
-                    PolicyBaseline::Chunk => {
-                        let chunks = proposer
-                            .propose(obs, 1, ENV_STEPS_PER_BLOCK)
-                            .map_err(SearchError::Policy)?;
-                        chunks[0][..BLOCK_DIM].to_vec()
-                    }
-                    PolicyBaseline::PerStep => {
-                        let chunks = proposer
-                            .propose(obs, ENV_STEPS_PER_BLOCK, 1)
-                            .map_err(SearchError::Policy)?;
-                        chunks
-                            .iter()
-                            .flat_map(|c| &c[..ACTION_DIM])
-                            .copied()
-                            .collect()
-                    }
-                };
-                let score = critic.score(&block, 1).map_err(SearchError::Critic)?[0];
-                Ok(Decision {
-                    block: block[..].try_into().expect("one block"),
-                    mean: block,
-                    best_score: score,
-                    proposal: None,
-                })
-            }
+            Search::Proposals(p) => p.decide(critic, obs),
         }
     }
 
@@ -427,9 +534,7 @@ impl Search {
     pub fn timing(&self) -> (String, Duration) {
         match self {
             Search::Cem(cem) => ("cem".into(), cem.bookkeeping()),
-            Search::Select { proposer, .. } | Search::Policy { proposer, .. } => {
-                ("policy".into(), proposer.inference)
-            }
+            Search::Proposals(p) => ("policy".into(), p.proposer.inference),
         }
     }
 }
@@ -459,6 +564,96 @@ pub fn render_union(a: RenderWhen, b: RenderWhen) -> RenderWhen {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use plannable_policy::NoiseOrigin;
+    use rand::SeedableRng;
+    use std::convert::Infallible;
+
+    /// Scripted proposals (not a policy): call `c` proposes chunks whose
+    /// every value is `c + i / 10` for proposal `i`, so the test can tell
+    /// which call and which proposal a block came from.
+    struct Counting(usize);
+
+    impl ProposalSource for Counting {
+        fn needs_image(&self) -> bool {
+            false
+        }
+        fn noise_shape(&self) -> Option<(usize, usize)> {
+            None
+        }
+        fn propose(
+            &mut self,
+            _obs: &PolicyObservation<'_>,
+            count: usize,
+            _noise: Option<&[Vec<f32>]>,
+        ) -> Result<Vec<Chunk>, ProposalError> {
+            self.0 += 1;
+            Ok((0..count)
+                .map(|i| vec![self.0 as f32 + i as f32 / 10.0; 50 * ACTION_DIM])
+                .collect())
+        }
+        fn identity(&self) -> PolicyIdentity {
+            PolicyIdentity {
+                source: "counting".into(),
+                kind: "test".into(),
+                weights_sha256: None,
+                metadata: None,
+                noise: NoiseOrigin::Server,
+                horizon: Some(50),
+            }
+        }
+    }
+
+    /// Prefers the proposal whose values are closest to 1.2 and records
+    /// each call's horizon.
+    struct Near(Vec<usize>);
+
+    impl Critic for Near {
+        type Error = Infallible;
+        fn score(&mut self, c: &[f32], horizon: usize) -> Result<Vec<f64>, Infallible> {
+            self.0.push(horizon);
+            Ok(c.chunks(horizon * BLOCK_DIM)
+                .map(|x| f64::from((x[0] - 1.2).abs()))
+                .collect())
+        }
+    }
+
+    fn search(mode: ProposalMode, every: usize) -> ProposalSearch {
+        let proposer = Proposer::new(
+            Box::new(Counting(0)),
+            1.0,
+            ChaCha8Rng::seed_from_u64(0),
+            Task::parse("reach").unwrap(),
+        );
+        ProposalSearch::new(proposer, mode, every)
+    }
+
+    #[test]
+    fn blind_steps_hold_the_proposals_until_the_next_observation() {
+        let obs = Observation([0.0; 39]);
+        let mut chunk = search(ProposalMode::Policy(PolicyBaseline::Chunk), 3);
+        let mut critic = Near(Vec::new());
+        let firsts: Vec<f32> = (0..6)
+            .map(|_| chunk.decide(&mut critic, &obs).unwrap().block[0])
+            .collect();
+        assert_eq!(
+            firsts,
+            [1.0, 1.0, 1.0, 2.0, 2.0, 2.0],
+            "a new chunk every 3 steps"
+        );
+        let mut select = search(ProposalMode::Select { count: 4 }, 25);
+        let mut critic = Near(Vec::new());
+        let decisions: Vec<Decision> = (0..25)
+            .map(|_| select.decide(&mut critic, &obs).unwrap())
+            .collect();
+        assert!(
+            decisions.iter().all(|d| d.proposal == Some(2)),
+            "1.2 is proposal 2"
+        );
+        assert_eq!(select.proposer.source.identity().source, "counting");
+        // The held chunks' last blocks are scored on what remains of them.
+        assert_eq!(critic.0[..21], [SELECT_BLOCKS; 21]);
+        assert_eq!(critic.0[21..], [4, 3, 2, 1]);
+    }
 
     #[test]
     fn the_best_candidate_is_the_lowest_score_and_nan_never_wins() {

@@ -3,7 +3,7 @@
 //! target, the executed block is that proposal's first.
 
 use plannable_plan::cem::Critic;
-use plannable_plan::select::{Proposer, Search, SELECT_BLOCKS};
+use plannable_plan::select::{ProposalMode, ProposalSearch, Proposer, Search, SELECT_BLOCKS};
 use plannable_plan::sim_critic::SimCritic;
 use plannable_policy::{
     Chunk, NoiseOrigin, PolicyIdentity, PolicyObservation, ProposalError, ProposalSource,
@@ -70,10 +70,10 @@ fn selection_executes_the_proposal_the_simulator_critic_ranks_best() {
             .unwrap();
         let source = Box::new(Directions(directions.clone()));
         let proposer = Proposer::new(source, 1.0, ChaCha8Rng::seed_from_u64(0), task);
-        let mut search = Search::Select {
-            proposer,
+        let mode = ProposalMode::Select {
             count: directions.len(),
         };
+        let mut search = Search::Proposals(ProposalSearch::new(proposer, mode, 1));
         let mut critic = SimCritic::new(&mut env, target);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let decision = search

@@ -243,6 +243,11 @@ struct SimPlanArgs {
     run: RunArgs,
     #[command(flatten)]
     select: SelectArgs,
+    /// With --controller select, the policy sees a new observation every N
+    /// control steps; in between the critic re-scores its held proposals
+    /// (the simulator always knows the state).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    observe_every: usize,
 }
 
 /// Arguments of `plannable plan model`.
@@ -265,6 +270,10 @@ struct PolicyPlanArgs {
     /// each of two independent draws (the policy queried once per env step).
     #[arg(long, value_enum, default_value_t = PolicyBaseline::Chunk)]
     baseline: PolicyBaseline,
+    /// The policy sees a new observation every N control steps and executes
+    /// its chunk in between (the chunk baseline).
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    observe_every: usize,
     #[command(flatten)]
     policy: PolicyArgs,
 }
@@ -358,8 +367,9 @@ impl PolicyArgs {
 }
 
 impl SelectArgs {
-    /// The controller and, for selection, its policy.
-    fn controller(&self) -> CliResult<(ControllerSpec, Option<PolicySpec>)> {
+    /// The controller and, for selection, its policy, which sees a new
+    /// observation every `observe_every` control steps.
+    fn controller(&self, observe_every: usize) -> CliResult<(ControllerSpec, Option<PolicySpec>)> {
         if self.controller == ControllerKind::Cem {
             if self.policy.policy.is_some() {
                 return Err(UsageError(
@@ -374,6 +384,7 @@ impl SelectArgs {
         let controller = ControllerSpec::Select {
             num_proposals: self.num_proposals,
             temperature: self.policy.temperature,
+            observe_every,
             policy,
         };
         controller.validate().map_err(flag)?;
@@ -418,7 +429,7 @@ struct ModelArgs {
 pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
     match args.critic {
         PlanCommand::Sim(args) => {
-            let controller = args.select.controller()?;
+            let controller = args.select.controller(args.observe_every)?;
             run_sim(venv, args.run.settings(controller)?, None)
         }
         PlanCommand::Model(args) => run_model(venv, args),
@@ -427,6 +438,7 @@ pub fn run(venv: Option<&Path>, args: PlanArgs) -> CliResult {
             let controller = ControllerSpec::Policy {
                 baseline: args.baseline,
                 temperature: args.policy.temperature,
+                observe_every: args.observe_every,
                 policy,
             };
             controller.validate().map_err(flag)?;
@@ -465,7 +477,9 @@ fn run_sim(
 /// `plan model`: load the world model once here (to check it and to name
 /// the condition), then run the episodes, each worker with its own copy.
 fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
-    let controller = args.select.controller()?;
+    let controller = args
+        .select
+        .controller(args.model.observe_every.unwrap_or(1))?;
     let (plan, scope, out) = args.run.settings(controller)?;
     let m = args.model;
     if matches!(m.checkpoint, ModelSpec::Trained(_)) && m.init_seed.is_some() {
