@@ -187,7 +187,21 @@ pub fn describe_condition(settings: &serde_json::Value) -> String {
         _ => "?".into(),
     };
     let budget = settings["budget"].as_str().unwrap_or("?");
-    format!("critic {critic}, {target}, CEM {budget}")
+    let controller = &settings["controller"];
+    match controller["kind"].as_str() {
+        Some(kind) => format!(
+            "critic {critic}, {target}, {} {budget} of {} at temperature {}",
+            if kind == "select" {
+                "selecting among"
+            } else {
+                ""
+            },
+            controller["policy"]["source"].as_str().unwrap_or("?"),
+            controller["temperature"]
+        )
+        .replace(",  ", ", "),
+        None => format!("critic {critic}, {target}, CEM {budget}"),
+    }
 }
 
 /// Renders an SVG file to PNG beside it with `rsvg-convert` (Debian package

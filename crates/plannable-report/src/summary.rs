@@ -211,7 +211,12 @@ fn shown(v: &serde_json::Value) -> String {
 /// e.g. `sim subgoal L=5 K=5`, `model pixels subgoal L=20 K=5`, `model state
 /// goal K=5 random-init none`.
 pub fn short_name(settings: &serde_json::Value) -> String {
-    let mut parts: Vec<String> = vec![settings["critic"].as_str().unwrap_or("?").to_string()];
+    let controller = &settings["controller"];
+    let mut parts: Vec<String> = match settings["critic"].as_str() {
+        // The policy alone: no critic chooses.
+        Some("none") => vec![],
+        critic => vec![critic.unwrap_or("?").to_string()],
+    };
     let (wm, lp) = (&settings["world_model"], &settings["model_loop"]);
     if let Some(encoder) = wm["encoder"].as_str() {
         parts.push(encoder.to_string());
@@ -225,7 +230,25 @@ pub fn short_name(settings: &serde_json::Value) -> String {
         Some("goal") => "goal".into(),
         _ => "?".into(),
     });
-    parts.push(format!("K={}", shown(&settings["cem"]["horizon"])));
+    match controller["kind"].as_str() {
+        Some("select") => parts.push(format!("select N={}", shown(&controller["num_proposals"]))),
+        Some("policy") => parts.insert(
+            0,
+            format!(
+                "policy alone ({})",
+                shown(&controller["baseline"]).trim_matches('"')
+            ),
+        ),
+        _ => parts.push(format!("K={}", shown(&settings["cem"]["horizon"]))),
+    }
+    if controller["temperature"].as_f64().is_some_and(|t| t != 1.0) {
+        parts.push(format!("T={}", controller["temperature"]));
+    }
+    if let Some(n) = controller["observe_every"].as_u64() {
+        if settings["critic"] != "model" {
+            parts.push(format!("observe every {n}"));
+        }
+    }
     if wm["predictor"]["kind"] == "random-init" {
         parts.push("random-init".into());
     }
@@ -497,6 +520,19 @@ pub(crate) mod tests {
             short_name(&model),
             "model pixels 2x4x4 goal (other reset) K=20 random-init imagination"
         );
+        let select = serde_json::json!({"critic": "model",
+            "world_model": {"encoder": "state", "tokens": "pooled", "predictor": {"kind": "trained"}},
+            "model_loop": {"feedback": "mpc", "observe_every": 5},
+            "controller": {"kind": "select", "num_proposals": 8, "temperature": 1.5, "observe_every": 5},
+            "target": {"kind": "subgoal", "lookahead": 5}, "cem": {"horizon": 5}});
+        assert_eq!(
+            short_name(&select),
+            "model state subgoal L=5 select N=8 T=1.5 observe every 5"
+        );
+        let alone = serde_json::json!({"critic": "none",
+            "controller": {"kind": "policy", "baseline": "per-step", "temperature": 1.0},
+            "target": {"kind": "subgoal", "lookahead": 5}, "cem": {"horizon": 5}});
+        assert_eq!(short_name(&alone), "policy alone (per-step) subgoal L=5");
     }
 
     #[test]
