@@ -59,7 +59,7 @@ pub enum PolicyError {
     #[error(transparent)]
     Dataset(#[from] plannable_data::lerobot::DatasetError),
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file.
         path: PathBuf,

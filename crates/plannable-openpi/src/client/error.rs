@@ -12,7 +12,7 @@ pub enum ClientError {
     #[error(transparent)]
     InvalidUrl(#[from] EndpointError),
     /// The host name did not resolve to an address.
-    #[error("the host of {url} could not be resolved ({source})")]
+    #[error("the host of {url} could not be resolved")]
     Resolve {
         /// The server's URL.
         url: String,
@@ -26,7 +26,7 @@ pub enum ClientError {
         url: String,
     },
     /// The TCP connection failed for another reason than a refusal or a timeout.
-    #[error("could not connect to the policy server at {url} ({source})")]
+    #[error("could not connect to the policy server at {url}")]
     Connect {
         /// The server's URL.
         url: String,
@@ -70,7 +70,7 @@ pub enum ClientError {
         detail: String,
     },
     /// The connection broke (reset, broken pipe, ...).
-    #[error("the connection to the policy server at {url} broke ({source})")]
+    #[error("the connection to the policy server at {url} broke")]
     Io {
         /// The server's URL.
         url: String,
