@@ -52,7 +52,7 @@ enum Command {
     Probe(commands::probe::ProbeArgs),
     /// Plan in closed loop with CEM + MPC and append one result line per
     /// episode: `plan sim` (exact dynamics, the default) or `plan model`.
-    Plan(commands::plan::PlanArgs),
+    Plan(Box<commands::plan::PlanArgs>),
     /// Combine results files of one condition (e.g. the shards of a run).
     Merge(commands::merge::MergeArgs),
     /// Success per task and pooled, with Wilson 95% intervals, by task group.
@@ -108,7 +108,7 @@ fn main() -> std::process::ExitCode {
         Command::Range(args) => commands::range::run(args),
         Command::Identify(args) => commands::identify::run(args),
         Command::Probe(args) => commands::probe::run(args),
-        Command::Plan(args) => commands::plan::run(venv, args),
+        Command::Plan(args) => commands::plan::run(venv, *args),
         Command::Merge(args) => commands::merge::run(args),
         Command::Summary(args) => commands::summary::run(args),
         Command::Compare(args) => commands::compare::run(args),

@@ -82,6 +82,12 @@ fn serve(port: u16) -> Child {
     child
 }
 
+/// Stops a server started by [`serve`].
+fn stop(mut server: Child) {
+    server.kill().unwrap();
+    server.wait().unwrap();
+}
+
 fn run(cmd: &mut Command) {
     let out = cmd.output().unwrap();
     assert!(out.status.success(), "{cmd:?}: {}", stderr(&out));
@@ -131,14 +137,14 @@ fn selection_runs_resume_and_the_websocket_gives_the_in_process_run() {
     // The same proposals through serve-policy: the same episodes (the URL
     // and metadata make it another condition, in another file).
     let port = free_port();
-    let mut server = serve(port);
+    let server = serve(port);
     let url = format!("ws://127.0.0.1:{port}");
     run(&mut plan(
         &[&select[..], &[&url]].concat(),
         "3",
         &p("websocket"),
     ));
-    server.kill().unwrap();
+    stop(server);
     let websocket = by_key(&p("websocket"));
     for (key, record) in &records {
         assert_eq!(
@@ -192,7 +198,7 @@ fn the_policy_alone_and_the_learned_critic_run_and_record_what_they_are() {
 #[test]
 fn openpis_python_client_drives_serve_policy() {
     let port = free_port();
-    let mut server = serve(port);
+    let server = serve(port);
     let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
     let script = r#"
 import json, sys
@@ -218,7 +224,7 @@ print(json.dumps({"shape": list(a["actions"].shape), "dtype": str(a["actions"].d
         .arg(port.to_string())
         .output()
         .unwrap();
-    server.kill().unwrap();
+    stop(server);
     assert!(
         out.status.success(),
         "openpi-client (installed by scripts/setup.sh) failed: {}",
@@ -242,7 +248,7 @@ fn a_server_that_dies_mid_run_stops_it_keeping_every_finished_episode() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("results");
     let port = free_port();
-    let mut server = serve(port);
+    let server = serve(port);
     let url = format!("ws://127.0.0.1:{port}");
     let args = [
         "sim",
@@ -259,8 +265,7 @@ fn a_server_that_dies_mid_run_stops_it_keeping_every_finished_episode() {
     while common::by_key_or_empty(&out) < 1 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    server.kill().unwrap();
-    server.wait().unwrap();
+    stop(server);
     let status = child.wait().unwrap();
     let text = std::io::read_to_string(child.stderr.take().unwrap()).unwrap();
     let finished = common::by_key_or_empty(&out);
@@ -271,9 +276,9 @@ fn a_server_that_dies_mid_run_stops_it_keeping_every_finished_episode() {
         assert!(errors[0].contains(&url), "{}", errors[0]);
     }
     // A new server on the same port: the rerun resumes and completes.
-    let mut server = serve(port);
+    let server = serve(port);
     run(&mut plan(&args, "4", &out));
-    server.kill().unwrap();
+    stop(server);
     assert_eq!(by_key(&out).len(), 4);
 }
 

@@ -315,7 +315,7 @@ pub enum Search {
     /// CEM over the critic.
     Cem(Cem),
     /// Selection among proposals, or the policy alone.
-    Proposals(ProposalSearch),
+    Proposals(Box<ProposalSearch>),
 }
 
 /// What is done with the proposals.
@@ -479,9 +479,8 @@ impl Search {
         };
         let spec = policy.expect("a policy comes with every proposal controller");
         let proposer = Proposer::open(spec, temperature, loop_cfg, ep)?;
-        Ok(Search::Proposals(ProposalSearch::new(
-            proposer, mode, every,
-        )))
+        let search = ProposalSearch::new(proposer, mode, every);
+        Ok(Search::Proposals(Box::new(search)))
     }
 
     fn proposer_mut(&mut self) -> Option<&mut Proposer> {

@@ -73,7 +73,7 @@ fn selection_executes_the_proposal_the_simulator_critic_ranks_best() {
         let mode = ProposalMode::Select {
             count: directions.len(),
         };
-        let mut search = Search::Proposals(ProposalSearch::new(proposer, mode, 1));
+        let mut search = Search::Proposals(Box::new(ProposalSearch::new(proposer, mode, 1)));
         let mut critic = SimCritic::new(&mut env, target);
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let decision = search

@@ -112,6 +112,11 @@ mod tests {
             assert_eq!(instruction(task), Some(text));
             assert_eq!(task_of(&format!(" {} ", text.to_uppercase())), Some(task));
         }
+        let names: BTreeSet<&str> = plannable_sim::tasks::ALL_TASKS.into_iter().collect();
+        assert_eq!(
+            tasks, names,
+            "one instruction per Meta-World task, by its name"
+        );
         assert_eq!(instruction("fly"), None);
         assert_eq!(task_of("open the door please"), None);
     }

@@ -92,7 +92,7 @@ impl PolicyTrainConfig {
                 format!("{} must be even and at least 2", self.time_features),
             ));
         }
-        if !(self.lr > 0.0) {
+        if self.lr.is_nan() || self.lr <= 0.0 {
             return Err(InvalidSetting::new(
                 "lr",
                 format!("{} must be positive", self.lr),
@@ -227,8 +227,8 @@ pub fn read_demonstrations(
 /// Per-dimension mean and std (at least 1e-3) of `[S, 7]` states.
 fn state_statistics(states: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let n = (states.len() / STATE_DIM) as f64;
-    let mut mean = vec![0f64; STATE_DIM];
-    let mut sq = vec![0f64; STATE_DIM];
+    let mut mean = [0f64; STATE_DIM];
+    let mut sq = [0f64; STATE_DIM];
     for s in states.chunks(STATE_DIM) {
         for d in 0..STATE_DIM {
             mean[d] += f64::from(s[d]) / n;

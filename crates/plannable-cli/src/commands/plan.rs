@@ -352,7 +352,7 @@ impl PolicyArgs {
             .policy
             .as_deref()
             .ok_or_else(|| UsageError(format!("{why} needs --policy DIR")))?;
-        if !(self.policy_timeout > 0.0) {
+        if self.policy_timeout.is_nan() || self.policy_timeout <= 0.0 {
             return Err(UsageError(format!(
                 "--policy-timeout {} must be a positive number of seconds",
                 self.policy_timeout
