@@ -4,7 +4,9 @@
 mod args;
 mod commands;
 mod exit;
+mod experiment;
 mod progress;
+mod slurm;
 
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
@@ -61,6 +63,9 @@ enum Command {
     Compare(commands::compare::CompareArgs),
     /// One HTML page (index.html) showing every figure and table under a results folder.
     Report(commands::report::ReportArgs),
+    /// Run an experiment file's stages in order (experiments/*.toml), or
+    /// write them as Slurm jobs.
+    Run(commands::run::RunArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(commands::bench::BenchCommand),
@@ -114,6 +119,7 @@ fn main() -> std::process::ExitCode {
         Command::Compare(args) => commands::compare::run(args),
         Command::Report(args) => commands::report::run(args),
         Command::Bench(cmd) => commands::bench::run(venv, cmd),
+        Command::Run(args) => commands::run::run(venv, args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -16,6 +16,7 @@ pub mod plan;
 pub mod probe;
 pub mod range;
 pub mod report;
+pub mod run;
 pub mod serve_policy;
 pub mod summary;
 pub mod tasks;
