@@ -21,7 +21,7 @@ build: setup
 	cargo build --release --locked -p plannable-cli
 
 demo: build
-	scripts/demo.sh $(DEMO_OUT)
+	$(BIN) run experiments/demo.toml --out $(DEMO_OUT)
 
 test: build
 	cd python && ../.venv/bin/python -m pytest -q tests

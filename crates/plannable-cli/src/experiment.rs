@@ -128,9 +128,8 @@ impl Experiment {
             path: path.to_path_buf(),
             reason,
         };
-        let exp: Experiment = toml::from_str(&text).map_err(|e| {
-            invalid(e.message().to_string() + &line_of(&text, e.span()))
-        })?;
+        let exp: Experiment = toml::from_str(&text)
+            .map_err(|e| invalid(e.message().to_string() + &line_of(&text, e.span())))?;
         for scale in SCALES {
             if !exp.scale.contains_key(scale) {
                 return Err(invalid(format!("it defines no [scale.{scale}]")));
@@ -210,7 +209,10 @@ impl Experiment {
 /// ` (line N)` for a TOML error's span.
 fn line_of(text: &str, span: Option<std::ops::Range<usize>>) -> String {
     span.map_or_else(String::new, |s| {
-        format!(" (line {})", text[..s.start.min(text.len())].lines().count().max(1))
+        format!(
+            " (line {})",
+            text[..s.start.min(text.len())].lines().count().max(1)
+        )
     })
 }
 
@@ -271,11 +273,23 @@ minutes = { demo = 1.5 }
         let plan = exp.plan("cpu", Path::new("o")).unwrap();
         assert_eq!(
             plan[0].args,
-            ["plan", "sim", "--tasks", "train13", "--episodes", "5", "--out", "o/a.jsonl"]
+            [
+                "plan",
+                "sim",
+                "--tasks",
+                "train13",
+                "--episodes",
+                "5",
+                "--out",
+                "o/a.jsonl"
+            ]
         );
         assert_eq!(plan[0].done_when.as_deref(), Some(Path::new("o/a.done")));
         assert_eq!(plan[0].minutes, None);
-        assert_eq!(exp.plan("demo", Path::new("o")).unwrap()[0].minutes, Some(1.5));
+        assert_eq!(
+            exp.plan("demo", Path::new("o")).unwrap()[0].minutes,
+            Some(1.5)
+        );
         assert!(plan[0].shardable());
         assert_eq!(plan[0].out(), Some("o/a.jsonl"));
         let err = exp.plan("huge", Path::new("o")).unwrap_err();
@@ -286,15 +300,23 @@ minutes = { demo = 1.5 }
     fn bad_files_are_refused_naming_the_file_and_the_problem() {
         let (_d, path) = write(&FILE.replace("[scale.cpu]", "[scale.laptop]"));
         let err = Experiment::read(&path).unwrap_err().to_string();
-        assert!(err.contains("e.toml") && err.contains("[scale.cpu]"), "{err}");
+        assert!(
+            err.contains("e.toml") && err.contains("[scale.cpu]"),
+            "{err}"
+        );
         let (_d, path) = write(&FILE.replace("done_when", "when_done"));
         let err = Experiment::read(&path).unwrap_err().to_string();
         assert!(err.contains("when_done") && err.contains("line"), "{err}");
         let (_d, path) = write(&FILE.replace("{episodes}", "{epsiodes}"));
         let exp = Experiment::read(&path).unwrap();
         let err = exp.plan("demo", Path::new("o")).unwrap_err();
-        assert!(err.contains("{epsiodes}") && err.contains("[scale.demo]"), "{err}");
-        let err = Experiment::read(Path::new("/no/such.toml")).unwrap_err().to_string();
+        assert!(
+            err.contains("{epsiodes}") && err.contains("[scale.demo]"),
+            "{err}"
+        );
+        let err = Experiment::read(Path::new("/no/such.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("/no/such.toml"), "{err}");
     }
 }

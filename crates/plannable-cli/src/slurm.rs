@@ -98,7 +98,12 @@ pub fn write_slurm(
                 // Already shell words: the shard's results file and `i/n`
                 // expand in the job, the rest is quoted.
                 let mut words: Vec<String> = stage.args.iter().map(|a| shell_quote(a)).collect();
-                let at = stage.args.iter().position(|a| a == "--out").expect("an --out") + 1;
+                let at = stage
+                    .args
+                    .iter()
+                    .position(|a| a == "--out")
+                    .expect("an --out")
+                    + 1;
                 words[at] = format!("\"{}\"", shard_file(out, "$i"));
                 words.extend(["--shard".into(), "\"$i/$n\"".into()]);
                 let command = format!(

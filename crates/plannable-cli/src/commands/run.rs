@@ -152,7 +152,10 @@ pub fn run(venv: Option<&Path>, args: RunArgs) -> CliResult {
         let dir = out.join("slurm");
         let submit = write_slurm(&dir, &exp.name, &stages, &settings)
             .context(format!("--out {}", out.display()))?;
-        println!("wrote the Slurm jobs; submit them with {}", submit.display());
+        println!(
+            "wrote the Slurm jobs; submit them with {}",
+            submit.display()
+        );
         if args.slurm_submit {
             let status = Command::new("bash")
                 .arg(&submit)
