@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-debs=(g++ pkg-config libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 librsvg2-bin fonts-dejavu-core ffmpeg)
+debs=(g++ pkg-config libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 librsvg2-bin fonts-dejavu-core ffmpeg chromium-headless-shell)
 missing=()
 for p in "${debs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
