@@ -26,7 +26,10 @@ fn the_report_renders_in_headless_chromium_with_every_image_and_no_errors() {
         .arg("--plot")
         .arg("--out")
         .arg(out.join("plan/summary")));
-    ok(plannable().arg("report").arg(&out).args(["--title", "browser check"]));
+    ok(plannable()
+        .arg("report")
+        .arg(&out)
+        .args(["--title", "browser check"]));
     let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/browser_check.py");
     let checked = std::process::Command::new(&python)
@@ -43,9 +46,15 @@ fn the_report_renders_in_headless_chromium_with_every_image_and_no_errors() {
     assert_eq!(page["loaded"], true, "{page}");
     assert_eq!(page["errors"], serde_json::json!([]), "{page}");
     assert_eq!(page["broken"], serde_json::json!([]), "{page}");
-    assert!(page["images"].as_u64().unwrap() >= 2, "the summary's figures: {page}");
+    assert!(
+        page["images"].as_u64().unwrap() >= 2,
+        "the summary's figures: {page}"
+    );
     assert!(page["tables"].as_u64().unwrap() >= 2, "{page}");
-    assert_eq!(page["pre"], 0, "no table shown as preformatted text: {page}");
+    assert_eq!(
+        page["pre"], 0,
+        "no table shown as preformatted text: {page}"
+    );
     assert_eq!(page["title"], "browser check");
     assert_eq!(page["headings"][0], "Closed-loop success", "{page}");
 }

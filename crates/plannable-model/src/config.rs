@@ -168,3 +168,51 @@ impl PredictorConfig {
         .try_fold(0usize, usize::checked_add)
     }
 }
+
+/// The capacity ladder of PROTOCOL.md section 1: the baseline predictor and
+/// five larger ones, named by their parameter count at the protocol's
+/// pooled 1024-d latents (other latent sizes change the count a little:
+/// `train` prints the real one). `(name, width, depth, heads)`.
+pub const SIZE_PRESETS: [(&str, usize, usize, usize); 6] = [
+    ("baseline", 256, 4, 4),
+    ("13m", 384, 7, 6),
+    ("40m", 640, 8, 10),
+    ("85m", 768, 12, 12),
+    ("165m", 1024, 13, 16),
+    ("305m", 1344, 14, 16),
+];
+
+/// `(width, depth, heads)` of the size preset `name`.
+pub fn size_preset(name: &str) -> Option<(usize, usize, usize)> {
+    SIZE_PRESETS
+        .iter()
+        .find(|(n, ..)| *n == name)
+        .map(|&(_, w, d, h)| (w, d, h))
+}
+
+#[cfg(test)]
+mod size_tests {
+    use super::*;
+
+    #[test]
+    fn the_size_presets_have_the_parameter_counts_they_are_named_by() {
+        for (name, width, depth, heads) in SIZE_PRESETS {
+            let cfg = PredictorConfig {
+                width,
+                depth,
+                heads,
+                ..PredictorConfig::baseline(1024, 1)
+            };
+            cfg.validate().unwrap();
+            let millions = cfg.parameter_count() as f64 / 1e6;
+            let named = match name {
+                "baseline" => 3.75,
+                n => n.trim_end_matches('m').parse::<f64>().unwrap(),
+            };
+            assert!(
+                (millions / named - 1.0).abs() < 0.06,
+                "{name}: {millions:.2}M parameters"
+            );
+        }
+    }
+}

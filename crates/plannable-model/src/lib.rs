@@ -26,7 +26,7 @@ pub mod trained;
 pub mod windows;
 
 pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
-pub use config::{ConfigError, PredictorConfig};
+pub use config::{size_preset, ConfigError, PredictorConfig, SIZE_PRESETS};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::Predictor;
 pub use score::{score, step_distances, Distance};

@@ -9,6 +9,7 @@ use plannable_model::train::{
     train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor, TrainSummary,
     TRAIN_LOG_FILE,
 };
+use plannable_model::{size_preset, SIZE_PRESETS};
 use plannable_report::chart::svg_to_png;
 use plannable_report::line_chart::{LineChart, Series};
 use std::ops::ControlFlow;
@@ -32,6 +33,12 @@ pub struct TrainArgs {
     /// improvement may end sooner).
     #[arg(long, value_name = "N", default_value_t = TrainConfig::default().epochs)]
     epochs: usize,
+    /// A predictor size of the capacity ladder, named by its parameters at
+    /// 1024-d pooled latents: baseline (256 wide, 4 blocks, 4 heads), 13m,
+    /// 40m, 85m, 165m, 305m (instead of --width, --depth and --heads).
+    #[arg(long, value_name = "SIZE", conflicts_with_all = ["width", "depth", "heads"],
+          value_parser = clap::builder::PossibleValuesParser::new(SIZE_PRESETS.map(|p| p.0)))]
+    size: Option<String>,
     /// Predictor width.
     #[arg(long, value_name = "N", default_value_t = TrainConfig::default().width)]
     width: usize,
@@ -133,12 +140,17 @@ pub fn run(args: TrainArgs) -> CliResult {
 /// The run's settings: the flags, the protocol's values for the rest; the
 /// micro-batch is the protocol's 16 windows or the whole batch when smaller.
 fn train_config(args: &TrainArgs) -> TrainConfig {
+    let (width, depth, heads) = args
+        .size
+        .as_deref()
+        .and_then(size_preset)
+        .unwrap_or((args.width, args.depth, args.heads));
     TrainConfig {
         h_train: args.h_train,
         epochs: args.epochs,
-        width: args.width,
-        depth: args.depth,
-        heads: args.heads,
+        width,
+        depth,
+        heads,
         mlp_ratio: args.mlp_ratio,
         lr: args.lr,
         weight_decay: args.weight_decay,
