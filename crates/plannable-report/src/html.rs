@@ -25,7 +25,7 @@ struct Section {
 const LINKED: [&str; 4] = ["csv", "json", "jsonl", "txt"];
 
 /// The files under `dir` (recursively), relative to it, sorted.
-fn files_under(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+pub fn files_under(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -115,6 +115,16 @@ fn is_data_folder(rel: &Path) -> bool {
 
 fn href(rel: &Path) -> String {
     escape(&rel.to_string_lossy())
+}
+
+/// Writes the figures that span the folder's results (closed-loop success
+/// by offline range, [`crate::range_vs_success`]), then `index.html`;
+/// returns the page's path.
+pub fn write_report(dir: &Path, title: &str) -> std::io::Result<PathBuf> {
+    crate::range_vs_success::write(dir, &files_under(dir)?)?;
+    let path = dir.join("index.html");
+    plannable_core::fsutil::write_atomic(&path, index_page(dir, title)?.as_bytes())?;
+    Ok(path)
 }
 
 /// The page for `dir`, titled `title`.

@@ -18,6 +18,7 @@ pub mod line_chart;
 pub mod markdown;
 pub mod probe;
 pub mod range;
+pub mod range_vs_success;
 pub mod result_folder;
 pub mod summary;
 pub mod table;

@@ -66,6 +66,11 @@ impl LineChart {
         self.render(false, None)
     }
 
+    /// [`LineChart::to_scatter_svg`] with the y axis from `lo` to `hi`.
+    pub fn to_scatter_svg_with_y(&self, lo: f64, hi: f64) -> String {
+        self.render(false, Some((lo, hi)))
+    }
+
     fn render(&self, lines: bool, y_range: Option<(f64, f64)>) -> String {
         let pts = || self.series.iter().flat_map(|s| s.points.iter());
         let (mut x0, mut x1) = pts().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {

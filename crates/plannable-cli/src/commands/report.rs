@@ -1,8 +1,7 @@
 //! `plannable report`: one HTML page for a folder of results.
 
 use clap::Args;
-use plannable_core::fsutil::write_atomic;
-use plannable_report::html::index_page;
+use plannable_report::html::write_report;
 use std::path::PathBuf;
 
 use crate::exit::{CliResult, UsageError};
@@ -27,9 +26,7 @@ pub fn run(args: ReportArgs) -> CliResult {
         ))
         .into());
     }
-    let page = index_page(&args.dir, &args.title)?;
-    let path = args.dir.join("index.html");
-    write_atomic(&path, page.as_bytes())?;
+    let path = write_report(&args.dir, &args.title)?;
     println!("wrote {}", path.display());
     Ok(())
 }
