@@ -118,10 +118,13 @@ fn href(rel: &Path) -> String {
 }
 
 /// Writes the figures that span the folder's results (closed-loop success
-/// by offline range, [`crate::range_vs_success`]), then `index.html`;
-/// returns the page's path.
+/// by offline range, [`crate::range_vs_success`]; by target lookahead,
+/// [`crate::success_by_lookahead`]), then `index.html`; returns the page's
+/// path.
 pub fn write_report(dir: &Path, title: &str) -> std::io::Result<PathBuf> {
-    crate::range_vs_success::write(dir, &files_under(dir)?)?;
+    let files = files_under(dir)?;
+    crate::range_vs_success::write(dir, &files)?;
+    crate::success_by_lookahead::write(dir, &files)?;
     let path = dir.join("index.html");
     plannable_core::fsutil::write_atomic(&path, index_page(dir, title)?.as_bytes())?;
     Ok(path)

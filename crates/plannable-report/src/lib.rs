@@ -20,5 +20,6 @@ pub mod probe;
 pub mod range;
 pub mod range_vs_success;
 pub mod result_folder;
+pub mod success_by_lookahead;
 pub mod summary;
 pub mod table;
