@@ -23,3 +23,20 @@ pub mod result_folder;
 pub mod success_by_lookahead;
 pub mod summary;
 pub mod table;
+
+/// A results file for the cross-experiment figures' tests.
+#[cfg(test)]
+pub(crate) fn write_test_results(
+    path: &std::path::Path,
+    settings: &serde_json::Value,
+    episodes: &[(&str, u64, bool)],
+) {
+    use plannable_results::{Condition, EpisodeOutcome, ResultsFile};
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let mut file = ResultsFile::open(path, Condition::of(settings)).unwrap();
+    for &(task, episode, success) in episodes {
+        let mut outcome = EpisodeOutcome::not_started(10);
+        outcome.success = success;
+        file.append(task, episode, 100 + episode, outcome).unwrap();
+    }
+}

@@ -5,10 +5,8 @@
 //! by the weights' SHA-256) on that task. `plannable report` writes it at
 //! the top of a results folder when both kinds of result are there.
 
-use crate::chart::svg_to_png;
 use crate::line_chart::{LineChart, Series};
-use crate::table::Table;
-use plannable_core::fsutil::write_atomic;
+use crate::table::{write_figure_and_table, Table};
 use plannable_results::episodes::read_records;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -204,23 +202,20 @@ pub fn write(dir: &Path, files: &[PathBuf]) -> std::io::Result<bool> {
             .collect(),
         log_y: false,
     };
-    let svg = dir.join(format!("{STEM}.svg"));
-    write_atomic(&svg, chart.to_scatter_svg_with_y(0.0, 100.0).as_bytes())?;
-    svg_to_png(&svg)?;
-    let md = format!(
-        "# Closed-loop success by offline plannable range\n\nEach row pairs a trained world model's per-task P* (threshold 10, from its range folder) with the closed-loop success of the same weights on that task.\n\n{}",
-        table.to_markdown()
-    );
-    write_atomic(&dir.join(format!("{STEM}.md")), md.as_bytes())?;
-    write_atomic(&dir.join(format!("{STEM}.csv")), table.to_csv().as_bytes())?;
+    write_figure_and_table(
+        dir,
+        STEM,
+        &chart.to_scatter_svg_with_y(0.0, 100.0),
+        "Closed-loop success by offline plannable range",
+        "Each row pairs a trained world model's per-task P* (threshold 10, from its range folder) with the closed-loop success of the same weights on that task.",
+        &table,
+    )?;
     Ok(true)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    use plannable_results::{Condition, EpisodeOutcome, ResultsFile};
 
     /// A range folder (two models, two tasks) and a closed-loop results
     /// file of the trained one and of its untrained control.
@@ -244,15 +239,8 @@ mod tests {
             let settings = serde_json::json!({"critic": "model",
                 "world_model": {"checkpoint_sha256": "abc", "predictor": {"kind": kind}}});
             let path = dir.path().join(format!("plan/{name}.jsonl"));
-            std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-            let mut file = ResultsFile::open(&path, Condition::of(&settings)).unwrap();
-            for (task, episode, success) in
-                [("reach", 0, true), ("reach", 1, false), ("push", 0, false)]
-            {
-                let mut outcome = EpisodeOutcome::not_started(10);
-                outcome.success = success;
-                file.append(task, episode, 100 + episode, outcome).unwrap();
-            }
+            let episodes = [("reach", 0, true), ("reach", 1, false), ("push", 0, false)];
+            crate::write_test_results(&path, &settings, &episodes);
         }
         dir
     }

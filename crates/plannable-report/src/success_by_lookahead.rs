@@ -4,11 +4,9 @@
 //! the subgoal lookaheads `L` it was run at. `plannable report` writes it at
 //! the top of a results folder when some group has two lookaheads or more.
 
-use crate::chart::svg_to_png;
 use crate::line_chart::{LineChart, Series};
 use crate::summary::short_name;
-use crate::table::Table;
-use plannable_core::fsutil::write_atomic;
+use crate::table::{write_figure_and_table, Table};
 use plannable_results::episodes::read_records;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -81,22 +79,20 @@ pub fn write(dir: &Path, files: &[PathBuf]) -> std::io::Result<bool> {
         series,
         log_y: false,
     };
-    let svg = dir.join(format!("{STEM}.svg"));
-    write_atomic(&svg, chart.to_svg_with_y(0.0, 100.0).as_bytes())?;
-    svg_to_png(&svg)?;
-    let md = format!(
-        "# Closed-loop success by target lookahead\n\nEvery closed-loop run under this folder, by its condition without the lookahead (dashed: exact dynamics).\n\n{}",
-        table.to_markdown()
-    );
-    write_atomic(&dir.join(format!("{STEM}.md")), md.as_bytes())?;
-    write_atomic(&dir.join(format!("{STEM}.csv")), table.to_csv().as_bytes())?;
+    write_figure_and_table(
+        dir,
+        STEM,
+        &chart.to_svg_with_y(0.0, 100.0),
+        "Closed-loop success by target lookahead",
+        "Every closed-loop run under this folder, by its condition without the lookahead (dashed: exact dynamics).",
+        &table,
+    )?;
     Ok(true)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use plannable_results::{Condition, EpisodeOutcome, ResultsFile};
 
     #[test]
     fn runs_group_by_condition_without_the_lookahead() {
@@ -110,12 +106,12 @@ mod tests {
                 "target": {"kind": "subgoal", "lookahead": lookahead},
                 "world_model": {"encoder": "state", "tokens": "pooled", "predictor": {"kind": "trained"}}});
             let path = dir.path().join(format!("{name}.jsonl"));
-            let mut file = ResultsFile::open(&path, Condition::of(&settings)).unwrap();
-            for (e, success) in successes.into_iter().enumerate() {
-                let mut outcome = EpisodeOutcome::not_started(10);
-                outcome.success = success;
-                file.append("reach", e as u64, e as u64, outcome).unwrap();
-            }
+            let episodes: Vec<(&str, u64, bool)> = successes
+                .into_iter()
+                .enumerate()
+                .map(|(e, s)| ("reach", e as u64, s))
+                .collect();
+            crate::write_test_results(&path, &settings, &episodes);
         }
         let files = crate::html::files_under(dir.path()).unwrap();
         let groups = grouped(dir.path(), &files);

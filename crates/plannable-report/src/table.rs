@@ -56,6 +56,26 @@ impl Table {
 }
 
 /// A rate as a percentage with one decimal, e.g. `62.5`.
+/// Writes a figure and its data beside each other in `dir`: `STEM.svg` (and
+/// its PNG), `STEM.md` (a heading, an introduction, the table) and
+/// `STEM.csv`.
+pub fn write_figure_and_table(
+    dir: &std::path::Path,
+    stem: &str,
+    svg: &str,
+    heading: &str,
+    intro: &str,
+    table: &Table,
+) -> std::io::Result<()> {
+    use plannable_core::fsutil::write_atomic;
+    let svg_path = dir.join(format!("{stem}.svg"));
+    write_atomic(&svg_path, svg.as_bytes())?;
+    crate::chart::svg_to_png(&svg_path)?;
+    let md = format!("# {heading}\n\n{intro}\n\n{}", table.to_markdown());
+    write_atomic(&dir.join(format!("{stem}.md")), md.as_bytes())?;
+    write_atomic(&dir.join(format!("{stem}.csv")), table.to_csv().as_bytes())
+}
+
 pub fn pct(x: f64) -> String {
     format!("{:.1}", 100.0 * x)
 }
