@@ -12,7 +12,7 @@ export MUJOCO_GL ?= egl
 BIN := target/release/plannable
 DEMO_OUT ?= out/demo
 
-.PHONY: setup build demo test lint bench
+.PHONY: setup build demo test lint bench bench-setup
 
 setup:
 	@scripts/setup.sh
@@ -31,5 +31,8 @@ lint: setup
 	cargo fmt --all -- --check
 	cargo clippy --release --locked --all-targets -- -D warnings
 
-bench: build
+bench-setup: setup
+	.venv/bin/python -m pip install -q -r requirements-bench.txt
+
+bench: build bench-setup
 	$(BIN) bench sim

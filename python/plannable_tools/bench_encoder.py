@@ -22,6 +22,7 @@ requirement of plannable).
 """
 
 import argparse
+import importlib.util
 import json
 import pathlib
 import sys
@@ -34,8 +35,26 @@ from plannable_tools import checkpoints, convert_weights
 
 HISTORY_FRAMES = 16
 
+#: The reference side's packages (requirements-bench.txt) and the exit
+#: status that says one is missing (the Rust side prints the sentence alone).
+REFERENCE_PACKAGES = ("transformers", "torchvision")
+MISSING_PACKAGES_EXIT = 3
+
+
+def missing_packages():
+    """The reference packages this interpreter cannot import."""
+    return [p for p in REFERENCE_PACKAGES if importlib.util.find_spec(p) is None]
+
 
 def hf():
+    missing = missing_packages()
+    if missing:
+        print(
+            f"the PyTorch reference of `plannable bench encoder` needs {' and '.join(missing)} "
+            "in the project virtualenv; `make bench-setup` installs them",
+            file=sys.stderr,
+        )
+        raise SystemExit(MISSING_PACKAGES_EXIT)
     import transformers
 
     return transformers

@@ -11,6 +11,8 @@ use tch::{Device, Kind, Tensor};
 
 /// The Python module of the reference side (in `plannable_tools`).
 const MODULE: &str = "bench_encoder";
+/// Its exit status when a reference package is missing (`MISSING_PACKAGES_EXIT`).
+const MISSING_PACKAGES_EXIT: i32 = 3;
 
 /// What can stop the benchmark's Python side.
 #[derive(Debug, thiserror::Error)]
@@ -33,15 +35,20 @@ pub enum BenchError {
         /// Its standard error.
         stderr: String,
     },
+    /// The reference side's Python packages are missing (the sentence
+    /// names them and the command that installs them).
+    #[error("{0}")]
+    MissingPackages(String),
     /// Its output was not the JSON line expected.
     #[error("python -m plannable_tools.{MODULE} time printed no result line: {0}")]
     Output(String),
 }
 
 impl plannable_core::Classify for BenchError {
-    /// The reference side failing is a runtime failure.
+    /// Missing reference packages are the user's to install; the
+    /// reference side failing otherwise is a runtime failure.
     fn is_input_error(&self) -> bool {
-        false
+        matches!(self, BenchError::MissingPackages(_))
     }
 }
 
@@ -110,11 +117,16 @@ fn run(tools: &PythonTools, step: &'static str, args: &[&str]) -> Result<String,
             python: tools.python.clone(),
             source,
         })?;
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    if output.status.code() == Some(MISSING_PACKAGES_EXIT) {
+        let sentence = stderr.trim().lines().last().unwrap_or_default();
+        return Err(BenchError::MissingPackages(sentence.to_string()));
+    }
     if !output.status.success() {
         return Err(BenchError::Failed {
             step,
             status: output.status.to_string(),
-            stderr: String::from_utf8_lossy(&output.stderr).trim().to_string(),
+            stderr: stderr.trim().to_string(),
         });
     }
     Ok(String::from_utf8_lossy(&output.stdout).to_string())

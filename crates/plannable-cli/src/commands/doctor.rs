@@ -40,6 +40,7 @@ pub fn run(venv: Option<&Path>) -> CliResult {
         Ok(python) => {
             line(true, "virtualenv", &python.venv.display().to_string());
             missing += check_worker(&python);
+            check_bench_references(&python);
         }
     }
     if missing > 0 {
@@ -49,6 +50,45 @@ pub fn run(venv: Option<&Path>) -> CliResult {
     }
     println!("everything plannable needs is here");
     Ok(())
+}
+
+/// The reference side of `plannable bench encoder` (optional: nothing
+/// else needs it): the versions of transformers and torchvision, or which
+/// are missing and the command that installs them.
+fn check_bench_references(python: &PythonEnv) {
+    let script = "import importlib.util, importlib.metadata as m\n\
+                  for p in ('transformers', 'torchvision'):\n    \
+                  print(p, m.version(p) if importlib.util.find_spec(p) else 'missing')";
+    let out = std::process::Command::new(&python.python)
+        .args(["-c", script])
+        .output();
+    let Some(out) = out.ok().filter(|o| o.status.success()) else {
+        line(
+            false,
+            "bench references",
+            "could not ask the virtualenv's python",
+        );
+        return;
+    };
+    let text = String::from_utf8_lossy(&out.stdout);
+    let found: Vec<&str> = text.lines().collect();
+    let absent: Vec<&str> = found
+        .iter()
+        .filter(|l| l.ends_with(" missing"))
+        .map(|l| l.split(' ').next().unwrap_or_default())
+        .collect();
+    if absent.is_empty() {
+        line(true, "bench references", &found.join(", "));
+    } else {
+        line(
+            false,
+            "bench references",
+            &format!(
+                "{} missing (only `plannable bench encoder` needs them; `make bench-setup` installs them)",
+                absent.join(" and ")
+            ),
+        );
+    }
 }
 
 /// Checks the worker's packages and each GL backend; returns how many are missing.
