@@ -1,5 +1,7 @@
-//! `plannable plan sim|model`: closed-loop planning with the exact-dynamics
-//! or the learned critic. Each critic is a subcommand, so clap refuses the
+//! `plannable plan sim|model|policy`: closed-loop planning with the
+//! exact-dynamics or the learned critic (searching with CEM or selecting
+//! among a policy's proposals), or the proposal policy alone. Each is a
+//! subcommand, so clap refuses the
 //! flags that do not apply to it; `plan --critic sim|model` (the spelling
 //! scripts use) is read as the subcommand it names, and `plan` alone as
 //! `plan sim` ([`critic_flag_as_subcommand`]).
@@ -100,7 +102,7 @@ pub fn critic_flag_as_subcommand(mut args: Vec<OsString>) -> Result<Vec<OsString
         return Err(clap::Error::raw(
             clap::error::ErrorKind::InvalidValue,
             format!(
-                "invalid value '{}' for '--critic': expected sim or model\n",
+                "invalid value '{}' for '--critic': expected sim, model or policy\n",
                 name.to_string_lossy()
             ),
         ));
@@ -665,7 +667,7 @@ mod tests {
         }
         assert_eq!(
             expand("p --venv=v plan --critic oracle"),
-            "error: invalid value 'oracle' for '--critic': expected sim or model\n"
+            "error: invalid value 'oracle' for '--critic': expected sim, model or policy\n"
         );
     }
 }
