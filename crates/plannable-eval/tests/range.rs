@@ -58,6 +58,16 @@ fn an_oracle_ranks_the_expert_first_at_every_lookahead_within_the_horizon() {
     let p10 = curve.reading.at(10.0).unwrap();
     assert!(p10.lookahead >= 5 && !p10.censored, "{:?}", curve.points);
     assert_eq!(curve.tasks.len(), 2);
+    // The observed path to the target: L + 1 distances relative to the
+    // first, ending on the target itself.
+    for w in &result.findings.windows {
+        let d = &w.observed_approach;
+        assert_eq!(d.len(), w.lookahead + 1, "{w:?}");
+        assert!(
+            (d[0] - 1.0).abs() < 1e-9 && d[w.lookahead].abs() < 1e-3,
+            "{d:?}"
+        );
+    }
 }
 
 #[test]

@@ -249,6 +249,55 @@ pub fn dispersion_chart<M>(result: &RangeResult<M>) -> LineChart {
     }
 }
 
+/// The "why" beside the expert ranking: along the observed demonstrations
+/// (encoded states, no predictor), the mean distance to the target `k`
+/// blocks after the window's start, relative to the distance at its start,
+/// one line per lookahead `L` (the first model's standardisation, its first
+/// horizon's windows). A line that does not fall towards 0 at `k = L` says
+/// the encoder's geometry, not the predictor, limits the range. `None`
+/// when the windows carry no such distances.
+pub fn observed_approach_chart<M>(result: &RangeResult<M>) -> Option<LineChart> {
+    let first = result.findings.windows.first()?;
+    let (model, horizon) = (&first.model, first.horizon);
+    let mut by_lookahead: std::collections::BTreeMap<usize, Vec<(f64, usize)>> =
+        std::collections::BTreeMap::new();
+    for w in result.findings.windows.iter().filter(|w| {
+        &w.model == model && w.horizon == horizon && w.observed_approach.len() == w.lookahead + 1
+    }) {
+        let sums = by_lookahead
+            .entry(w.lookahead)
+            .or_insert_with(|| vec![(0.0, 0); w.lookahead + 1]);
+        for (s, d) in sums.iter_mut().zip(&w.observed_approach) {
+            s.0 += d;
+            s.1 += 1;
+        }
+    }
+    if by_lookahead.is_empty() {
+        return None;
+    }
+    Some(LineChart {
+        title: format!(
+            "Observed distance to the target ({})",
+            encoder_label(result)
+        ),
+        x_label: "blocks k after the window's start".into(),
+        y_label: "distance to the target / distance at k = 0".into(),
+        series: by_lookahead
+            .into_iter()
+            .map(|(l, sums)| Series {
+                label: format!("L = {l}"),
+                points: sums
+                    .iter()
+                    .enumerate()
+                    .map(|(k, (s, n))| (k as f64, s / (*n).max(1) as f64))
+                    .collect(),
+                dashed: false,
+            })
+            .collect(),
+        log_y: false,
+    })
+}
+
 /// Each task's `P*` (middle threshold, first horizon) against its expert
 /// episode length, one point per task and model.
 pub fn task_length_chart<M>(result: &RangeResult<M>) -> LineChart {
@@ -333,6 +382,9 @@ pub fn write_range_report<M: Serialize>(
         ),
         ("dispersion_by_lookahead", dispersion_chart(result).to_svg()),
     ];
+    if let Some(chart) = observed_approach_chart(result) {
+        figures.push(("target_distance_along_demonstrations", chart.to_svg()));
+    }
     if several_horizons(result) {
         figures.push((
             "horizon_sweep",

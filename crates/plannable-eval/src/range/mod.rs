@@ -21,7 +21,7 @@ use std::time::Instant;
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
-use plannable_model::score;
+use plannable_model::{score, step_distances};
 use plannable_results::diagnostics::curve::{curve_of, task_weighted_mean};
 use plannable_results::diagnostics::range::{
     Horizons, PercentilePoint, RangeConfig, RangeCurve, RangeFindings, RangeKey, RangeResult,
@@ -220,6 +220,7 @@ fn measure_pass(
                         .into_iter()
                         .map(f64::from)
                         .collect();
+                let observed_approach = observed_approach(ep, t, l, &target, pass.cfg.distance);
                 records.push(WindowRecord {
                     model: label.to_string(),
                     horizon: k,
@@ -229,11 +230,34 @@ fn measure_pass(
                     blocks: n,
                     lookahead: l,
                     scores: window_scores(scores[0], &scores[1..]),
+                    observed_approach,
                 });
             }
         }
     }
     records
+}
+
+/// The distance of the observed states `t..=t + l` of `ep` to `target`, each
+/// divided by the first (empty when the first is zero).
+fn observed_approach(
+    ep: &ExpertEpisode,
+    t: usize,
+    l: usize,
+    target: &Tensor,
+    distance: plannable_model::Distance,
+) -> Vec<f64> {
+    let path = ep
+        .latents
+        .narrow(0, t as i64, (l + 1) as i64)
+        .to_device(target.device())
+        .unsqueeze(0);
+    let d: Vec<f32> =
+        Vec::try_from(step_distances(&path, target, distance).get(0)).expect("f32 distances");
+    match d.first() {
+        Some(&first) if first > 0.0 => d.iter().map(|&x| f64::from(x / first)).collect(),
+        _ => Vec::new(),
+    }
 }
 
 /// The curve of one pass: every task of the episodes (with its mean

@@ -53,6 +53,13 @@ pub struct WindowRecord {
     /// The measurements.
     #[serde(flatten)]
     pub scores: WindowScores,
+    /// The "why" beside the ranking: the distance of the observed
+    /// demonstration's encoded state `k = 0..=L` blocks after `t` to the
+    /// target, divided by the distance at `k = 0` (the encoder's geometry
+    /// along the real path; no predictor). Empty where the first distance
+    /// is zero, and in results written before it existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub observed_approach: Vec<f64>,
 }
 
 impl Record for WindowRecord {
@@ -237,6 +244,7 @@ mod tests {
                 dispersion: 0.2,
                 contrast: 0.8,
             },
+            observed_approach: vec![],
         }
     }
 
