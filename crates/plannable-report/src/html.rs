@@ -155,10 +155,22 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
         let name = escape(&section_name(folder));
         let _ = writeln!(html, "<h2 id=\"{}\">{name}</h2>", anchor(&name));
         for f in &s.figures {
+            let data: Vec<String> = figure_data(f, &s.files)
+                .iter()
+                .map(|d| format!("<a href=\"{0}\">{0}</a>", href(d)))
+                .collect();
             let _ = writeln!(
                 html,
-                "<p><a href=\"{0}\"><img src=\"{0}\" alt=\"{0}\"></a></p>",
-                href(f)
+                "<p><a href=\"{0}\"><img src=\"{0}\" alt=\"{0}\"></a>{1}</p>",
+                href(f),
+                if data.is_empty() {
+                    String::new()
+                } else {
+                    format!(
+                        "<br><span class=\"source\">data: {}</span>",
+                        data.join(" · ")
+                    )
+                }
             );
         }
         for f in &s.videos {
@@ -187,6 +199,22 @@ pub fn index_page(dir: &Path, title: &str) -> std::io::Result<String> {
     }
     html.push_str("</body></html>\n");
     Ok(html)
+}
+
+/// The data behind a figure: the CSV of the same name beside it, else every
+/// CSV of its folder.
+fn figure_data<'a>(figure: &Path, files: &'a [PathBuf]) -> Vec<&'a PathBuf> {
+    let csvs: Vec<&PathBuf> = files.iter().filter(|f| extension(f) == "csv").collect();
+    let same: Vec<&PathBuf> = csvs
+        .iter()
+        .copied()
+        .filter(|c| c.with_extension("") == figure.with_extension(""))
+        .collect();
+    if same.is_empty() {
+        csvs
+    } else {
+        same
+    }
 }
 
 /// The numbers a reader came for, first: the pooled (`all`) success of
@@ -284,6 +312,10 @@ mod tests {
         assert!(page.contains("<video src=\"watch/reach-e0.mp4\" controls"));
         assert_eq!(page.matches("<video").count(), 1, "{page}");
         assert!(page.contains("href=\"range/range.csv\""));
+        assert!(
+            page.contains("<img src=\"range/curve.png\" alt=\"range/curve.png\"></a><br><span class=\"source\">data: <a href=\"range/range.csv\">"),
+            "a figure links its data: {page}"
+        );
         assert!(
             !page.contains("info.json"),
             "dataset bookkeeping is not linked"
