@@ -25,7 +25,7 @@ use crate::latent_history::LatentHistory;
 use crate::live_encoder::{synchronize, LiveEncodeError};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::run::PlanSettings;
-use crate::select::{render_union, Search};
+use crate::select::Search;
 use crate::sim_planner::cem_rng;
 use crate::targets::{locate_by_similarity, Located, TargetSpec};
 use crate::video::{start_filming, VideoError};
@@ -318,7 +318,7 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         } else {
             RenderWhen::Never
         };
-        render_union(encoder, self.search.frames_wanted())
+        encoder.max(self.search.frames_wanted())
     }
 
     fn start(&mut self, obs: &Observation, frame: Option<Frame>) -> Result<(), ModelPlanError> {

@@ -546,20 +546,6 @@ pub fn best_candidate(scores: &[f64]) -> usize {
         .expect("at least one candidate")
 }
 
-/// The more demanding of two render requests.
-pub fn render_union(a: RenderWhen, b: RenderWhen) -> RenderWhen {
-    let rank = |r: RenderWhen| match r {
-        RenderWhen::Never => 0,
-        RenderWhen::Last => 1,
-        RenderWhen::Every => 2,
-    };
-    if rank(a) >= rank(b) {
-        a
-    } else {
-        b
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -664,8 +650,8 @@ mod tests {
     #[test]
     fn render_requests_combine_to_the_more_demanding() {
         use RenderWhen::*;
-        assert_eq!(render_union(Never, Last), Last);
-        assert_eq!(render_union(Every, Last), Every);
-        assert_eq!(render_union(Never, Never), Never);
+        assert_eq!(Never.max(Last), Last);
+        assert_eq!(Every.max(Last), Every);
+        assert_eq!(Never.max(Never), Never);
     }
 }

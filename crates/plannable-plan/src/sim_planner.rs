@@ -8,7 +8,7 @@ use crate::closed_loop::{
     PlanEpisode,
 };
 use crate::run::{PlanError, PlanSettings};
-use crate::select::{render_union, Search};
+use crate::select::Search;
 use crate::sim_critic::SimCritic;
 use crate::targets::{locate, neg_euclidean, Located, TargetSpec};
 use crate::video::start_filming;
@@ -101,7 +101,7 @@ impl<E: Env> Controller<E> for SimPlanner {
     type Error = PlanError;
 
     fn frames_wanted(&self) -> RenderWhen {
-        render_union(RenderWhen::Never, self.search.frames_wanted())
+        self.search.frames_wanted()
     }
 
     fn start(&mut self, _obs: &Observation, frame: Option<Frame>) -> Result<(), PlanError> {

@@ -90,8 +90,9 @@ pub struct Frame {
     pub rgb: Vec<u8>,
 }
 
-/// Which frames a step request renders.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Which frames a step request renders, ordered from the least to the most
+/// demanding (so two requests combine with `max`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum RenderWhen {
     /// No frames.
     Never,
