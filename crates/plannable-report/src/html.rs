@@ -117,14 +117,32 @@ fn href(rel: &Path) -> String {
     escape(&rel.to_string_lossy())
 }
 
+/// The closed-loop results files among `files` (relative to `dir`), read
+/// once for every figure that spans them; files that do not read as
+/// results files are left out.
+pub fn results_files(
+    dir: &Path,
+    files: &[PathBuf],
+) -> Vec<(PathBuf, Vec<plannable_results::EpisodeRecord>)> {
+    files
+        .iter()
+        .filter(|f| extension(f) == "jsonl")
+        .filter_map(|rel| {
+            let records = plannable_results::episodes::read_records(&dir.join(rel)).ok()?;
+            Some((rel.clone(), records))
+        })
+        .collect()
+}
+
 /// Writes the figures that span the folder's results (closed-loop success
 /// by offline range, [`crate::range_vs_success`]; by target lookahead,
 /// [`crate::success_by_lookahead`]), then `index.html`; returns the page's
 /// path.
 pub fn write_report(dir: &Path, title: &str) -> std::io::Result<PathBuf> {
     let files = files_under(dir)?;
-    crate::range_vs_success::write(dir, &files)?;
-    crate::success_by_lookahead::write(dir, &files)?;
+    let results = results_files(dir, &files);
+    crate::range_vs_success::write(dir, &files, &results)?;
+    crate::success_by_lookahead::write(dir, &results)?;
     let path = dir.join("index.html");
     plannable_core::fsutil::write_atomic(&path, index_page(dir, title)?.as_bytes())?;
     Ok(path)

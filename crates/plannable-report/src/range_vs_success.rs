@@ -7,7 +7,7 @@
 
 use crate::line_chart::{LineChart, Series};
 use crate::table::{write_figure_and_table, Table};
-use plannable_results::episodes::read_records;
+use plannable_results::EpisodeRecord;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -101,9 +101,14 @@ fn offline_ranges(folder: &Path) -> Option<BTreeMap<String, OfflineRange>> {
     Some(out)
 }
 
-/// Every point under `dir`: the range folders' trained models against the
-/// closed-loop results files (CEM, trained predictor) of the same weights.
-pub fn points(dir: &Path, files: &[PathBuf]) -> Vec<Point> {
+/// Every point under `dir`: the range folders' trained models (found among
+/// `files`) against the closed-loop `results` (CEM, trained predictor) of
+/// the same weights.
+pub fn points(
+    dir: &Path,
+    files: &[PathBuf],
+    results: &[(PathBuf, Vec<EpisodeRecord>)],
+) -> Vec<Point> {
     let mut ranges = BTreeMap::new();
     for rel in files.iter().filter(|f| f.ends_with("manifest.json")) {
         if let Some(found) = rel.parent().and_then(|f| offline_ranges(&dir.join(f))) {
@@ -114,36 +119,30 @@ pub fn points(dir: &Path, files: &[PathBuf]) -> Vec<Point> {
     if ranges.is_empty() {
         return points;
     }
-    for rel in files
-        .iter()
-        .filter(|f| f.extension().is_some_and(|e| e == "jsonl"))
-    {
-        let Ok(records) = read_records(&dir.join(rel)) else {
-            continue;
-        };
-        let mut by_task: BTreeMap<(String, String), (usize, usize)> = BTreeMap::new();
+    for (rel, records) in results {
+        let mut by_task: BTreeMap<(&str, &str), (usize, usize)> = BTreeMap::new();
         for r in records.iter().filter(|r| r.outcome.omitted.is_none()) {
             let wm = &r.settings["world_model"];
             let cem = r.settings.get("controller").is_none();
             if !cem || wm["predictor"]["kind"] != "trained" {
                 continue;
             }
-            let Some(range) = wm["checkpoint_sha256"].as_str().and_then(|h| ranges.get(h)) else {
+            let Some(hash) = wm["checkpoint_sha256"]
+                .as_str()
+                .filter(|h| ranges.contains_key(*h))
+            else {
                 continue;
             };
-            let entry = by_task
-                .entry((range.name.clone(), r.task.clone()))
-                .or_default();
+            let entry = by_task.entry((hash, r.task.as_str())).or_default();
             entry.0 += usize::from(r.outcome.success);
             entry.1 += 1;
         }
-        let ranges_by_name: BTreeMap<&str, &OfflineRange> =
-            ranges.values().map(|r| (r.name.as_str(), r)).collect();
-        for ((model, task), solved) in by_task {
-            if let Some(&p_star) = ranges_by_name[model.as_str()].p_star.get(&task) {
+        for ((hash, task), solved) in by_task {
+            let range = &ranges[hash];
+            if let Some(&p_star) = range.p_star.get(task) {
                 points.push(Point {
-                    model,
-                    task,
+                    model: range.name.clone(),
+                    task: task.to_string(),
                     p_star,
                     solved,
                     results: rel.clone(),
@@ -156,8 +155,12 @@ pub fn points(dir: &Path, files: &[PathBuf]) -> Vec<Point> {
 
 /// Writes the figure (SVG, PNG), its table (Markdown, CSV) into `dir` when
 /// there are points; returns whether it did.
-pub fn write(dir: &Path, files: &[PathBuf]) -> std::io::Result<bool> {
-    let points = points(dir, files);
+pub fn write(
+    dir: &Path,
+    files: &[PathBuf],
+    results: &[(PathBuf, Vec<EpisodeRecord>)],
+) -> std::io::Result<bool> {
+    let points = points(dir, files, results);
     if points.is_empty() {
         return Ok(false);
     }
@@ -249,7 +252,8 @@ mod tests {
     fn each_trained_model_and_task_pairs_its_range_with_its_success() {
         let dir = folder();
         let files = crate::html::files_under(dir.path()).unwrap();
-        let mut got: Vec<(String, f64, (usize, usize))> = points(dir.path(), &files)
+        let results = crate::html::results_files(dir.path(), &files);
+        let mut got: Vec<(String, f64, (usize, usize))> = points(dir.path(), &files, &results)
             .into_iter()
             .map(|p| (p.task, p.p_star, p.solved))
             .collect();
@@ -260,7 +264,7 @@ mod tests {
             got,
             vec![("push".into(), 0.0, (0, 1)), ("reach".into(), 5.0, (1, 2))]
         );
-        assert!(write(dir.path(), &files).unwrap());
+        assert!(write(dir.path(), &files, &results).unwrap());
         let md = std::fs::read_to_string(dir.path().join(format!("{STEM}.md"))).unwrap();
         assert!(
             md.contains("| thumbnail trained | reach | 5 | 1/2 | 50.0 | plan/trained.jsonl |"),

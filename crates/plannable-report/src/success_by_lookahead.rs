@@ -7,7 +7,7 @@
 use crate::line_chart::{LineChart, Series};
 use crate::summary::short_name;
 use crate::table::{write_figure_and_table, Table};
-use plannable_results::episodes::read_records;
+use plannable_results::EpisodeRecord;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -24,16 +24,10 @@ fn group_of(settings: &serde_json::Value) -> Option<(String, u64)> {
     Some((name, lookahead))
 }
 
-/// The successes of every results file under `dir`, grouped.
-pub fn grouped(dir: &Path, files: &[PathBuf]) -> Grouped {
+/// The successes of every closed-loop run of `results`, grouped.
+pub fn grouped(results: &[(PathBuf, Vec<EpisodeRecord>)]) -> Grouped {
     let mut out = Grouped::new();
-    for rel in files
-        .iter()
-        .filter(|f| f.extension().is_some_and(|e| e == "jsonl"))
-    {
-        let Ok(records) = read_records(&dir.join(rel)) else {
-            continue;
-        };
+    for (_, records) in results {
         for r in records.iter().filter(|r| r.outcome.omitted.is_none()) {
             if let Some((group, lookahead)) = group_of(&r.settings) {
                 let cell = out.entry(group).or_default().entry(lookahead).or_default();
@@ -47,8 +41,8 @@ pub fn grouped(dir: &Path, files: &[PathBuf]) -> Grouped {
 
 /// Writes the figure (SVG, PNG) and its table (Markdown, CSV) into `dir`
 /// when some group was run at two lookaheads or more; returns whether it did.
-pub fn write(dir: &Path, files: &[PathBuf]) -> std::io::Result<bool> {
-    let groups = grouped(dir, files);
+pub fn write(dir: &Path, results: &[(PathBuf, Vec<EpisodeRecord>)]) -> std::io::Result<bool> {
+    let groups = grouped(results);
     if groups.values().all(|by_l| by_l.len() < 2) {
         return Ok(false);
     }
@@ -114,7 +108,8 @@ mod tests {
             crate::write_test_results(&path, &settings, &episodes);
         }
         let files = crate::html::files_under(dir.path()).unwrap();
-        let groups = grouped(dir.path(), &files);
+        let results = crate::html::results_files(dir.path(), &files);
+        let groups = grouped(&results);
         assert_eq!(
             groups["sim state subgoal K=5"],
             BTreeMap::from([(5, (2, 2)), (20, (1, 2))])
@@ -123,7 +118,7 @@ mod tests {
             groups["model state subgoal K=5"],
             BTreeMap::from([(5, (0, 2))])
         );
-        assert!(write(dir.path(), &files).unwrap());
+        assert!(write(dir.path(), &results).unwrap());
         assert!(dir.path().join(format!("{STEM}.png")).is_file());
     }
 }
