@@ -4,8 +4,9 @@
         --input vjepa2_1_vitl_dist_vitG_384.pt --out models/vjepa2.1-vitl
     (`plannable convert-weights` runs exactly this with the project virtualenv's python)
 
-Writes OUT/model.safetensors and OUT/config.json (every size the Rust loader
-needs, the tensors read from the checkpoint and where they came from):
+Writes OUT/model.safetensors (and, for `vjepa2-ac`, OUT/predictor.safetensors)
+and OUT/config.json (every size the Rust loader needs, the tensors read from
+the checkpoint and where they came from):
 
 - `videomaev2`: an OpenGVLab/VideoMAEv2 `.pth`/`.pt` (a fine-tuned or
   distilled `VisionTransformer` of `models/modeling_finetune.py`, or the
@@ -21,6 +22,20 @@ needs, the tensors read from the checkpoint and where they came from):
   under `ema_encoder` (else `target_encoder`, or `--key`), with `module.` and
   `backbone.` removed as `src/hub/backbones.py::_clean_backbone_key` does;
   every tensor is kept under its official name.
+- `vjepa2-ac`: facebookresearch/vjepa2's V-JEPA 2-AC `.pt`
+  (`vjepa2-ac-vitg.pt`, the hub's `vjepa2_ac_vit_giant`): a dict with an
+  `encoder` and a `predictor` state dict. `module.` and `backbone.` are
+  removed from the names as `src/hub/backbones.py::_clean_backbone_key`
+  does; OUT/model.safetensors holds the encoder (the ViT-g/16 of
+  `src/models/vision_transformer.py`: `patch_embed.proj`, `blocks.N.*`,
+  `norm`) and OUT/predictor.safetensors the action-conditioned predictor
+  (`src/models/ac_predictor.py`: `predictor_embed`, `action_encoder`,
+  `state_encoder`, `extrinsics_encoder` (unused, kept), `predictor_blocks.N.*`,
+  `predictor_norm`, `predictor_proj`), each under its official name. The
+  predictor's sizes go under `predictor` in config.json. Its heads are
+  `width / 64` (the release: 1024 / 16; the reference's RoPE splits a head
+  of 64 into 20/20/20 + 4), and its frame limit is the hub's
+  `num_frames / tubelet = 64 / 2 = 32` (the attention mask is not stored).
 - `videoprism`: a google-deepmind/videoprism Flax `.npz`
   (`flax_large_f8r288_repeated.npz` = `videoprism_public_v1_large`, or the
   vision encoder of an LVT checkpoint): the backbone's parameters mapped to
@@ -30,11 +45,12 @@ needs, the tensors read from the checkpoint and where they came from):
   into a Conv3d kernel), with a config.json that transformers also loads.
 
 Sizes are read from the tensors. Two things are not stored in the weights:
-the number of attention heads of VideoMAEv2 and V-JEPA 2.1 (taken from the
-width of the released models: 384 -> 6, 768 -> 12, 1024 -> 16, 1280 -> 16,
-1408 -> 16 (VideoMAEv2) or 22 (V-JEPA 2.1), 1664 -> 26; else give
---num-heads) and the input size (224 for VideoMAEv2, 384 for V-JEPA 2.1; the
-encoders' released sizes; --image-size changes it).
+the number of attention heads of the VideoMAEv2 and V-JEPA 2.1 / 2-AC
+encoders (taken from the width of the released models: 384 -> 6, 768 -> 12,
+1024 -> 16, 1280 -> 16, 1408 -> 16 (VideoMAEv2) or 22 (V-JEPA), 1664 -> 26;
+else give --num-heads) and the input size (224 for VideoMAEv2, 384 for V-JEPA
+2.1, 256 for V-JEPA 2-AC; the encoders' released sizes; --image-size changes
+it).
 
 Checkpoints are read with `torch.load(weights_only=True)`, which refuses
 anything but tensors and plain containers; `--allow-pickle` lifts that for a
@@ -281,7 +297,78 @@ def convert_videoprism(path, args):
     return tensors, config, source, sorted(set(flat) - used)
 
 
-ENCODERS = {"videomaev2": convert_videomaev2, "vjepa2.1": convert_vjepa21, "videoprism": convert_videoprism}
+def clean_backbone_keys(state):
+    """`src/hub/backbones.py::_clean_backbone_key`: `module.` and `backbone.` removed wherever they occur."""
+    return {k.replace("module.", "").replace("backbone.", ""): v for k, v in state.items()}
+
+
+#: The hub's `_make_vjepa2_ac_model(num_frames=64, tubelet_size=2)`: the attention mask covers 32 frames.
+VJEPA2_AC_MAX_FRAMES = 64 // 2
+#: The predictor's head width: the release's 1024 / 16.
+VJEPA2_AC_HEAD_DIM = 64
+
+
+def convert_vjepa2_ac(path, args):
+    ckpt = load_torch(path, args.allow_pickle)
+    if not isinstance(ckpt, dict) or not all(isinstance(ckpt.get(k), dict) for k in ("encoder", "predictor")):
+        have = ", ".join(sorted(map(str, ckpt))) if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise ConversionError(f"{path} has no `encoder` and `predictor` state dicts (it holds: {have})")
+    encoder = clean_backbone_keys(tensors_of(ckpt["encoder"], path))
+    predictor = clean_backbone_keys(tensors_of(ckpt["predictor"], path))
+    proj = require(encoder, "patch_embed.proj.weight", "not a V-JEPA 2 encoder")
+    refuse_if(encoder, "blocks.0.mlp.fc3.weight", "the SwiGLU MLP (use_silu)")
+    if proj.ndim != 5:
+        raise ConversionError(f"`patch_embed.proj.weight` has shape {list(proj.shape)}, expected a Conv3d kernel")
+    width, channels, tubelet, patch, _ = proj.shape
+    require(encoder, "norm.weight", "the encoder has no final `norm`")
+    embed = require(predictor, "predictor_embed.weight", "not a V-JEPA 2-AC predictor")
+    refuse_if(predictor, "predictor_blocks.0.mlp.fc3.weight", "the SwiGLU predictor MLP (use_silu)")
+    pred_width, latent = embed.shape
+    if latent != width:
+        raise ConversionError(f"the predictor takes {latent}-d latents but the encoder makes {width}-d ones")
+    if pred_width % VJEPA2_AC_HEAD_DIM:
+        raise ConversionError(f"a predictor width of {pred_width} is not a whole number of 64-wide heads")
+    action = require(predictor, "action_encoder.weight", "no action encoder")
+    state = require(predictor, "state_encoder.weight", "no state encoder")
+    img_size = args.image_size or 256
+    config = {
+        "model_type": "vjepa2_ac",
+        "img_size": img_size,
+        "patch_size": patch,
+        "tubelet_size": tubelet,
+        "in_chans": channels,
+        "embed_dim": width,
+        "depth": count_blocks(encoder),
+        "num_heads": heads_for(width, VJEPA21_HEADS, args.num_heads, "V-JEPA 2-AC encoder"),
+        "mlp_hidden_dim": require(encoder, "blocks.0.mlp.fc1.weight", "no MLP").shape[0],
+        "qkv_bias": "blocks.0.attn.qkv.bias" in encoder,
+        "layer_norm_eps": 1e-6,
+        "normalize_reps_eps": 1e-5,
+        "predictor": {
+            "embed_dim": width,
+            "predictor_embed_dim": pred_width,
+            "depth": count_blocks(predictor, "predictor_blocks."),
+            "num_heads": pred_width // VJEPA2_AC_HEAD_DIM,
+            "mlp_hidden_dim": require(predictor, "predictor_blocks.0.mlp.fc1.weight", "no MLP").shape[0],
+            "qkv_bias": "predictor_blocks.0.attn.qkv.bias" in predictor,
+            "layer_norm_eps": 1e-6,
+            "action_dim": action.shape[1],
+            "state_dim": state.shape[1],
+            "grid_height": img_size // patch,
+            "grid_width": img_size // patch,
+            "max_frames": VJEPA2_AC_MAX_FRAMES,
+            "use_extrinsics": False,
+        },
+    }
+    return {"model.safetensors": encoder, "predictor.safetensors": predictor}, config, "encoder, predictor", []
+
+
+ENCODERS = {
+    "videomaev2": convert_videomaev2,
+    "vjepa2.1": convert_vjepa21,
+    "vjepa2-ac": convert_vjepa2_ac,
+    "videoprism": convert_videoprism,
+}
 
 
 def sha256(path):
@@ -307,8 +394,10 @@ def convert(encoder, input_path, out_dir, num_heads=None, image_size=None, key=N
         "entry": source,
         "dropped": dropped,
     }
+    files = tensors if all(isinstance(v, dict) for v in tensors.values()) else {"model.safetensors": tensors}
     out_dir.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(out_dir / "model.safetensors"))
+    for name, part in files.items():
+        save_file({k: v.contiguous() for k, v in part.items()}, str(out_dir / name))
     (out_dir / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     return config
 

@@ -13,7 +13,7 @@ use crate::python_tools::PythonTools;
 use std::path::PathBuf;
 
 /// The encoders whose official checkpoints need converting.
-pub const CONVERTIBLE: [&str; 3] = ["videomaev2", "vjepa2.1", "videoprism"];
+pub const CONVERTIBLE: [&str; 4] = ["videomaev2", "vjepa2.1", "vjepa2-ac", "videoprism"];
 
 /// The Python module that converts (in `plannable_tools`).
 const MODULE: &str = "convert_weights";
