@@ -359,7 +359,8 @@ fn reader_errors_name_the_file() {
     let info_path = dir.join("meta/info.json");
     let text = fs::read_to_string(&info_path).unwrap();
 
-    fs::write(&info_path, text.replace("\"v3.0\"", "\"v2.1\"")).unwrap();
+    // v2.0 and v2.1 are read too (tests/foreign_datasets.rs); v1.6 is not.
+    fs::write(&info_path, text.replace("\"v3.0\"", "\"v1.6\"")).unwrap();
     let err = LeRobotDataset::open(&dir).unwrap_err();
     assert!(matches!(err, DatasetError::WrongVersion { .. }), "{err}");
     assert!(

@@ -259,12 +259,8 @@ fn append(
         });
     }
     match column {
-        ColumnData::Float32 { width, values } => {
-            extend_primitive::<Float32Type>(values, array, *width)
-        }
-        ColumnData::Float64 { width, values } => {
-            extend_primitive::<Float64Type>(values, array, *width)
-        }
+        ColumnData::Float32 { width, values } => extend_float(values, array, *width),
+        ColumnData::Float64 { width, values } => extend_float(values, array, *width),
         ColumnData::Int64 { width, values } => extend_primitive::<Int64Type>(values, array, *width),
         ColumnData::Bool { width, values } => extend_bool(values, array, *width),
         ColumnData::Image(images) => extend_images(images, array),
@@ -305,6 +301,43 @@ fn extend_primitive<T: ArrowPrimitiveType>(
     let values = values.as_primitive_opt::<T>()?;
     out.extend_from_slice(values.values());
     Some(())
+}
+
+/// Appends a float32 or float64 (or list of them) array's values, converted to `F` (datasets
+/// written by others sometimes store float64 where `meta/info.json` declares float32).
+fn extend_float<F: FromFloat>(out: &mut Vec<F>, array: &dyn Array, width: usize) -> Option<()> {
+    let values = list_values(array, width)?;
+    if let Some(v) = values.as_primitive_opt::<Float32Type>() {
+        out.extend(v.values().iter().map(|&x| F::from_f32(x)));
+    } else {
+        let v = values.as_primitive_opt::<Float64Type>()?;
+        out.extend(v.values().iter().map(|&x| F::from_f64(x)));
+    }
+    Some(())
+}
+
+/// Conversion of stored float values to a column's element type.
+trait FromFloat {
+    fn from_f32(x: f32) -> Self;
+    fn from_f64(x: f64) -> Self;
+}
+
+impl FromFloat for f32 {
+    fn from_f32(x: f32) -> Self {
+        x
+    }
+    fn from_f64(x: f64) -> Self {
+        x as f32
+    }
+}
+
+impl FromFloat for f64 {
+    fn from_f32(x: f32) -> Self {
+        f64::from(x)
+    }
+    fn from_f64(x: f64) -> Self {
+        x
+    }
 }
 
 /// Appends a boolean (or list of boolean) array's values.

@@ -27,7 +27,7 @@ pub enum DatasetError {
     Write(std::io::Error),
 
     /// The folder holds no `meta/info.json`, so it is not a LeRobot dataset.
-    #[error("{} does not exist; expected a LeRobot v3.0 dataset folder with meta/info.json", path.display())]
+    #[error("{} does not exist; expected a LeRobot dataset folder (v2.0, v2.1 or v3.0) with meta/info.json", path.display())]
     MissingInfo {
         /// The missing `meta/info.json`.
         path: PathBuf,
@@ -56,12 +56,127 @@ pub enum DatasetError {
     },
 
     /// `meta/info.json` declares a format version this reader does not understand.
-    #[error("{} has codebase_version {found:?}, expected \"v3.0\" (convert older datasets with LeRobot's convert_dataset_v21_to_v30)", path.display())]
+    #[error("{} has codebase_version {found:?}, but only v2.0, v2.1 and v3.0 datasets can be read", path.display())]
     WrongVersion {
         /// The `meta/info.json`.
         path: PathBuf,
         /// The version it declares.
         found: String,
+    },
+
+    /// The writer was asked to append to a dataset of an older format version.
+    #[error("{} has codebase_version {found:?}; only v3.0 datasets can be appended to (convert it with LeRobot's convert_dataset_v21_to_v30 or use a new folder)", path.display())]
+    AppendVersion {
+        /// The `meta/info.json`.
+        path: PathBuf,
+        /// The version it declares.
+        found: String,
+    },
+
+    /// A file the metadata refers to (a data file, a video) does not exist.
+    #[error("{what} {} does not exist", path.display())]
+    MissingFile {
+        /// What the file is ("the data file of episode 3", ...).
+        what: String,
+        /// The missing file.
+        path: PathBuf,
+    },
+
+    /// A path template of `meta/info.json` cannot be filled in.
+    #[error("{} field `{field}` cannot be used as a path template: it has {reason}", path.display())]
+    BadTemplate {
+        /// The `meta/info.json`.
+        path: PathBuf,
+        /// The field (`data_path`, `video_path`).
+        field: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+
+    /// A camera that the dataset does not have was requested.
+    #[error("the dataset in {} has no camera {camera:?}; its cameras (image and video features) are {available:?}", dir.display())]
+    UnknownCamera {
+        /// The dataset folder.
+        dir: PathBuf,
+        /// The requested camera.
+        camera: String,
+        /// The cameras it has.
+        available: Vec<String>,
+    },
+
+    /// A video feature's episode has no video file location in its record.
+    #[error("{} is inconsistent: the record of episode {episode} lacks the column {column:?} that locates its {camera:?} video", path.display())]
+    MissingVideoLocation {
+        /// The episodes metadata.
+        path: PathBuf,
+        /// The episode.
+        episode: u64,
+        /// The camera.
+        camera: String,
+        /// The missing column.
+        column: String,
+    },
+
+    /// The `ffmpeg`/`ffprobe` program needed to decode videos could not be run.
+    #[error("could not run `{program}` to decode video features ({reason}); install the Debian package ffmpeg")]
+    FfmpegMissing {
+        /// `ffmpeg` or `ffprobe`.
+        program: &'static str,
+        /// Why it could not be started.
+        reason: String,
+    },
+
+    /// No installed FFmpeg decoder handles a video's codec.
+    #[error("{} is encoded with codec {codec:?}, which no installed FFmpeg decoder handles (see `ffmpeg -decoders`); install the Debian package libavcodec-extra for more decoders", path.display())]
+    UnsupportedCodec {
+        /// The video file.
+        path: PathBuf,
+        /// The codec `ffprobe` reports.
+        codec: String,
+    },
+
+    /// `ffmpeg` or `ffprobe` failed on a video file.
+    #[error("could not decode the video {}: {reason}", path.display())]
+    VideoDecode {
+        /// The video file.
+        path: PathBuf,
+        /// What went wrong (ffmpeg's last message).
+        reason: String,
+    },
+
+    /// No decoded frame lies within LeRobot's tolerance of a frame's timestamp.
+    #[error("the video {} has no frame within {tolerance_s} s of timestamp {timestamp:.6} s (the nearest decoded frame is at {nearest:.6} s)", path.display())]
+    FrameTimestamp {
+        /// The video file.
+        path: PathBuf,
+        /// The requested time in the video.
+        timestamp: f64,
+        /// The time of the nearest decoded frame.
+        nearest: f64,
+        /// The tolerance (LeRobot's `tolerance_s`).
+        tolerance_s: f64,
+    },
+
+    /// A frame's timestamp lies outside the frames of a video file.
+    #[error("timestamp {timestamp:.6} s is outside the video {}, whose frames span {first:.6} s to {last:.6} s", path.display())]
+    TimestampOutsideVideo {
+        /// The video file.
+        path: PathBuf,
+        /// The requested time in the video.
+        timestamp: f64,
+        /// The time of the first frame (of the decoded span).
+        first: f64,
+        /// The time of the last frame of the video.
+        last: f64,
+    },
+
+    /// Bytes that should be a JPEG image (or another image format) could not be decoded.
+    #[error("{what} is not a decodable image: {reason}")]
+    ImageDecode {
+        /// Which image (feature and frame).
+        what: String,
+        /// The decoder's complaint.
+        reason: String,
     },
 
     /// A parquet file could not be opened or decoded (for example truncated or corrupt).

@@ -60,6 +60,51 @@ pub fn decode_png_rgb(png_bytes: &[u8]) -> Result<RgbImage> {
     })
 }
 
+/// Decodes JPEG bytes to 8-bit RGB (grey and CMYK JPEGs are converted), with `zune-jpeg`.
+pub fn decode_jpeg_rgb(jpeg_bytes: &[u8]) -> Result<RgbImage> {
+    use zune_jpeg::zune_core::{colorspace::ColorSpace, options::DecoderOptions};
+    let fail = |reason: String| DatasetError::ImageDecode {
+        what: "the JPEG image".into(),
+        reason,
+    };
+    let options = DecoderOptions::default().jpeg_set_out_colorspace(ColorSpace::RGB);
+    let mut decoder = zune_jpeg::JpegDecoder::new_with_options(Cursor::new(jpeg_bytes), options);
+    let data = decoder.decode().map_err(|e| fail(e.to_string()))?;
+    let info = decoder
+        .info()
+        .ok_or_else(|| fail("its header could not be read".into()))?;
+    let (width, height) = (u32::from(info.width), u32::from(info.height));
+    if data.len() as u64 != u64::from(width) * u64::from(height) * 3 {
+        return Err(fail(format!(
+            "it decoded to {} bytes, not {width} x {height} x 3",
+            data.len()
+        )));
+    }
+    Ok(RgbImage {
+        width,
+        height,
+        data,
+    })
+}
+
+/// Decodes the bytes of an image feature's frame, PNG or JPEG (told apart by their signature),
+/// to 8-bit RGB.
+pub fn decode_image_rgb(bytes: &[u8]) -> Result<RgbImage> {
+    if bytes.starts_with(b"\x89PNG") {
+        decode_png_rgb(bytes)
+    } else if bytes.starts_with(&[0xff, 0xd8]) {
+        decode_jpeg_rgb(bytes)
+    } else {
+        Err(DatasetError::ImageDecode {
+            what: "an image feature's frame".into(),
+            reason: format!(
+                "its bytes start with {:02x?}, which is neither PNG nor JPEG",
+                &bytes[..bytes.len().min(4)]
+            ),
+        })
+    }
+}
+
 /// Encodes an 8-bit RGB image (`height * width * 3` bytes) as PNG.
 pub fn encode_png_rgb(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>> {
     let fail = |reason: String| DatasetError::Png {

@@ -12,8 +12,10 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::error::{DatasetError, Result};
 
-/// The LeRobot dataset format version this module reads and writes.
+/// The LeRobot dataset format version this module writes (and reads, besides [`READ_VERSIONS`]).
 pub const CODEBASE_VERSION: &str = "v3.0";
+/// Every LeRobot format version [`super::LeRobotDataset::open`] reads.
+pub const READ_VERSIONS: [&str; 3] = ["v2.0", "v2.1", "v3.0"];
 /// LeRobot's `DEFAULT_CHUNK_SIZE`: the most files in one `chunk-XXX` folder.
 pub(crate) const DEFAULT_CHUNK_SIZE: u64 = 1000;
 /// LeRobot's `DEFAULT_DATA_FILE_SIZE_IN_MB` (recorded in info.json; see the module docs).
@@ -299,6 +301,44 @@ struct FeatureJson {
     shape: Vec<usize>,
     #[serde(default, deserialize_with = "lenient_names")]
     names: Option<Vec<String>>,
+    /// Video features: `{"video.codec": ..., "video.pix_fmt": ..., ...}` (never written here).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    info: Option<serde_json::Value>,
+    /// The v2.0 spelling of `info`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    video_info: Option<serde_json::Value>,
+}
+
+/// What `info.json` says about the encoding of a video feature (its `info` or, in v2.0,
+/// `video_info` entry); every field is optional since datasets in the wild differ.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VideoInfo {
+    /// `video.codec`, e.g. `"av1"`.
+    pub codec: Option<String>,
+    /// `video.pix_fmt`, e.g. `"yuv420p"`.
+    pub pix_fmt: Option<String>,
+    /// `video.height` in pixels.
+    pub height: Option<u64>,
+    /// `video.width` in pixels.
+    pub width: Option<u64>,
+    /// `video.fps`.
+    pub fps: Option<f64>,
+}
+
+impl VideoInfo {
+    /// Reads the `info`/`video_info` object (keys with or without the `video.` prefix).
+    fn from_json(value: &serde_json::Value) -> Self {
+        let get = |key: &str| value.get(format!("video.{key}")).or_else(|| value.get(key));
+        let text = |key: &str| get(key).and_then(|v| v.as_str()).map(str::to_string);
+        let int = |key: &str| get(key).and_then(|v| v.as_u64());
+        VideoInfo {
+            codec: text("codec"),
+            pix_fmt: text("pix_fmt"),
+            height: int("height"),
+            width: int("width"),
+            fps: get("fps").and_then(|v| v.as_f64()),
+        }
+    }
 }
 
 /// Accepts `names` as a list of strings, a legacy `{"axes": [...]}`-style map with one list, or
@@ -350,6 +390,7 @@ impl<'de> Deserialize<'de> for OrderedFeatures {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct InfoJson {
     codebase_version: String,
+    #[serde(default)]
     robot_type: Option<String>,
     pub(crate) total_episodes: u64,
     pub(crate) total_frames: u64,
@@ -397,6 +438,8 @@ impl InfoJson {
                     dtype: f.dtype,
                     shape: f.shape.clone(),
                     names: f.names.clone(),
+                    info: None,
+                    video_info: None,
                 };
                 (f.name.clone(), json)
             })
@@ -406,6 +449,8 @@ impl InfoJson {
                 dtype: f.dtype,
                 shape: f.shape,
                 names: None,
+                info: None,
+                video_info: None,
             };
             (f.name, json)
         }));
@@ -442,7 +487,7 @@ impl InfoJson {
             .get("codebase_version")
             .and_then(|v| v.as_str())
             .unwrap_or("");
-        if version != CODEBASE_VERSION {
+        if !READ_VERSIONS.contains(&version) {
             return Err(DatasetError::WrongVersion {
                 path: path.to_path_buf(),
                 found: version.to_string(),
@@ -502,11 +547,98 @@ impl InfoJson {
     }
 
     /// The relative path of a data file, from the `data_path` template.
+    #[cfg(test)]
     pub(crate) fn data_file(&self, chunk_index: u64, file_index: u64) -> String {
         self.data_path
             .replace("{chunk_index:03d}", &format!("{chunk_index:03}"))
             .replace("{file_index:03d}", &format!("{file_index:03}"))
     }
+
+    /// The declared format version, one of [`READ_VERSIONS`].
+    pub(crate) fn codebase_version(&self) -> &str {
+        &self.codebase_version
+    }
+
+    /// Whether this is a v2.x dataset (one data file and one video per episode, JSON lines metadata).
+    pub(crate) fn is_v2(&self) -> bool {
+        self.codebase_version.starts_with("v2.")
+    }
+
+    /// Frames per second.
+    pub(crate) fn fps(&self) -> u32 {
+        self.fps
+    }
+
+    /// The `video_path` template, if the dataset has one.
+    pub(crate) fn video_path(&self) -> Option<&str> {
+        self.video_path.as_deref()
+    }
+
+    /// The `info`/`video_info` entry of feature `name`, if it has one.
+    pub(crate) fn video_info(&self, name: &str) -> Option<VideoInfo> {
+        let (_, f) = self.features.0.iter().find(|(n, _)| n == name)?;
+        f.info
+            .as_ref()
+            .or(f.video_info.as_ref())
+            .map(VideoInfo::from_json)
+    }
+}
+
+/// Fills the placeholders of a LeRobot path template (`{name}` or `{name:03d}`-style, the
+/// Python format specs LeRobot uses) from `values`; `None` names a placeholder it lacks or a
+/// format spec other than `0Nd`.
+pub(crate) fn format_template(
+    template: &str,
+    values: &[(&str, TemplateValue<'_>)],
+) -> std::result::Result<String, String> {
+    let mut out = String::new();
+    let mut rest = template;
+    while let Some(open) = rest.find('{') {
+        out.push_str(&rest[..open]);
+        let close = rest[open..]
+            .find('}')
+            .ok_or_else(|| format!("an unclosed '{{' in {template:?}"))?
+            + open;
+        let placeholder = &rest[open + 1..close];
+        let (name, spec) = placeholder.split_once(':').unwrap_or((placeholder, ""));
+        let value = values
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| v)
+            .ok_or_else(|| {
+                format!(
+                    "the placeholder {{{placeholder}}}, which is not one of {:?}",
+                    values.iter().map(|(n, _)| *n).collect::<Vec<_>>()
+                )
+            })?;
+        match (value, spec) {
+            (TemplateValue::Text(text), "") => out.push_str(text),
+            (TemplateValue::Number(n), "") => out.push_str(&n.to_string()),
+            (TemplateValue::Number(n), spec) => {
+                let width = spec
+                    .strip_prefix('0')
+                    .and_then(|w| w.strip_suffix('d'))
+                    .and_then(|w| w.parse::<usize>().ok())
+                    .ok_or_else(|| format!("the format spec {{{placeholder}}} (only {{name}} and {{name:0Nd}} are understood)"))?;
+                out.push_str(&format!("{n:0width$}"));
+            }
+            (TemplateValue::Text(_), _) => {
+                return Err(format!("the format spec {{{placeholder}}} on a text value"))
+            }
+        }
+        rest = &rest[close + 1..];
+    }
+    out.push_str(rest);
+    Ok(out)
+}
+
+/// A value for a path-template placeholder.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum TemplateValue<'a> {
+    /// An index, formatted in decimal (zero-padded under `{name:0Nd}`).
+    Number(u64),
+    /// A text such as the video key.
+    Text(&'a str),
 }
 
 /// Whether a relative path from data stays inside its folder: not empty, not
@@ -566,7 +698,7 @@ mod tests {
     fn wrong_version_is_reported_before_other_fields() {
         let err = InfoJson::parse(
             Path::new("meta/info.json"),
-            r#"{"codebase_version": "v2.1"}"#,
+            r#"{"codebase_version": "v1.6"}"#,
         )
         .unwrap_err();
         assert!(matches!(err, DatasetError::WrongVersion { .. }), "{err}");
@@ -649,5 +781,34 @@ mod tests {
                 format!("i.json field `{field}` is {value:?}, which leads outside the dataset folder; expected a relative path inside it, such as {ok:?}")
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod template_tests {
+    use super::*;
+
+    #[test]
+    fn templates_of_every_version_are_formatted() {
+        use TemplateValue::{Number, Text};
+        let v2 = "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4";
+        let values = [
+            ("episode_chunk", Number(1)),
+            ("episode_index", Number(1234)),
+            ("video_key", Text("cam")),
+        ];
+        assert_eq!(
+            format_template(v2, &values).unwrap(),
+            "videos/chunk-001/cam/episode_001234.mp4"
+        );
+        let v3 = "data/chunk-{chunk_index:03d}/file_{file_index:03d}.parquet";
+        let values = [("chunk_index", Number(0)), ("file_index", Number(7))];
+        assert_eq!(
+            format_template(v3, &values).unwrap(),
+            "data/chunk-000/file_007.parquet"
+        );
+        assert!(format_template("{other}", &values).is_err());
+        assert!(format_template("{file_index:x}", &values).is_err());
+        assert!(format_template("data/{chunk_index", &values).is_err());
     }
 }

@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use super::error::{io_err, DatasetError, Result};
 use super::info::{InfoJson, DEFAULT_CHUNK_SIZE};
+use super::legacy::{read_v2_episodes, read_v2_tasks};
 use super::meta::{read_episodes_file, read_tasks_file, EpisodeMeta};
 use super::stats::{parse_stats_json, FeatureStats};
 use plannable_core::fsutil::write_atomic_with;
@@ -196,8 +197,23 @@ pub(crate) fn load_committed(dir: &Path) -> Result<Committed> {
     let text = fs::read_to_string(&info_file).map_err(io_err("read", &info_file))?;
     let info = InfoJson::parse(&info_file, &text)?;
     let plannable = optional(&plannable_path(dir), read_json)?;
-    let tasks = optional(&tasks_path(dir), read_tasks_file)?.unwrap_or_default();
     let stats = optional(&stats_path(dir), read_json)?.and_then(|v| parse_stats_json(&v));
+    if info.is_v2() {
+        let tasks = read_v2_tasks(&dir.join("meta").join("tasks.jsonl"))?;
+        let mut episodes = read_v2_episodes(&dir.join("meta").join("episodes.jsonl"), &info)?;
+        episodes.retain(|e| e.episode_index < info.total_episodes);
+        episodes.sort_by_key(|e| e.episode_index);
+        check_committed(dir, &info, &tasks, &episodes)?;
+        return Ok(Committed {
+            info,
+            plannable,
+            tasks,
+            episodes,
+            meta_files: Vec::new(),
+            stats,
+        });
+    }
+    let tasks = optional(&tasks_path(dir), read_tasks_file)?.unwrap_or_default();
     let mut episodes = Vec::new();
     let mut meta_files = Vec::new();
     for (chunk, file, path) in list_numbered_files(&dir.join("meta").join("episodes"))? {

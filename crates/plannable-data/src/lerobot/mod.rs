@@ -1,7 +1,8 @@
-//! LeRobot v3.0 datasets: a durable, resumable episode writer and a reader.
+//! LeRobot datasets: a durable, resumable v3.0 episode writer and a reader of v2.0, v2.1 and v3.0.
 //!
 //! Episodes collected by plannable are stored as LeRobot v3.0 datasets so that LeRobot can
-//! train on them, and LeRobot datasets (image features in parquet) can be read back.
+//! train on them, and LeRobot datasets written by others (v2.0/v2.1/v3.0, image features in
+//! parquet or video features in MP4 files, see [`LeRobotDataset::read_frames`]) can be read.
 //! [`LeRobotWriter`] appends complete episodes; [`LeRobotDataset`] reads them.
 //!
 //! # On-disk layout
@@ -73,19 +74,23 @@ mod error;
 mod image;
 mod info;
 mod layout;
+mod legacy;
 mod meta;
 mod parquet_io;
 mod reader;
 pub mod stats;
+mod video;
 mod writer;
 
 pub use episode::{ColumnData, Episode, EpisodeBuffer, ExtraValue};
 pub use error::{DatasetError, Result};
-pub use image::{decode_png_rgb, encode_png_rgb, RgbImage};
+pub use image::{decode_image_rgb, decode_jpeg_rgb, decode_png_rgb, encode_png_rgb, RgbImage};
 pub use info::{
-    DatasetInfo, Dtype, FeatureSpec, CODEBASE_VERSION, DEFAULT_FEATURE_NAMES, IMAGE_AXIS_NAMES,
+    DatasetInfo, Dtype, FeatureSpec, VideoInfo, CODEBASE_VERSION, DEFAULT_FEATURE_NAMES,
+    IMAGE_AXIS_NAMES, READ_VERSIONS,
 };
 pub use meta::EpisodeMeta;
 pub use reader::{EpisodeData, LeRobotDataset};
 pub use stats::FeatureStats;
+pub use video::TOLERANCE_S;
 pub use writer::LeRobotWriter;

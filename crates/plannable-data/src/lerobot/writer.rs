@@ -77,6 +77,12 @@ impl LeRobotWriter {
         let dir = dir.as_ref().to_path_buf();
         let expected = expected.normalized();
         let committed = load_committed(&dir)?;
+        if committed.info.is_v2() {
+            return Err(DatasetError::AppendVersion {
+                path: info_path(&dir),
+                found: committed.info.codebase_version().to_string(),
+            });
+        }
         check_settings(&dir, &committed, &expected)?;
         let Committed {
             tasks,
