@@ -13,8 +13,10 @@
 //! official checkpoint) and checked name by name and shape by shape.
 //!
 //! The encoders: [`Pixels`] (weight-free), [`Dinov2`], [`Vjepa2`],
-//! [`Vjepa21`], [`VideoMaeV2`] and [`VideoPrism`], found by name in [`zoo`];
-//! `plannable-bench` times them beside their PyTorch references.
+//! [`Vjepa21`], [`Vjepa2AcEncoder`], [`VideoMaeV2`] and [`VideoPrism`], found by name in [`zoo`];
+//! `plannable-bench` times them beside their PyTorch references. [`vjepa2_ac`]
+//! also holds the released V-JEPA 2-AC action-conditioned predictor
+//! ([`Vjepa2AcPredictor`]), a world model of its own.
 
 pub mod convert;
 pub mod dinov2;
@@ -31,6 +33,7 @@ pub mod videoprism;
 pub mod vit;
 pub mod vjepa2;
 pub mod vjepa2_1;
+pub mod vjepa2_ac;
 pub mod weights;
 pub mod zoo;
 
@@ -43,6 +46,7 @@ pub use videoprism::VideoPrism;
 pub use vit::LoadError;
 pub use vjepa2::Vjepa2;
 pub use vjepa2_1::Vjepa21;
+pub use vjepa2_ac::{Vjepa2AcEncoder, Vjepa2AcPredictor};
 pub use weights::{WeightError, Weights};
 
 /// The history length and frame size of the encoder contract above.

@@ -65,6 +65,17 @@ impl<C: DeserializeOwned> HfFolder<C> {
     /// Reads `dir/config.json`, checks its `model_type` is one of `expected`,
     /// and reads `dir/model.safetensors`, whose tensors go to `device`.
     pub(crate) fn read(dir: &Path, expected: &[&str], device: Device) -> Result<Self, LoadError> {
+        Self::read_with(dir, expected, device, "model.safetensors")
+    }
+
+    /// [`HfFolder::read`] with the tensors from `dir/{weights_file}`
+    /// instead of `model.safetensors` (a folder holding two models).
+    pub(crate) fn read_with(
+        dir: &Path,
+        expected: &[&str],
+        device: Device,
+        weights_file: &str,
+    ) -> Result<Self, LoadError> {
         let config_path = dir.join("config.json");
         let bad = |reason: String| LoadError::Config {
             path: config_path.clone(),
@@ -85,7 +96,7 @@ impl<C: DeserializeOwned> HfFolder<C> {
             });
         }
         let config = serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
-        let weights = Weights::load(&dir.join("model.safetensors"), device)?;
+        let weights = Weights::load(&dir.join(weights_file), device)?;
         Ok(HfFolder {
             config_path,
             config,
@@ -252,7 +263,8 @@ impl Linear {
         })
     }
 
-    fn forward(&self, x: &Tensor) -> Tensor {
+    /// `x W^T + b` over the last dimension of `x`.
+    pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
         x.linear(&self.weight, self.bias.as_ref())
     }
 }
@@ -362,8 +374,8 @@ impl Mlp {
     }
 }
 
-/// Multi-head self-attention without masking, scaled by `1/sqrt(head_dim)`,
-/// with an optional tanh soft cap on the logits.
+/// Multi-head self-attention, scaled by `1/sqrt(head_dim)`, with an
+/// optional tanh soft cap on the logits and an optional attention mask.
 pub(crate) struct SelfAttention {
     /// Query, key and value projections fused: `[3D, D]`.
     qkv: Linear,
@@ -390,8 +402,15 @@ impl SelfAttention {
     }
 
     /// `x`: `[B, N, D]`. `rotate`, if given, is applied to the queries and
-    /// keys laid out as `[B, heads, N, head_dim]` (rotary position embeddings).
-    fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
+    /// keys laid out as `[B, heads, N, head_dim]` (rotary position
+    /// embeddings); `mask`, if given, is a bool `[N, N]` (true: query `i`
+    /// may attend to key `j`), as `scaled_dot_product_attention` takes it.
+    fn forward(
+        &self,
+        x: &Tensor,
+        rotate: Option<&dyn Fn(&Tensor) -> Tensor>,
+        mask: Option<&Tensor>,
+    ) -> Tensor {
         let size = x.size();
         let (b, n, d) = (size[0], size[1], size[2]);
         let head_dim = d / self.heads;
@@ -406,19 +425,13 @@ impl SelfAttention {
             k = rotate(&k);
         }
         let out = match self.logit_cap {
-            None => Tensor::scaled_dot_product_attention(
-                &q,
-                &k,
-                &v,
-                None::<Tensor>,
-                0.0,
-                false,
-                None,
-                false,
-            ),
+            None => Tensor::scaled_dot_product_attention(&q, &k, &v, mask, 0.0, false, None, false),
             Some(cap) => {
                 let logits = q.matmul(&k.transpose(-2, -1)) * (head_dim as f64).powf(-0.5);
-                let logits = (logits / cap).tanh() * cap;
+                let mut logits = (logits / cap).tanh() * cap;
+                if let Some(mask) = mask {
+                    logits = logits.masked_fill(&mask.logical_not(), f64::NEG_INFINITY);
+                }
                 logits.softmax(-1, Kind::Float).matmul(&v)
             }
         };
@@ -468,11 +481,22 @@ impl Block {
 
     /// Applies the block to `x: [B, N, D]`; `rotate` as in the attention.
     pub(crate) fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
+        self.forward_masked(x, rotate, None)
+    }
+
+    /// [`Block::forward`] with the attention restricted by `mask` (bool
+    /// `[N, N]`, true where query `i` may attend to key `j`).
+    pub(crate) fn forward_masked(
+        &self,
+        x: &Tensor,
+        rotate: Option<&dyn Fn(&Tensor) -> Tensor>,
+        mask: Option<&Tensor>,
+    ) -> Tensor {
         let scaled = |h: Tensor, s: &Option<Tensor>| match s {
             Some(s) => h * s,
             None => h,
         };
-        let h = self.attention.forward(&self.norm1.forward(x), rotate);
+        let h = self.attention.forward(&self.norm1.forward(x), rotate, mask);
         let x = scaled(h, &self.scale1) + x;
         let h = self.mlp.forward(&self.norm2.forward(&x));
         scaled(h, &self.scale2) + x
@@ -496,7 +520,7 @@ pub(crate) fn token_grid(tokens: &Tensor, (grid, d): ([usize; 3], usize)) -> Ten
 }
 
 /// The conventional name of a ViT's size and patch (`vitl14`, `vitb16`; sizes
-/// `s`, `b`, `l`, `h`, `g`), or `vit-w{width}-d{depth}-p{patch}` for any
+/// `s`, `b`, `l`, `h`, `g` (V-JEPA's 1408-wide and DINOv2's 1536-wide giants)), or `vit-w{width}-d{depth}-p{patch}` for any
 /// other shape; used in encoder names.
 pub(crate) fn vit_tag(hidden: i64, layers: i64, patch: i64) -> String {
     let size = match (hidden, layers) {
@@ -504,7 +528,7 @@ pub(crate) fn vit_tag(hidden: i64, layers: i64, patch: i64) -> String {
         (768, 12) => "b",
         (1024, 24) => "l",
         (1280, 32) => "h",
-        (1536, 40) => "g",
+        (1408, 40) | (1536, 40) => "g",
         _ => return format!("vit-w{hidden}-d{layers}-p{patch}"),
     };
     format!("vit{size}{patch}")

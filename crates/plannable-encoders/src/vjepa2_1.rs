@@ -86,11 +86,27 @@ struct Modality {
     embedding: Option<Tensor>,
 }
 
-/// A V-JEPA 2.1 video (and image) encoder on one device.
-pub struct Vjepa21 {
-    name: String,
+/// Which of the official V-JEPA ViT's variant pieces a model has (V-JEPA 2.1
+/// sets them from its config; the V-JEPA 2 ViT-g/16 of V-JEPA 2-AC has none
+/// of the 2.1 pieces and the tiled RoPE layout).
+pub(crate) struct VitVariant<'a> {
+    /// Rescale RoPE height and width positions to the 16-patch training grid.
+    pub(crate) interpolate_rope: bool,
+    /// `video_mod_embed` (and `img_mod_embed`) added after the patch embedding.
+    pub(crate) modality_embedding: bool,
+    /// The clip length that takes the image patch embedding, if there is one.
+    pub(crate) img_temporal_dim_size: Option<i64>,
+    /// The RoPE frequency layout.
+    pub(crate) rope_layout: RopeLayout,
+    /// The name of the final layer norm's tensors (`norm`, `norms_block.3`).
+    pub(crate) final_norm: &'a str,
+}
+
+/// The official facebookresearch/vjepa2 Vision Transformer (tensor names of
+/// `vision_transformer.py`: `patch_embed.proj`, `blocks.N.attn.qkv`, ...),
+/// with the variant pieces of [`VitVariant`]; on one device.
+pub(crate) struct OfficialVjepaVit {
     device: Device,
-    transform: EvalTransform,
     hidden: i64,
     heads: i64,
     channels: i64,
@@ -101,21 +117,22 @@ pub struct Vjepa21 {
     image: Option<(i64, Modality)>,
     /// The training grid RoPE positions are rescaled to, if they are.
     rope_grid: Option<i64>,
-    rope_layout: RopeLayout,
+    pub(crate) rope_layout: RopeLayout,
     blocks: Vec<Block>,
     norm: LayerNorm,
 }
 
-impl Vjepa21 {
-    /// Loads `dir/config.json` (`model_type` `vjepa2_1`) and
-    /// `dir/model.safetensors` onto `device`, checking every tensor the
-    /// encoder reads against the config.
-    pub fn load(dir: &Path, device: Device) -> Result<Vjepa21, LoadError> {
-        let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
-        let c = &folder.config;
-        let v = &c.vit;
+impl OfficialVjepaVit {
+    /// The ViT of sizes `v` and pieces `variant` from `folder`'s tensors
+    /// (under their official names at the root of the file), each checked
+    /// against the sizes.
+    pub(crate) fn load<C: serde::de::DeserializeOwned>(
+        folder: &HfFolder<C>,
+        v: &OfficialVit,
+        variant: VitVariant,
+    ) -> Result<OfficialVjepaVit, LoadError> {
         let d = v.embed_dim;
-        let rope_grid = match (c.interpolate_rope, v.patch_size) {
+        let rope_grid = match (variant.interpolate_rope, v.patch_size) {
             (false, _) => None,
             (true, 16) => Some(256 / 16),
             (true, 14) => Some(252 / 14),
@@ -125,10 +142,7 @@ impl Vjepa21 {
                 )))
             }
         };
-        if c.num_output_norms < 1 {
-            return Err(folder.unsupported(format!("num_output_norms {}", c.num_output_norms)));
-        }
-        let cfg = v.block_config(&folder)?;
+        let cfg = v.block_config(folder)?;
         let vb = folder.weights();
         let modality =
             |patch_embed: &str, tubelet: i64, embedding: &str| -> Result<_, WeightError> {
@@ -139,14 +153,14 @@ impl Vjepa21 {
                         d,
                         [tubelet, v.patch_size, v.patch_size],
                     )?,
-                    embedding: c
+                    embedding: variant
                         .modality_embedding
                         .then(|| vb.get(embedding, &[1, 1, d]))
                         .transpose()?,
                 })
             };
         let video = modality("patch_embed", v.tubelet_size, "video_mod_embed")?;
-        let image = match c.img_temporal_dim_size {
+        let image = match variant.img_temporal_dim_size {
             None => None,
             Some(frames) => Some((frames, modality("patch_embed_img", 1, "img_mod_embed")?)),
         };
@@ -159,15 +173,8 @@ impl Vjepa21 {
                 Block::load(&block, ["norm1", "norm2"], attention, &cfg)
             })
             .collect::<Result<Vec<_>, _>>()?;
-        let last_norm = vb.pp("norms_block").pp(c.num_output_norms - 1);
-        Ok(Vjepa21 {
-            name: format!(
-                "vjepa2.1-{}-{}",
-                vit_tag(d, v.depth, v.patch_size),
-                c.img_size
-            ),
-            device,
-            transform: EvalTransform::vjepa2(c.img_size),
+        Ok(OfficialVjepaVit {
+            device: vb.device(),
             hidden: d,
             heads: v.num_heads,
             channels: v.in_chans,
@@ -176,22 +183,45 @@ impl Vjepa21 {
             video,
             image,
             rope_grid,
-            rope_layout: RopeLayout::Interleaved,
+            rope_layout: variant.rope_layout,
             blocks,
-            norm: LayerNorm::load(&last_norm, &cfg)?,
+            norm: LayerNorm::load(&vb.pp(variant.final_norm), &cfg)?,
         })
     }
 
-    /// The encoder on preprocessed clips `float32 [B, T, C, H, W]`: the
+    /// The token width `D`.
+    pub(crate) fn hidden(&self) -> i64 {
+        self.hidden
+    }
+
+    /// The patch side in pixels.
+    pub(crate) fn patch(&self) -> i64 {
+        self.patch
+    }
+
+    /// The frames per video tubelet.
+    pub(crate) fn tubelet(&self) -> i64 {
+        self.tubelet
+    }
+
+    /// The device the model runs on.
+    pub(crate) fn device(&self) -> Device {
+        self.device
+    }
+
+    /// The network on preprocessed clips `float32 [B, T, C, H, W]`: the
     /// reference's evaluation output `[B, N, D]` (tokens in (tubelet, row,
-    /// column) order), on the model's device.
+    /// column) order, after the final norm), on the model's device.
     ///
     /// As the reference: a clip of `img_temporal_dim_size` frames takes the
     /// image path (one token row per frame), any other the video path
     /// (`T / tubelet` token frames; a remainder frame is dropped); with RoPE
     /// interpolation the patch grid must be at least 2 x 2 (the reference
     /// divides by `H_patches - 1`).
-    pub fn forward_pixels(&self, pixel_values_videos: &Tensor) -> Result<Tensor, EncodeError> {
+    pub(crate) fn forward_pixels(
+        &self,
+        pixel_values_videos: &Tensor,
+    ) -> Result<Tensor, EncodeError> {
         let s = pixel_values_videos.size();
         let image = self
             .image
@@ -236,6 +266,57 @@ impl Vjepa21 {
     }
 }
 
+/// A V-JEPA 2.1 video (and image) encoder on one device.
+pub struct Vjepa21 {
+    name: String,
+    transform: EvalTransform,
+    vit: OfficialVjepaVit,
+}
+
+impl Vjepa21 {
+    /// Loads `dir/config.json` (`model_type` `vjepa2_1`) and
+    /// `dir/model.safetensors` onto `device`, checking every tensor the
+    /// encoder reads against the config.
+    pub fn load(dir: &Path, device: Device) -> Result<Vjepa21, LoadError> {
+        let folder: HfFolder<Config> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
+        let c = &folder.config;
+        let v = &c.vit;
+        if c.num_output_norms < 1 {
+            return Err(folder.unsupported(format!("num_output_norms {}", c.num_output_norms)));
+        }
+        let last_norm = format!("norms_block.{}", c.num_output_norms - 1);
+        let variant = VitVariant {
+            interpolate_rope: c.interpolate_rope,
+            modality_embedding: c.modality_embedding,
+            img_temporal_dim_size: c.img_temporal_dim_size,
+            rope_layout: RopeLayout::Interleaved,
+            final_norm: &last_norm,
+        };
+        Ok(Vjepa21 {
+            name: format!(
+                "vjepa2.1-{}-{}",
+                vit_tag(v.embed_dim, v.depth, v.patch_size),
+                c.img_size
+            ),
+            transform: EvalTransform::vjepa2(c.img_size),
+            vit: OfficialVjepaVit::load(&folder, v, variant)?,
+        })
+    }
+
+    /// The encoder on preprocessed clips `float32 [B, T, C, H, W]`: the
+    /// reference's evaluation output `[B, N, D]` (tokens in (tubelet, row,
+    /// column) order), on the model's device.
+    ///
+    /// As the reference: a clip of `img_temporal_dim_size` frames takes the
+    /// image path (one token row per frame), any other the video path
+    /// (`T / tubelet` token frames; a remainder frame is dropped); with RoPE
+    /// interpolation the patch grid must be at least 2 x 2 (the reference
+    /// divides by `H_patches - 1`).
+    pub fn forward_pixels(&self, pixel_values_videos: &Tensor) -> Result<Tensor, EncodeError> {
+        self.vit.forward_pixels(pixel_values_videos)
+    }
+}
+
 impl Encoder for Vjepa21 {
     /// `vjepa2.1-vitl16-384` (other sizes likewise).
     fn name(&self) -> &str {
@@ -243,16 +324,18 @@ impl Encoder for Vjepa21 {
     }
 
     fn output_shape(&self) -> ([usize; 3], usize) {
-        let g = (self.transform.crop() / self.patch) as usize;
-        let t = (HISTORY_FRAMES as i64 / self.tubelet) as usize;
-        ([t, g, g], self.hidden as usize)
+        let g = (self.transform.crop() / self.vit.patch) as usize;
+        let t = (HISTORY_FRAMES as i64 / self.vit.tubelet) as usize;
+        ([t, g, g], self.vit.hidden as usize)
     }
 
     /// All 16 frames' tokens, `[B, 16 / tubelet, crop / patch, crop / patch, D]`.
     fn encode(&self, histories: &Tensor) -> Result<Tensor, EncodeError> {
         check_histories(histories)?;
         let frames: Vec<i64> = (0..HISTORY_FRAMES as i64).collect();
-        let videos = self.transform.apply_clips(histories, &frames, self.device);
+        let videos = self
+            .transform
+            .apply_clips(histories, &frames, self.vit.device);
         let tokens = self.forward_pixels(&videos)?;
         Ok(token_grid(&tokens, self.output_shape()))
     }
@@ -361,7 +444,7 @@ mod tests {
     fn with_the_2_1_parts_disabled_and_the_v2_rope_layout_it_is_vjepa2() {
         let dir = vjepa21_folder(plain(), |_| {});
         let mut model = Vjepa21::load(dir.path(), Device::Cpu).unwrap();
-        model.rope_layout = RopeLayout::Tiled;
+        model.vit.rope_layout = RopeLayout::Tiled;
         let reference = Vjepa2::load(&vjepa2_fixture(), Device::Cpu).unwrap();
         assert_eq!(model.name(), "vjepa2.1-vit-w64-d2-p16-256");
         assert_eq!(model.output_shape(), reference.output_shape());
@@ -373,7 +456,7 @@ mod tests {
         );
         assert!(err < 1e-6, "max abs {err}");
         // The 2.1 layout changes the output: the layouts differ (head_dim 32: segments of 10).
-        model.rope_layout = RopeLayout::Interleaved;
+        model.vit.rope_layout = RopeLayout::Interleaved;
         let err = max_abs(
             &model.encode(&histories).unwrap(),
             &reference.encode(&histories).unwrap(),
@@ -390,24 +473,23 @@ mod tests {
         let model = Vjepa21::load(dir.path(), Device::Cpu).unwrap();
         let v = |t: &Tensor| Vec::<f32>::try_from(t).unwrap();
         // 24 x 24 patches (384 px): height and width 0..23 map onto 0..15.
-        let [d, h, w] = model.rope_positions(2 * 24 * 24, 24, 24);
+        let [d, h, w] = model.vit.rope_positions(2 * 24 * 24, 24, 24);
         let (d, h, w) = (v(&d), v(&h), v(&w));
         assert_eq!((d[0], d[575], d[576], d[1151]), (0.0, 0.0, 1.0, 1.0));
         assert_eq!((h[0], w[0], h[575], w[575]), (0.0, 0.0, 15.0, 15.0));
         assert_eq!(w[1], 15.0f32 / 23.0);
         assert_eq!(h[24], 15.0f32 / 23.0);
         // A non-square 8 x 4 grid: each axis by its own size.
-        let [_, h, w] = model.rope_positions(32, 8, 4);
+        let [_, h, w] = model.vit.rope_positions(32, 8, 4);
         assert_eq!((v(&h)[31], v(&w)[31], v(&w)[1]), (15.0, 15.0, 5.0));
         // On the training grid itself the positions are the plain indices.
-        let [_, h, w] = model.rope_positions(256, 16, 16);
+        let [_, h, w] = model.vit.rope_positions(256, 16, 16);
         let indices = grid_positions(256, 16, 16, Device::Cpu);
         assert!(h.equal(&indices[1]) && w.equal(&indices[2]));
         // Without interpolation, never rescaled.
         let off = Vjepa21::load(vjepa21_folder(plain(), |_| {}).path(), Device::Cpu).unwrap();
-        assert!(
-            off.rope_positions(576, 24, 24)[1].equal(&grid_positions(576, 24, 24, Device::Cpu)[1])
-        );
+        assert!(off.vit.rope_positions(576, 24, 24)[1]
+            .equal(&grid_positions(576, 24, 24, Device::Cpu)[1]));
     }
 
     #[test]

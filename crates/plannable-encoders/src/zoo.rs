@@ -7,7 +7,9 @@
 use crate::pixels::{Thumbnail, THUMBNAIL_PREPROCESSING};
 use crate::stage::{sha256_file, LatentSource};
 use crate::state::PrivilegedState;
-use crate::{Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, VideoPrism, Vjepa2, Vjepa21};
+use crate::{
+    Dinov2, Encoder, LoadError, Pixels, VideoMaeV2, VideoPrism, Vjepa2, Vjepa21, Vjepa2AcEncoder,
+};
 use std::path::{Path, PathBuf};
 use tch::Device;
 
@@ -20,11 +22,14 @@ pub fn is_weight_free(name: &str) -> bool {
     WEIGHT_FREE.contains(&name)
 }
 
-/// The encoders this build offers, as `--encoder` takes them.
-pub const AVAILABLE: [&str; 7] = [
+/// The encoders this build offers, as `--encoder` takes them. `vjepa2-ac`
+/// comes before `vjepa2`, so that a search for the first name that prefixes
+/// a manifest's encoder (`vjepa2-ac-vitg16-256`) finds it.
+pub const AVAILABLE: [&str; 8] = [
     "pixels",
     "thumbnail",
     "dinov2",
+    "vjepa2-ac",
     "vjepa2",
     "vjepa2.1",
     "videomaev2",
@@ -191,6 +196,14 @@ pub fn load(name: &str, weights: Option<&Path>, device: Device) -> Result<Loaded
                 weights_sha256: hash(dir)?,
             })
         }
+        "vjepa2-ac" => {
+            let dir = need("written by `plannable convert-weights --encoder vjepa2-ac` from facebookresearch/vjepa2's vjepa2-ac-vitg.pt")?;
+            Ok(Loaded {
+                encoder: Box::new(Vjepa2AcEncoder::load(dir, device)?),
+                preprocessing: "last frame, alone, repeated to a tubelet of 2; resized to 256 x 256 as a whole (no crop; 256 px frames as they are), rescale 1/255, ImageNet mean/std; outputs layer-normed without affine (eps 1e-5)",
+                weights_sha256: hash(dir)?,
+            })
+        }
         "videomaev2" => {
             let dir = need("written by `plannable convert-weights --encoder videomaev2` from an OpenGVLab/VideoMAEv2 ViT-L checkpoint")?;
             Ok(Loaded {
@@ -222,7 +235,7 @@ mod tests {
         let err = load("clip", None, Device::Cpu).err().unwrap().to_string();
         assert!(
             err.contains(
-                "available: pixels, thumbnail, dinov2, vjepa2, vjepa2.1, videomaev2, videoprism"
+                "available: pixels, thumbnail, dinov2, vjepa2-ac, vjepa2, vjepa2.1, videomaev2, videoprism"
             ),
             "{err}"
         );
