@@ -34,6 +34,8 @@ enum Command {
     Gate(commands::gate::GateArgs),
     /// Collect rendered episodes (scripted expert or random actions) into a LeRobot v3 dataset.
     Collect(commands::collect::CollectArgs),
+    /// Describe a LeRobot dataset (v2.0, v2.1 or v3.0): version, fps, features, cameras.
+    Inspect(commands::inspect::InspectArgs),
     /// Encode a collected dataset with a frozen encoder into a latent cache.
     Encode(commands::encode::EncodeArgs),
     /// Convert an official encoder checkpoint (.pt/.pth/.npz) into a weights folder.
@@ -106,6 +108,7 @@ fn main() -> std::process::ExitCode {
         Command::Gate(args) => commands::gate::run(venv, args),
         Command::Collect(args) => commands::collect::run(venv, args),
         Command::Encode(args) => commands::encode::run(args),
+        Command::Inspect(args) => commands::inspect::run(args),
         Command::ConvertWeights(args) => commands::convert::run(venv, args),
         Command::Train(args) => commands::train::run(args),
         Command::TrainPolicy(args) => commands::train_policy::run(args),

@@ -11,6 +11,7 @@ pub mod doctor;
 pub mod encode;
 pub mod gate;
 pub mod identify;
+pub mod inspect;
 pub mod merge;
 pub mod plan;
 pub mod probe;
