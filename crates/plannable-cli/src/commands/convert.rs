@@ -12,20 +12,22 @@ use std::path::{Path, PathBuf};
 #[derive(Args)]
 pub struct ConvertArgs {
     /// The encoder: `videomaev2` (an OpenGVLab/VideoMAEv2 .pth), `vjepa2.1`
-    /// (a facebookresearch/vjepa2 V-JEPA 2.1 .pt) or `videoprism` (a
-    /// google-deepmind/videoprism Flax .npz).
+    /// (a facebookresearch/vjepa2 V-JEPA 2.1 .pt), `vjepa2-ac` (the V-JEPA
+    /// 2-AC world model's vjepa2-ac-vitg.pt: encoder and predictor) or
+    /// `videoprism` (a google-deepmind/videoprism Flax .npz).
     #[arg(long)]
     encoder: String,
     /// The official checkpoint file.
     #[arg(long, value_name = "FILE")]
     input: PathBuf,
-    /// The folder to write (config.json + model.safetensors), for `--weights`.
+    /// The folder to write (config.json + model.safetensors, and
+    /// predictor.safetensors for vjepa2-ac), for `--weights`.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
     /// Attention heads, for a model width that is not a released size.
     #[arg(long)]
     num_heads: Option<u32>,
-    /// Input size in pixels, if not the released one (224 VideoMAEv2, 384 V-JEPA 2.1).
+    /// Input size in pixels, if not the released one (224 VideoMAEv2, 384 V-JEPA 2.1, 256 V-JEPA 2-AC).
     #[arg(long)]
     image_size: Option<u32>,
     /// V-JEPA 2.1: the checkpoint entry with the encoder (default: ema_encoder, else target_encoder).
@@ -63,5 +65,17 @@ pub fn run(venv: Option<&Path>, args: ConvertArgs) -> CliResult {
         args.encoder,
         args.out.display()
     );
+    if args.encoder == "vjepa2-ac" {
+        let predictor = plannable_encoders::Vjepa2AcPredictor::load(&args.out, cpu)
+            .map_err(plannable_encoders::zoo::ZooError::from)?;
+        let c = predictor.config();
+        println!(
+            "checked: the V-JEPA 2-AC predictor loads ({} blocks of {}, {} tokens per frame, up to {} frames)",
+            c.depth,
+            c.predictor_embed_dim,
+            c.tokens_per_frame(),
+            c.max_frames
+        );
+    }
     Ok(())
 }
