@@ -31,6 +31,11 @@
 //!   also its distillation output. The other norms only serve the
 //!   reference's training outputs and are not read.
 //!
+//! The network itself, with these pieces as options ([`VitVariant`]), is
+//! `OfficialVjepaVit`, which the V-JEPA 2-AC encoder
+//! ([`crate::Vjepa2AcEncoder`]: V-JEPA 2's ViT-g/16 under the same official
+//! names, tiled RoPE, none of the 2.1 pieces, final `norm`) shares.
+//!
 //! A video encoder: all 16 history frames, prepared as V-JEPA 2's
 //! evaluation transform at the model's size ([`EvalTransform::vjepa2`]:
 //! shortest edge `int(384 * 256 / 224) = 438` bilinear, center crop 384,
