@@ -226,8 +226,12 @@ impl LeRobotDataset {
         let meta = self.episode(episode_index)?;
         let data_path = self.data_file(meta)?;
         if feature.dtype == Dtype::Image {
-            let mut columns =
-                read_episode_rows(&data_path, &[feature.clone()], episode_index, meta.length)?;
+            let mut columns = read_episode_rows(
+                &data_path,
+                std::slice::from_ref(feature),
+                episode_index,
+                meta.length,
+            )?;
             let column = columns
                 .remove(camera)
                 .unwrap_or(ColumnData::Image(Vec::new()));
