@@ -110,6 +110,25 @@ impl<C: DeserializeOwned> HfFolder<C> {
         self.weights.view()
     }
 
+    /// Fails unless the weights file holds exactly `expected` tensors (so
+    /// that none beyond those the config describes, e.g. extra blocks, go
+    /// unread); `what` describes the expected set.
+    pub(crate) fn require_tensor_count(
+        &self,
+        expected: usize,
+        what: &str,
+    ) -> Result<(), LoadError> {
+        let found = self.weights.len();
+        if found == expected {
+            Ok(())
+        } else {
+            Err(self.unsupported(format!(
+                "{} holds {found} tensors where the config describes {expected} ({what})",
+                self.weights.path().display()
+            )))
+        }
+    }
+
     /// An error for a setting of the config this crate does not implement.
     pub(crate) fn unsupported(&self, what: String) -> LoadError {
         LoadError::Unsupported {

@@ -82,6 +82,16 @@ impl Weights {
         &self.path
     }
 
+    /// How many tensors the file holds.
+    pub fn len(&self) -> usize {
+        self.tensors.len()
+    }
+
+    /// Whether the file holds no tensors.
+    pub fn is_empty(&self) -> bool {
+        self.tensors.is_empty()
+    }
+
     /// A view of every tensor, under its full name.
     pub fn view(&self) -> WeightsView<'_> {
         WeightsView {

@@ -281,3 +281,28 @@ fn time_one_imagination() {
         tch::get_num_threads()
     );
 }
+
+#[test]
+fn tensors_beyond_the_config_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["config.json", "model.safetensors", "predictor.safetensors"] {
+        std::fs::copy(converted().join(file), dir.path().join(file)).unwrap();
+    }
+    let config = std::fs::read_to_string(dir.path().join("config.json")).unwrap();
+    // One predictor block fewer in the config than in the file.
+    let edited = config.replacen(
+        "\"depth\": 2,\n    \"num_heads\": 2",
+        "\"depth\": 1,\n    \"num_heads\": 2",
+        1,
+    );
+    assert_ne!(edited, config);
+    std::fs::write(dir.path().join("config.json"), edited).unwrap();
+    let msg = Vjepa2AcPredictor::load(dir.path(), Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        msg.contains("holds 36 tensors where the config describes 24"),
+        "{msg}"
+    );
+}

@@ -24,6 +24,11 @@ impl Vjepa2AcEncoder {
     pub fn load(dir: &Path, device: Device) -> Result<Vjepa2AcEncoder, LoadError> {
         let folder: HfFolder<FolderConfig> = HfFolder::read(dir, &[MODEL_TYPE], device)?;
         let c = &folder.config;
+        // The patch embedding, 12 tensors a block, the final norm.
+        folder.require_tensor_count(
+            (2 + 12 * c.vit.depth + 2) as usize,
+            &format!("{} encoder blocks", c.vit.depth),
+        )?;
         let variant = VitVariant {
             interpolate_rope: false,
             modality_embedding: false,

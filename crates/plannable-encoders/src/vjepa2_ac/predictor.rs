@@ -49,6 +49,11 @@ impl Vjepa2AcPredictor {
                 c.embed_dim, folder.config.vit.embed_dim
             )));
         }
+        // 4 input linears, 12 tensors a block, the final norm and projection.
+        folder.require_tensor_count(
+            (8 + 12 * c.depth + 4) as usize,
+            &format!("{} predictor blocks", c.depth),
+        )?;
         let d = c.predictor_embed_dim;
         let cfg = folder.block_config(d, c.num_heads, c.mlp_hidden_dim, c.layer_norm_eps)?;
         let vb = folder.weights();
