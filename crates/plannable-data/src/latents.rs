@@ -4,19 +4,21 @@
 //!
 //! ```text
 //! CACHE/manifest.json                 encoder, weights hash, tokens, dataset hash, preprocessing
-//! CACHE/episodes/EPISODE.safetensors  latents [S, tokens, dim], actions [S-1, 8], state [S, 7]
+//! CACHE/episodes/EPISODE.safetensors  latents [S, tokens, dim], actions [S-1, block], state [S, state_dim]
 //! CACHE/index.json                    per episode: task, mode, episode, split, states (the commit record)
 //! CACHE/stats.safetensors             mean [tokens*dim], std [tokens*dim] over training states
 //! ```
 //!
-//! A state is one control step (two env steps): state `t` encodes the
-//! 16-env-step observation history ending at frame `2t` (the first frame
-//! repeated before the episode starts), and action block `t` is env actions
-//! `2t` and `2t + 1`. An odd final env action (and the frame after it) has no
-//! whole block and is left out.
+//! A state is one control step of `env_steps_per_state` recorded steps (two
+//! env steps for Meta-World, one dataset step for datasets plannable did not
+//! collect): state `t` encodes the 16-frame observation history ending at
+//! frame `t * env_steps_per_state` (the first frame repeated before the
+//! episode starts), and action block `t` is the recorded actions of those
+//! steps, `block_dim = env_steps_per_state * action_dim` values. A final
+//! partial block (and the frame after it) is left out.
 
 use plannable_core::fsutil::write_atomic;
-use plannable_core::protocol::{BLOCK_DIM, STATE_DIM};
+use plannable_core::protocol::{ACTION_DIM, STATE_DIM};
 use plannable_core::Classify;
 use safetensors::tensor::{Dtype as StDtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -110,10 +112,40 @@ pub struct CacheManifest {
     pub preprocessing: String,
     /// Env steps per control step.
     pub env_steps_per_state: usize,
+    /// Width of one recorded action (4 for Meta-World, 7 for BridgeData V2).
+    #[serde(default = "meta_world_action_dim")]
+    pub action_dim: usize,
+    /// Width of the recorded low-dimensional state (7 for Meta-World's hand,
+    /// gripper and object; the dataset's `observation.state` otherwise).
+    #[serde(default = "meta_world_state_dim")]
+    pub state_dim: usize,
+    /// Whether the dataset records task success per episode. Without it
+    /// (real-robot demonstrations) every demonstration counts as expert.
+    #[serde(default = "recorded")]
+    pub success_labels: bool,
     /// Frames in an observation history.
     pub history_frames: usize,
     /// The version of plannable that wrote the cache.
     pub plannable_version: String,
+}
+
+fn meta_world_action_dim() -> usize {
+    ACTION_DIM
+}
+
+fn meta_world_state_dim() -> usize {
+    STATE_DIM
+}
+
+fn recorded() -> bool {
+    true
+}
+
+impl CacheManifest {
+    /// Values in one action block: `env_steps_per_state * action_dim`.
+    pub fn block_dim(&self) -> usize {
+        self.env_steps_per_state * self.action_dim
+    }
 }
 
 /// Whether an episode trains the predictor or validates it.
@@ -175,9 +207,10 @@ pub struct LatentEpisode {
     pub entry: EpisodeEntry,
     /// `[states, tokens, dim]`, row-major.
     pub latents: Vec<f32>,
-    /// `[states - 1, 8]` action blocks.
+    /// `[states - 1, block_dim]` action blocks.
     pub actions: Vec<f32>,
-    /// `[states, 7]` hand position, gripper opening, object position.
+    /// `[states, state_dim]`: for Meta-World the hand position, gripper
+    /// opening and object position.
     pub state: Vec<f32>,
 }
 
@@ -336,11 +369,11 @@ impl LatentCacheWriter {
                 ),
                 (
                     "actions",
-                    vec![s.saturating_sub(1), BLOCK_DIM],
+                    vec![s.saturating_sub(1), m.block_dim()],
                     &ep.actions,
                     LatentDtype::F32,
                 ),
-                ("state", vec![s, STATE_DIM], &ep.state, LatentDtype::F32),
+                ("state", vec![s, m.state_dim], &ep.state, LatentDtype::F32),
             ],
         )?;
         self.index.insert(ep.entry.episode_index, ep.entry.clone());
@@ -518,9 +551,9 @@ impl LatentCache {
             (
                 "actions",
                 action_shape,
-                vec![s.saturating_sub(1), BLOCK_DIM],
+                vec![s.saturating_sub(1), m.block_dim()],
             ),
-            ("state", state_shape, vec![s, STATE_DIM]),
+            ("state", state_shape, vec![s, m.state_dim]),
         ];
         for (name, found, want) in expect {
             if found != want {
@@ -556,6 +589,9 @@ mod tests {
             dataset_sha256: "abc".into(),
             preprocessing: "none".into(),
             env_steps_per_state: 2,
+            action_dim: 4,
+            state_dim: 7,
+            success_labels: true,
             history_frames: 16,
             plannable_version: "0".into(),
         }
@@ -574,7 +610,7 @@ mod tests {
                 success: Some(true),
             },
             latents: values.to_vec(),
-            actions: vec![0.5; (states - 1) * BLOCK_DIM],
+            actions: vec![0.5; (states - 1) * 8],
             state: vec![0.25; states * STATE_DIM],
         }
     }

@@ -33,6 +33,9 @@ pub fn synthetic_manifest(tokens: usize, dim: usize) -> CacheManifest {
         dataset_sha256: "0".into(),
         preprocessing: "none".into(),
         env_steps_per_state: ENV_STEPS_PER_BLOCK,
+        action_dim: plannable_core::protocol::ACTION_DIM,
+        state_dim: STATE_DIM,
+        success_labels: true,
         history_frames: HISTORY_FRAMES,
         plannable_version: env!("CARGO_PKG_VERSION").into(),
     }

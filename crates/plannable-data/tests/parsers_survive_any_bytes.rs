@@ -170,6 +170,9 @@ fn manifest() -> CacheManifest {
         dataset_sha256: "abc".into(),
         preprocessing: "none".into(),
         env_steps_per_state: 2,
+        action_dim: 4,
+        state_dim: 7,
+        success_labels: true,
         history_frames: 16,
         plannable_version: "0".into(),
     }

@@ -4,14 +4,14 @@
 use crate::pooling::{TokenSpec, TokenSpecError};
 use crate::state::PrivilegedState;
 use crate::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
-use plannable_core::protocol::{BLOCK_DIM, ENV_STEPS_PER_BLOCK};
+use plannable_core::protocol::{ACTION_DIM, ENV_STEPS_PER_BLOCK, STATE_DIM};
 use plannable_core::Classify;
 use plannable_data::columns::{ACTION_KEY, STATE_KEY};
 use plannable_data::latents::{
     split_episodes, CacheManifest, EpisodeEntry, LatentCache, LatentCacheWriter, LatentDtype,
     LatentEpisode, LatentError,
 };
-use plannable_data::lerobot::{decode_png_rgb, DatasetError, Dtype, ExtraValue, LeRobotDataset};
+use plannable_data::lerobot::{DatasetError, EpisodeMeta, ExtraValue, LeRobotDataset, RgbImage};
 use sha2::{Digest, Sha256};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -72,6 +72,11 @@ pub struct EncodeConfig {
     pub weights_sha256: Option<String>,
     /// The encoder's preprocessing, in words, for the manifest.
     pub preprocessing: String,
+    /// The camera (image or video feature) encoders read; `None`: the
+    /// dataset's first.
+    pub camera: Option<String>,
+    /// The episodes to encode; `None`: all.
+    pub episodes: Option<Vec<u64>>,
 }
 
 /// Counts of one run.
@@ -166,8 +171,86 @@ impl LatentSource<'_> {
     }
 }
 
-/// Encodes every episode of `dataset_dir` into the cache `out_dir`;
-/// `on_episode(done, total, frames_per_second)` reports progress.
+/// How a dataset's recorded steps become states and action blocks: two env
+/// steps per state for the datasets plannable collects (Meta-World, 4-d
+/// actions, the 7-d state), one dataset step per state for any other
+/// LeRobot dataset, its action and state widths read from `info.json`.
+#[derive(Clone, Debug)]
+struct StepLayout {
+    /// Collected by plannable (it has `meta/plannable.json` or plannable's
+    /// episode extras).
+    ours: bool,
+    /// Recorded steps per state (and per action block).
+    steps_per_state: usize,
+    /// Width of the `action` feature.
+    action_dim: usize,
+    /// Width of the `observation.state` feature (0 without one).
+    state_dim: usize,
+}
+
+impl StepLayout {
+    fn of(ds: &LeRobotDataset) -> Result<StepLayout, String> {
+        let width = |key: &str| {
+            ds.info()
+                .features
+                .iter()
+                .find(|f| f.name == key)
+                .map(|f| f.width())
+        };
+        let ours = !ds.info().plannable.is_null()
+            || ds
+                .episodes()
+                .iter()
+                .any(|m| m.extras.contains_key("plannable/mode"));
+        if ours {
+            return Ok(StepLayout {
+                ours,
+                steps_per_state: ENV_STEPS_PER_BLOCK,
+                action_dim: ACTION_DIM,
+                state_dim: STATE_DIM,
+            });
+        }
+        let action_dim = width(ACTION_KEY).ok_or_else(|| {
+            format!(
+                "the dataset has no `{ACTION_KEY}` feature, so there are no actions to learn from"
+            )
+        })?;
+        Ok(StepLayout {
+            ours,
+            steps_per_state: 1,
+            action_dim,
+            state_dim: width(STATE_KEY).unwrap_or(0),
+        })
+    }
+
+    fn block_dim(&self) -> usize {
+        self.steps_per_state * self.action_dim
+    }
+}
+
+/// Which camera an encoder reads: `--camera`, else the dataset's first
+/// image or video feature.
+fn pick_camera(ds: &LeRobotDataset, camera: Option<&str>) -> Result<String, String> {
+    let cameras: Vec<&str> = ds.cameras().iter().map(|f| f.name.as_str()).collect();
+    match camera {
+        Some(key) if cameras.contains(&key) => Ok(key.to_string()),
+        Some(key) => Err(format!(
+            "--camera {key} is not a camera of the dataset; it has {}",
+            if cameras.is_empty() {
+                "none".to_string()
+            } else {
+                cameras.join(", ")
+            }
+        )),
+        None => cameras.first().map(|c| c.to_string()).ok_or_else(|| {
+            "the dataset has no image or video feature, so there are no frames to encode".into()
+        }),
+    }
+}
+
+/// Encodes the episodes of `dataset_dir` (all, or `cfg.episodes`) into the
+/// cache `out_dir`; `on_episode(done, total, frames_per_second)` reports
+/// progress.
 pub fn encode_dataset(
     source: LatentSource<'_>,
     dataset_dir: &Path,
@@ -182,26 +265,54 @@ pub fn encode_dataset(
         dir: dataset_dir.to_path_buf(),
         reason,
     };
-    let image_key = ds
-        .info()
-        .features
-        .iter()
-        .find(|f| f.dtype == Dtype::Image)
-        .map(|f| f.name.clone());
-    let needed = match source {
-        LatentSource::Encoder(_) => image_key.ok_or_else(|| {
-            unusable("the dataset has no image feature, so there are no frames to encode".into())
-        })?,
-        LatentSource::State(s) => s.column().to_string(),
+    let layout = StepLayout::of(&ds).map_err(unusable)?;
+    let camera = match source {
+        LatentSource::Encoder(_) => {
+            Some(pick_camera(&ds, cfg.camera.as_deref()).map_err(unusable)?)
+        }
+        LatentSource::State(s) => {
+            if !layout.ours {
+                return Err(unusable(format!(
+                    "`{}` latents are Meta-World's privileged simulator state, which only datasets collected by plannable record",
+                    s.manifest_name()
+                )));
+            }
+            if !ds.info().features.iter().any(|f| f.name == s.column()) {
+                return Err(unusable(format!(
+                    "the dataset has no `{}` feature",
+                    s.column()
+                )));
+            }
+            None
+        }
     };
-    if !ds.info().features.iter().any(|f| f.name == needed) {
-        return Err(unusable(format!("the dataset has no `{needed}` feature")));
-    }
-    if ds.episodes().is_empty() {
+    let selected: Vec<&EpisodeMeta> = match &cfg.episodes {
+        None => ds.episodes().iter().collect(),
+        Some(wanted) => {
+            if let Some(missing) = wanted.iter().find(|&&e| e as usize >= ds.episodes().len()) {
+                return Err(unusable(format!(
+                    "--episodes names episode {missing}, but the dataset has episodes 0 to {}",
+                    ds.episodes().len().saturating_sub(1)
+                )));
+            }
+            ds.episodes()
+                .iter()
+                .filter(|m| wanted.contains(&m.episode_index))
+                .collect()
+        }
+    };
+    if selected.is_empty() {
         return Err(unusable("the dataset holds no episodes".into()));
     }
     let (grid, dim) = source.output_shape();
     cfg.tokens.check(grid)?;
+    let preprocessing = match &camera {
+        Some(key) => format!(
+            "camera {key}; frames other than {FRAME_SIZE}x{FRAME_SIZE} resized to it (antialiased bilinear); {}",
+            cfg.preprocessing
+        ),
+        None => cfg.preprocessing.clone(),
+    };
     let manifest = CacheManifest {
         encoder: source.name().to_string(),
         pretrained: source.pretrained(),
@@ -214,36 +325,32 @@ pub fn encode_dataset(
             .canonicalize()
             .unwrap_or_else(|_| dataset_dir.to_path_buf()),
         dataset_sha256: dataset_hash(dataset_dir)?,
-        preprocessing: cfg.preprocessing.clone(),
-        env_steps_per_state: ENV_STEPS_PER_BLOCK,
+        preprocessing,
+        env_steps_per_state: layout.steps_per_state,
+        action_dim: layout.action_dim,
+        state_dim: layout.state_dim,
+        success_labels: layout.ours,
         history_frames: HISTORY_FRAMES,
         plannable_version: env!("CARGO_PKG_VERSION").to_string(),
     };
     let mut writer = LatentCacheWriter::open(out_dir, manifest)?;
-    let keys: Vec<(String, (String, u64))> = ds
-        .episodes()
-        .iter()
-        .map(|m| {
-            let extra = |key: &str| m.extras.get(key);
-            let task = extra("plannable/task")
-                .and_then(ExtraValue::as_str)
-                .map_or_else(|| m.tasks.join(","), str::to_string);
-            let mode = extra("plannable/mode")
-                .and_then(ExtraValue::as_str)
-                .unwrap_or_default()
-                .to_string();
-            let episode = extra("plannable/episode")
-                .and_then(ExtraValue::as_i64)
-                .map_or(m.episode_index, |e| e as u64);
-            (task, (mode, episode))
-        })
-        .collect();
-    let splits = split_episodes(&keys);
+    let keys: Vec<(String, (String, u64))> = selected.iter().map(|m| episode_key(m)).collect();
+    // Meta-World splits within each task; a dataset of free-form
+    // instructions (most of them one episode's) splits over all episodes.
+    let splits = if layout.ours {
+        split_episodes(&keys)
+    } else {
+        let one_group: Vec<(String, (String, u64))> = keys
+            .iter()
+            .map(|(_, key)| (String::new(), key.clone()))
+            .collect();
+        split_episodes(&one_group)
+    };
     let mut report = EncodeReport {
-        episodes: ds.episodes().len(),
+        episodes: selected.len(),
         ..EncodeReport::default()
     };
-    for (i, meta) in ds.episodes().iter().enumerate() {
+    for (i, meta) in selected.iter().enumerate() {
         if writer.contains(meta.episode_index) {
             report.skipped += 1;
             continue;
@@ -256,44 +363,31 @@ pub fn encode_dataset(
                 meta.episode_index
             )));
         }
-        let states = (length - 1) / ENV_STEPS_PER_BLOCK + 1;
-        let latents = match source {
-            LatentSource::Encoder(encoder) => {
-                let images = data
-                    .column(&needed)
-                    .and_then(|c| c.as_images())
-                    .ok_or_else(|| {
-                        unusable(format!(
-                            "episode {} has no `{needed}` column",
-                            meta.episode_index
-                        ))
-                    })?;
-                let frames = decode_frames(images, dataset_dir)?;
-                encode_states(encoder, &frames, states, cfg)?
+        let steps = layout.steps_per_state;
+        let states = (length - 1) / steps + 1;
+        let latents = match (source, &camera) {
+            (LatentSource::Encoder(encoder), Some(camera)) => {
+                let frames = frames_tensor(ds.read_frames(meta.episode_index, camera)?);
+                encode_states(encoder, &frames, states, steps, cfg)?
             }
-            LatentSource::State(s) => {
+            (LatentSource::State(s), _) => {
                 let values = column_f32(&data, s.column(), s.dim());
                 (0..states)
                     .flat_map(|t| {
-                        let frame = t * ENV_STEPS_PER_BLOCK;
+                        let frame = t * steps;
                         values[frame * s.dim()..(frame + 1) * s.dim()].to_vec()
                     })
                     .collect()
             }
+            (LatentSource::Encoder(_), None) => unreachable!("an encoder has a camera"),
         };
-        let actions = column_f32(&data, ACTION_KEY, 4);
-        let state7 = column_f32(&data, STATE_KEY, 7);
-        let blocks: Vec<f32> = (0..states - 1)
-            .flat_map(|t| actions[2 * t * 4..(2 * t + 2) * 4].to_vec())
-            .collect();
-        debug_assert_eq!(blocks.len(), (states - 1) * BLOCK_DIM);
+        let actions = column_f32(&data, ACTION_KEY, layout.action_dim);
+        let block = layout.block_dim();
+        let blocks = actions[..(states - 1) * block].to_vec();
+        let recorded = column_f32(&data, STATE_KEY, layout.state_dim);
+        let sd = layout.state_dim;
         let state: Vec<f32> = (0..states)
-            .flat_map(|t| {
-                state7
-                    .get(2 * t * 7..(2 * t + 1) * 7)
-                    .map(<[f32]>::to_vec)
-                    .unwrap_or_else(|| vec![0.0; 7])
-            })
+            .flat_map(|t| recorded[t * steps * sd..(t * steps + 1) * sd].to_vec())
             .collect();
         let (task, (mode, episode)) = keys[i].clone();
         writer.write(&LatentEpisode {
@@ -326,36 +420,60 @@ pub fn encode_dataset(
     Ok((cache, report))
 }
 
-/// A float column as one flat vector (zeros when the dataset lacks it).
-fn column_f32(data: &plannable_data::lerobot::EpisodeData, name: &str, width: usize) -> Vec<f32> {
-    data.column(name)
-        .and_then(|c| c.as_f32())
-        .map(<[f32]>::to_vec)
-        .unwrap_or_else(|| vec![0.0; data.meta.length as usize * width])
+/// The mode an episode of a dataset plannable did not collect has: every
+/// one is a demonstration.
+pub const DEMONSTRATION_MODE: &str = "demonstration";
+
+/// An episode's task, mode and number within (task, mode): from plannable's
+/// episode extras, else its tasks joined, [`DEMONSTRATION_MODE`] and its
+/// episode index.
+fn episode_key(m: &EpisodeMeta) -> (String, (String, u64)) {
+    let extra = |key: &str| m.extras.get(key);
+    let task = extra("plannable/task")
+        .and_then(ExtraValue::as_str)
+        .map_or_else(|| m.tasks.join(","), str::to_string);
+    let mode = extra("plannable/mode")
+        .and_then(ExtraValue::as_str)
+        .unwrap_or(DEMONSTRATION_MODE)
+        .to_string();
+    let episode = extra("plannable/episode")
+        .and_then(ExtraValue::as_i64)
+        .map_or(m.episode_index, |e| e as u64);
+    (task, (mode, episode))
 }
 
-/// Decodes PNG frames to one `uint8 [N, 256, 256, 3]` tensor.
-fn decode_frames(images: &[Vec<u8>], dir: &Path) -> Result<Tensor, EncodeStageError> {
-    let mut bytes = Vec::with_capacity(images.len() * FRAME_SIZE * FRAME_SIZE * 3);
-    for png in images {
-        let img = decode_png_rgb(png)?;
-        if img.width as usize != FRAME_SIZE || img.height as usize != FRAME_SIZE {
-            return Err(EncodeStageError::Unusable {
-                dir: dir.to_path_buf(),
-                reason: format!(
-                    "frames are {}x{}, expected {FRAME_SIZE}x{FRAME_SIZE} (collect at {FRAME_SIZE}x{FRAME_SIZE})",
-                    img.width, img.height
-                ),
-            });
-        }
-        bytes.extend_from_slice(&img.data);
+/// A float column (float32 or float64) as one flat f32 vector; zeros when
+/// the dataset lacks it.
+fn column_f32(data: &plannable_data::lerobot::EpisodeData, name: &str, width: usize) -> Vec<f32> {
+    match data.column(name) {
+        Some(c) => match (c.as_f32(), c.as_f64()) {
+            (Some(v), _) => v.to_vec(),
+            (None, Some(v)) => v.iter().map(|x| *x as f32).collect(),
+            (None, None) => vec![0.0; data.meta.length as usize * width],
+        },
+        None => vec![0.0; data.meta.length as usize * width],
     }
-    Ok(Tensor::from_slice(&bytes).view([
-        images.len() as i64,
-        FRAME_SIZE as i64,
-        FRAME_SIZE as i64,
-        3,
-    ]))
+}
+
+/// Decoded frames as one `uint8 [N, 256, 256, 3]` tensor; frames of another
+/// size are resized to 256x256 (antialiased bilinear, the full frame).
+fn frames_tensor(frames: Vec<RgbImage>) -> Tensor {
+    let n = frames.len() as i64;
+    let (w, h) = frames.first().map_or((0, 0), |f| (f.width, f.height));
+    let bytes: Vec<u8> = frames.into_iter().flat_map(|f| f.data).collect();
+    let t = Tensor::from_slice(&bytes).view([n, h as i64, w as i64, 3]);
+    if (w, h) == (FRAME_SIZE as u32, FRAME_SIZE as u32) {
+        return t;
+    }
+    let size = FRAME_SIZE as i64;
+    t.permute([0, 3, 1, 2])
+        .to_kind(Kind::Float)
+        .internal_upsample_bilinear2d_aa([size, size], false, None, None)
+        .round()
+        .clamp(0.0, 255.0)
+        .to_kind(Kind::Uint8)
+        .permute([0, 2, 3, 1])
+        .contiguous()
 }
 
 /// The frame indices of the history ending at frame `end` (the first frame
@@ -366,12 +484,13 @@ pub fn history_indices(end: usize) -> Vec<i64> {
         .collect()
 }
 
-/// Encodes state `t = 0..states` (history ending at frame 2t) in batches and
-/// returns `[states, tokens, dim]` flat.
+/// Encodes state `t = 0..states` (history ending at frame `t * steps`) in
+/// batches and returns `[states, tokens, dim]` flat.
 fn encode_states(
     encoder: &dyn Encoder,
     frames: &Tensor,
     states: usize,
+    steps: usize,
     cfg: &EncodeConfig,
 ) -> Result<Vec<f32>, EncodeStageError> {
     let mut out = Vec::new();
@@ -379,7 +498,7 @@ fn encode_states(
     for first in (0..states).step_by(batch) {
         let last = (first + batch).min(states);
         let idx: Vec<i64> = (first..last)
-            .flat_map(|t| history_indices(t * ENV_STEPS_PER_BLOCK))
+            .flat_map(|t| history_indices(t * steps))
             .collect();
         let n = (last - first) as i64;
         let histories = frames

@@ -74,6 +74,8 @@ fn encode_pixels(
         device: Device::Cpu,
         weights_sha256: None,
         preprocessing: "test".into(),
+        camera: None,
+        episodes: None,
     };
     encode_dataset(LatentSource::Encoder(&Pixels), ds, out, &cfg, |_, _, _| {})
 }
@@ -91,6 +93,8 @@ fn state_latents_equal_the_recorded_state_exactly_without_frames() {
         device: Device::Cpu,
         weights_sha256: None,
         preprocessing: PrivilegedState::State7.description().into(),
+        camera: None,
+        episodes: None,
     };
     let source = LatentSource::State(PrivilegedState::State7);
     let (cache, report) =

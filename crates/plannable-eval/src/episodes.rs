@@ -2,15 +2,18 @@
 //! episodes of the evaluated cache, standardised for one model.
 
 use plannable_core::protocol::EPISODE_BLOCKS;
-use plannable_data::latents::LatentCache;
+use plannable_data::latents::{EpisodeEntry, LatentCache};
 use plannable_model::Standardiser;
+use plannable_results::diagnostics::range::Demonstrations;
 use tch::Tensor;
 
 use crate::error::DiagError;
 
-/// One successful expert episode of the evaluated cache, standardised for
-/// one model: latents `[S, N, D]`, action blocks `[S - 1, 8]` and the
-/// low-dimensional state `[S, 7]` (hand, gripper, object).
+/// One demonstration of the evaluated cache (a successful expert episode,
+/// or any episode of a dataset without success labels), standardised for
+/// one model: latents `[S, N, D]`, action blocks `[S - 1, block_dim]` and
+/// the low-dimensional state `[S, state_dim]` (for Meta-World: hand,
+/// gripper, object).
 #[derive(Debug)]
 pub struct ExpertEpisode {
     /// The task.
@@ -21,7 +24,7 @@ pub struct ExpertEpisode {
     pub latents: Tensor,
     /// Action blocks.
     pub actions: Tensor,
-    /// Low-dimensional states, row-major `[S, 7]`.
+    /// Low-dimensional states, row-major `[S, state_dim]`.
     pub state: Vec<f32>,
 }
 
@@ -30,23 +33,47 @@ impl ExpertEpisode {
     pub fn blocks(&self) -> usize {
         self.actions.size()[0] as usize
     }
+
+    /// Values in one action block.
+    pub fn block_dim(&self) -> usize {
+        self.actions.size()[1] as usize
+    }
 }
 
-/// The successful expert episodes of `cache` (all splits), standardised with
-/// `standardiser`. An episode whose success is not recorded counts as
-/// successful only if it ended before the 100-control-step limit (episodes
-/// end at success). Refuses a cache without one.
+/// Which episodes of `cache` the diagnostics measure: the successful expert
+/// episodes, or, where the dataset records no success (real-robot
+/// demonstrations), every episode.
+pub fn demonstrations(cache: &LatentCache) -> Demonstrations {
+    if cache.manifest.success_labels {
+        Demonstrations::SuccessfulExperts
+    } else {
+        Demonstrations::AllNoSuccessFilter
+    }
+}
+
+/// Whether `entry` is a demonstration the diagnostics measure (see
+/// [`demonstrations`]). An expert episode whose success is not recorded
+/// counts as successful only if it ended before the 100-control-step limit
+/// (episodes end at success).
+fn is_demonstration(entry: &EpisodeEntry, which: &Demonstrations) -> bool {
+    match which {
+        Demonstrations::AllNoSuccessFilter => true,
+        Demonstrations::SuccessfulExperts => {
+            entry.mode == "expert" && entry.success.unwrap_or(entry.states <= EPISODE_BLOCKS)
+        }
+    }
+}
+
+/// The demonstrations of `cache` (all splits; see [`demonstrations`]),
+/// standardised with `standardiser`. Refuses a cache without one.
 pub fn expert_episodes(
     cache: &LatentCache,
     standardiser: &Standardiser,
 ) -> Result<Vec<ExpertEpisode>, DiagError> {
+    let which = demonstrations(cache);
     let mut episodes = Vec::new();
     for entry in &cache.index {
-        if entry.mode != "expert" {
-            continue;
-        }
-        let succeeded = entry.success.unwrap_or(entry.states <= EPISODE_BLOCKS);
-        if !succeeded {
+        if !is_demonstration(entry, &which) {
             continue;
         }
         let ep = cache.read_episode(entry)?;

@@ -174,7 +174,13 @@ fn measure_episode(
             start: w.start,
         };
         let mut blocks = recorded_blocks(ep, w);
-        blocks.extend(uniform_alternatives(m, w.horizon, cfg.seed, key));
+        blocks.extend(uniform_alternatives(
+            m,
+            w.horizon,
+            ep.block_dim(),
+            cfg.seed,
+            key,
+        ));
         blocks
     });
     let mut records = Vec::new();

@@ -153,7 +153,10 @@ fn baseline_random_init(
     device: Device,
 ) -> Result<MeasuredModel, DiagError> {
     let m = &cache.manifest;
-    let config = PredictorConfig::baseline(m.dim, m.tokens_per_state);
+    let config = PredictorConfig {
+        action_dim: m.block_dim(),
+        ..PredictorConfig::baseline(m.dim, m.tokens_per_state)
+    };
     let checkpoint = Checkpoint::random_init(config.clone(), seed as i64, device)
         .map_err(|e| DiagError::Input(format!("random-init: {e}")))?;
     Ok(MeasuredModel {
@@ -196,6 +199,21 @@ fn check_same_latents(
             "tokens_per_state",
             trained.tokens_per_state.to_string(),
             evaluated.tokens_per_state.to_string(),
+        ),
+        (
+            "action dimension",
+            trained.action_dim.to_string(),
+            evaluated.action_dim.to_string(),
+        ),
+        (
+            "steps per action block",
+            trained.env_steps_per_state.to_string(),
+            evaluated.env_steps_per_state.to_string(),
+        ),
+        (
+            "state dimension",
+            trained.state_dim.to_string(),
+            evaluated.state_dim.to_string(),
         ),
     ];
     for (field, a, b) in fields {

@@ -4,7 +4,6 @@
 
 use std::collections::BTreeMap;
 
-use plannable_core::protocol::BLOCK_DIM;
 use tch::Tensor;
 
 use crate::episodes::ExpertEpisode;
@@ -43,7 +42,7 @@ pub fn imagine_windows_by_horizon(
                 batch.len() as i64,
                 candidates as i64,
                 k as i64,
-                BLOCK_DIM as i64,
+                episode.block_dim() as i64,
             ]);
             let imagined = model.imagine_windows(episode, &starts, &tensor);
             for (w, &i) in batch.iter().enumerate() {

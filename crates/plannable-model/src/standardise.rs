@@ -4,7 +4,6 @@
 
 use std::path::{Path, PathBuf};
 
-use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentCache, LatentEpisode};
 use tch::{Kind, Tensor};
 
@@ -111,12 +110,18 @@ impl Standardiser {
     }
 
     /// One cached episode as tensors on the CPU: standardised latents
-    /// `[S, tokens, dim]` and action blocks `[S - 1, 8]`.
+    /// `[S, tokens, dim]` and action blocks `[S - 1, block_dim]`.
     pub fn episode_tensors(&self, episode: &LatentEpisode) -> (Tensor, Tensor) {
         let s = episode.entry.states as i64;
         let (n, d) = (self.mean.size()[0], self.mean.size()[1]);
         let latents = self.apply(&Tensor::from_slice(&episode.latents).reshape([s, n, d]));
-        let actions = Tensor::from_slice(&episode.actions).reshape([s - 1, BLOCK_DIM as i64]);
+        let blocks = (episode.entry.states - 1) as i64;
+        let width = if blocks > 0 {
+            episode.actions.len() as i64 / blocks
+        } else {
+            0
+        };
+        let actions = Tensor::from_slice(&episode.actions).reshape([blocks, width]);
         (latents, actions)
     }
 }

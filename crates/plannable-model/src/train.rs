@@ -47,7 +47,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use plannable_core::fsutil::write_atomic;
-use plannable_core::protocol::BLOCK_DIM;
 use plannable_data::latents::{LatentCache, LatentError, Split};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -144,8 +143,14 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
-    /// The predictor this trains for latents of `latent_dim` with `tokens_per_state` tokens.
-    pub fn predictor_config(&self, latent_dim: usize, tokens_per_state: usize) -> PredictorConfig {
+    /// The predictor this trains for latents of `latent_dim` with
+    /// `tokens_per_state` tokens and action blocks of `action_dim` values.
+    pub fn predictor_config(
+        &self,
+        latent_dim: usize,
+        tokens_per_state: usize,
+        action_dim: usize,
+    ) -> PredictorConfig {
         PredictorConfig {
             latent_dim,
             tokens_per_state,
@@ -154,7 +159,7 @@ impl TrainConfig {
             heads: self.heads,
             mlp_ratio: self.mlp_ratio,
             history: self.history,
-            action_dim: BLOCK_DIM,
+            action_dim,
         }
     }
 
@@ -724,7 +729,11 @@ pub fn train(
         tch::set_num_threads(threads as i32);
     }
     let cache = LatentCache::open(cache_dir)?;
-    let model_cfg = cfg.predictor_config(cache.manifest.dim, cache.manifest.tokens_per_state);
+    let model_cfg = cfg.predictor_config(
+        cache.manifest.dim,
+        cache.manifest.tokens_per_state,
+        cache.manifest.block_dim(),
+    );
     model_cfg.validate()?;
     let identity = RunIdentity::new(cfg, &cache);
     let saved = existing_run(out_dir, mode, &identity)?;

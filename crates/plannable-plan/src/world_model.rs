@@ -6,7 +6,7 @@
 //! cache's token pooling and precision ([`LiveEncoder`]).
 
 use crate::live_encoder::LiveEncoder;
-use plannable_core::protocol::{ENV_STEPS_PER_BLOCK, HISTORY_FRAMES};
+use plannable_core::protocol::{ACTION_DIM, BLOCK_DIM, ENV_STEPS_PER_BLOCK, HISTORY_FRAMES};
 use plannable_core::Classify;
 use plannable_data::latents::{CacheManifest, LatentDtype};
 use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
@@ -181,6 +181,15 @@ fn zoo_name(manifest_encoder: &str) -> Option<&'static str> {
 /// Refuses latents that the live loop does not make: other env steps per
 /// state or another history length than the encode stage writes.
 fn check_live_latents(dir: &Path, manifest: &CacheManifest) -> Result<(), WorldModelError> {
+    if manifest.block_dim() != BLOCK_DIM {
+        return Err(WorldModelError::Record {
+            path: dir.join(CONFIG_FILE),
+            reason: format!(
+                "the model was trained on {}-d actions ({} per block); the Meta-World planner acts with {ACTION_DIM}-d actions, {ENV_STEPS_PER_BLOCK} per block",
+                manifest.action_dim, manifest.env_steps_per_state
+            ),
+        });
+    }
     if manifest.env_steps_per_state != ENV_STEPS_PER_BLOCK
         || manifest.history_frames != HISTORY_FRAMES
     {

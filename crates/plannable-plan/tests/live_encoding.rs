@@ -46,6 +46,8 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
         device: Device::Cpu,
         weights_sha256: None,
         preprocessing: pixels.preprocessing.to_string(),
+        camera: None,
+        episodes: None,
     };
     let (cache, _) = encode_dataset(
         LatentSource::Encoder(pixels.encoder.as_ref()),

@@ -12,7 +12,9 @@
 use std::path::{Path, PathBuf};
 
 use plannable_results::diagnostics::curve::cell;
-use plannable_results::diagnostics::range::{Horizons, PercentilePoint, RangeCurve, RangeResult};
+use plannable_results::diagnostics::range::{
+    Demonstrations, Horizons, PercentilePoint, RangeCurve, RangeResult,
+};
 use serde::Serialize;
 
 use crate::diagnostic::{self, encoder_label, long_table, shown_cells};
@@ -34,13 +36,41 @@ fn several_horizons<M>(result: &RangeResult<M>) -> bool {
 /// One row per model and horizon: the aggregate percentile at every
 /// lookahead and `P*` at every threshold.
 pub fn range_table<M>(result: &RangeResult<M>) -> Table {
+    curves_table(result, &[], |_| &result.findings.curves)
+}
+
+/// One row per sweep, model and horizon (under `--episodes --seeds`): each
+/// sweep's own curve, of which the range table shows the mean.
+pub fn sweeps_table<M>(result: &RangeResult<M>) -> Table {
+    let sweeps = &result.findings.sweeps;
+    let mut table = curves_table(result, &["seed"], |_| &[]);
+    for sweep in sweeps {
+        let rows = curves_table(result, &["seed"], |_| &sweep.curves).rows;
+        table.rows.extend(rows.into_iter().map(|mut row| {
+            row[0] = sweep.seed.to_string();
+            row
+        }));
+    }
+    table
+}
+
+/// Rows of `curves(result)` with the `first` columns (left empty) before
+/// model, horizon, the percentile at every lookahead and `P*` at every
+/// threshold.
+fn curves_table<'a, M>(
+    result: &'a RangeResult<M>,
+    first: &[&str],
+    curves: impl Fn(&'a RangeResult<M>) -> &'a [RangeCurve],
+) -> Table {
     let lookaheads = &result.config.lookaheads;
-    let mut header: Vec<String> = vec!["model".into(), "K".into()];
+    let mut header: Vec<String> = first.iter().map(|c| c.to_string()).collect();
+    header.extend(["model".into(), "K".into()]);
     header.extend(lookaheads.iter().map(|l| format!("L={l}")));
     header.extend(result.config.thresholds.iter().map(|t| format!("P*@{t}")));
     let mut table = Table::new(&header.iter().map(String::as_str).collect::<Vec<_>>());
-    for curve in &result.findings.curves {
-        let mut row = vec![curve.key.model.clone(), curve.key.horizon_cell()];
+    for curve in curves(result) {
+        let mut row = vec![String::new(); first.len()];
+        row.extend([curve.key.model.clone(), curve.key.horizon_cell()]);
         row.extend(shown_cells(&curve.points, lookaheads));
         row.extend(curve.reading.ranges.iter().map(|r| r.label()));
         table.push(row);
@@ -355,13 +385,56 @@ pub fn markdown<M>(result: &RangeResult<M>) -> String {
             "every valid window at each lookahead"
         },
         c.seed,
-    );
-    let sections = [
-        ("Range", range_table(result)),
+    ) + &demonstrations_prose(result);
+    let mut sections = vec![("Range", range_table(result))];
+    if !result.findings.sweeps.is_empty() {
+        sections.push(("Sweeps", sweeps_table(result)));
+    }
+    sections.extend([
         ("Per task", task_table(result)),
         ("Dispersion and contrast", dispersion_table(result)),
-    ];
+    ]);
     diagnostic::markdown(result, "Plannable range", &prose, &sections)
+}
+
+/// What the measured episodes were, the sweeps and the recorded action
+/// scale, in words (empty for a Meta-World measurement of every episode).
+fn demonstrations_prose<M>(result: &RangeResult<M>) -> String {
+    let f = &result.findings;
+    let mut out = String::new();
+    if f.demonstrations == Demonstrations::AllNoSuccessFilter {
+        out += " Demonstrations: every episode (the dataset records no success, so no success \
+                filter was applied).";
+    }
+    if let Some(sweeps) = &result.config.sweeps {
+        out += &format!(
+            " Sweeps: {} episodes drawn per seed, seeds {}; the range table is the mean of the \
+             sweeps' curves.",
+            sweeps.episodes,
+            sweeps
+                .seeds
+                .iter()
+                .map(u64::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if let Some(scale) = &f.action_scale {
+        let fmt = |v: &[f64]| {
+            v.iter()
+                .map(|x| format!("{x:.4}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        out += &format!(
+            " Gaussian-matched alternatives: per-dimension mean [{}] and std [{}] of {} \
+             recorded training blocks.",
+            fmt(&scale.mean),
+            fmt(&scale.std),
+            scale.blocks
+        );
+    }
+    out
 }
 
 /// Writes the result folder (see the module documentation) into `dir`,

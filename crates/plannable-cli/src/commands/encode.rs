@@ -34,9 +34,17 @@ pub struct EncodeArgs {
     /// The encoder's weights (a Hugging Face folder or a safetensors file).
     #[arg(long, value_name = "PATH")]
     weights: Option<PathBuf>,
-    /// The collected dataset (LeRobot v3 folder).
+    /// The dataset: one plannable collected, or any LeRobot dataset
+    /// (codebase v2.0, v2.1 or v3.0; image or video features).
     #[arg(long, value_name = "DIR")]
     dataset: PathBuf,
+    /// The camera (image or video feature) to encode; default: the
+    /// dataset's first (`plannable inspect` lists them).
+    #[arg(long, value_name = "KEY")]
+    camera: Option<String>,
+    /// The episodes to encode, e.g. `0-99` or `0,3,7-9`; default: all.
+    #[arg(long, value_name = "LIST", value_parser = episode_list)]
+    episodes: Option<Vec<u64>>,
     /// The latent cache folder (created, or resumed if it holds this encoding).
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
@@ -55,6 +63,30 @@ pub struct EncodeArgs {
     device: String,
 }
 
+/// `0-99` or `0,3,7-9`: episode indices and inclusive ranges.
+fn episode_list(text: &str) -> Result<Vec<u64>, String> {
+    let bad = || format!("expected episode indices like 0-99 or 0,3,7-9, got `{text}`");
+    let mut out = Vec::new();
+    for part in text.split(',').map(str::trim) {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (u64, u64) = (
+                    a.trim().parse().map_err(|_| bad())?,
+                    b.trim().parse().map_err(|_| bad())?,
+                );
+                if a > b {
+                    return Err(bad());
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.parse().map_err(|_| bad())?),
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
 /// Encodes and reports where the cache went.
 pub fn run(args: EncodeArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
@@ -69,6 +101,8 @@ pub fn run(args: EncodeArgs) -> CliResult {
         device,
         weights_sha256: source.weights_sha256(),
         preprocessing: source.preprocessing().to_string(),
+        camera: args.camera.clone(),
+        episodes: args.episodes.clone(),
     };
     match source.latent_source() {
         LatentSource::Encoder(e) if zoo::is_weight_free(e.name()) => eprintln!(
@@ -116,4 +150,18 @@ pub fn run(args: EncodeArgs) -> CliResult {
         args.out.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::episode_list;
+
+    #[test]
+    fn episode_lists_read_indices_and_ranges() {
+        assert_eq!(episode_list("0-3"), Ok(vec![0, 1, 2, 3]));
+        assert_eq!(episode_list("7, 0,3-4,3"), Ok(vec![0, 3, 4, 7]));
+        for bad in ["", "a", "3-1", "1-", "-2"] {
+            assert!(episode_list(bad).is_err(), "{bad}");
+        }
+    }
 }

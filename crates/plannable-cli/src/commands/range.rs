@@ -5,7 +5,7 @@ use clap::Args;
 use plannable_eval::range::run_range;
 use plannable_model::Distance;
 use plannable_report::range::{range_table, write_range_report};
-use plannable_results::diagnostics::range::{Alternatives, Horizons, RangeConfig};
+use plannable_results::diagnostics::range::{Alternatives, Horizons, RangeConfig, Sweeps};
 
 use super::diagnostic::{flagged, print_done, DiagnosticInputs};
 use crate::exit::CliResult;
@@ -22,8 +22,10 @@ pub struct RangeArgs {
     /// or `matched` for K = L.
     #[arg(long, value_parser = horizons, default_value_t = RangeConfig::default().horizons)]
     horizon: Horizons,
-    /// Alternatives to the expert: `random` (standard Gaussian, clipped) or
-    /// `perturbed:SIGMA` (the expert's blocks plus noise).
+    /// Alternatives to the expert: `random` (standard Gaussian, clipped),
+    /// `perturbed:SIGMA` (the expert's blocks plus noise) or
+    /// `gaussian-matched` (per-dimension mean and std of the training
+    /// split's recorded actions, for real-robot data).
     #[arg(
         long,
         value_parser = alternatives,
@@ -47,6 +49,14 @@ pub struct RangeArgs {
     /// Percentile thresholds P* is read at, each in (0, 100].
     #[arg(long, value_delimiter = ',', default_values_t = RangeConfig::default().thresholds)]
     thresholds: Vec<f64>,
+    /// Measure sweeps of this many demonstrations (drawn per seed) instead
+    /// of every one; needs --seeds.
+    #[arg(long, requires = "seeds")]
+    episodes: Option<usize>,
+    /// One sweep per seed (its episodes and alternatives); the curves are
+    /// the mean of the sweeps'. Needs --episodes.
+    #[arg(long, value_delimiter = ',', requires = "episodes")]
+    seeds: Vec<u64>,
 }
 
 /// `matched`, or a comma-separated list of rollout horizons.
@@ -61,15 +71,20 @@ fn horizons(text: &str) -> Result<Horizons, String> {
         .map_err(|_| "expected `matched` or a list like 5,10,20".into())
 }
 
-/// `random` or `perturbed:SIGMA`.
+/// `random`, `perturbed:SIGMA` or `gaussian-matched`.
 fn alternatives(text: &str) -> Result<Alternatives, String> {
-    if text == "random" {
-        return Ok(Alternatives::Random);
+    match text {
+        "random" => return Ok(Alternatives::Random),
+        "gaussian-matched" => return Ok(Alternatives::GaussianMatched),
+        _ => {}
     }
     text.strip_prefix("perturbed:")
         .and_then(|s| s.parse::<f64>().ok())
         .map(|sigma| Alternatives::Perturbed { sigma })
-        .ok_or_else(|| "expected `random` or `perturbed:SIGMA` (e.g. perturbed:0.25)".into())
+        .ok_or_else(|| {
+            "expected `random`, `perturbed:SIGMA` (e.g. perturbed:0.25) or `gaussian-matched`"
+                .into()
+        })
 }
 
 impl RangeArgs {
@@ -83,6 +98,10 @@ impl RangeArgs {
             fixed_windows: self.fixed_windows,
             thresholds: self.thresholds.clone(),
             seed: self.inputs.seed,
+            sweeps: self.episodes.map(|episodes| Sweeps {
+                episodes,
+                seeds: self.seeds.clone(),
+            }),
             ..RangeConfig::default()
         }
     }
@@ -117,6 +136,7 @@ mod tests {
         for a in [
             Alternatives::Random,
             Alternatives::Perturbed { sigma: 0.25 },
+            Alternatives::GaussianMatched,
         ] {
             assert_eq!(alternatives(&a.to_string()), Ok(a));
         }

@@ -24,6 +24,7 @@ pub mod transitions;
 
 use std::time::Instant;
 
+use plannable_core::protocol::STATE_DIM;
 use plannable_core::InvalidSetting;
 use plannable_data::latents::{EpisodeEntry, LatentCache, LatentEpisode, Split};
 use plannable_results::diagnostics::curve::{curve_of, tasks_of};
@@ -56,6 +57,14 @@ pub fn run_probe<M: Imaginer>(
     mut on_progress: impl FnMut(usize, usize),
 ) -> Result<ProbeResult<ModelInfo>, DiagError> {
     cfg.validate()?;
+    if !cache.manifest.success_labels || cache.manifest.state_dim != STATE_DIM {
+        return Err(DiagError::Input(format!(
+            "{}: the probe decodes Meta-World's object position from the 7-d simulator state; \
+             this cache's dataset records a {}-d state without an object position",
+            cache.dir.display(),
+            cache.manifest.state_dim
+        )));
+    }
     let started = Instant::now();
     let lookaheads = increasing(&cfg.lookaheads);
     let validation: Vec<_> = cache

@@ -18,23 +18,24 @@ pub mod windows;
 
 use std::time::Instant;
 
-use plannable_core::protocol::BLOCK_DIM;
+use plannable_core::seeding::rng_for;
 use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
 use plannable_model::{score, step_distances};
 use plannable_results::diagnostics::curve::{curve_of, task_weighted_mean};
 use plannable_results::diagnostics::range::{
-    Horizons, PercentilePoint, RangeConfig, RangeCurve, RangeFindings, RangeKey, RangeResult,
-    Ranges, TaskLength, WindowRecord,
+    ActionScale, Alternatives, Horizons, PercentilePoint, RangeConfig, RangeCurve, RangeFindings,
+    RangeKey, RangeResult, Ranges, SweepFindings, Sweeps, TaskLength, WindowRecord,
 };
 use plannable_results::diagnostics::{increasing, list};
+use rand::seq::SliceRandom;
 use tch::{Kind, Tensor};
 
-use crate::episodes::{expert_episodes, ExpertEpisode};
+use crate::episodes::{demonstrations, expert_episodes, ExpertEpisode};
 use crate::error::DiagError;
 use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
-use candidates::{alternatives, WindowKey};
+use candidates::{alternatives, training_action_scale, WindowKey};
 use measure::window_scores;
 use windows::{target_exists, window_starts};
 
@@ -47,8 +48,9 @@ fn passes(cfg: &RangeConfig) -> Vec<(usize, Vec<usize>)> {
     }
 }
 
-/// Measures the range of every model on the expert episodes of `cache`,
-/// calling `on_progress(done, total)` after each model and horizon's episodes.
+/// Measures the range of every model on the demonstrations of `cache`
+/// ([`crate::episodes::demonstrations`]), calling `on_progress(done, total)`
+/// after each model, horizon (and sweep)'s episodes.
 pub fn run_range<M: Imaginer>(
     cache: &LatentCache,
     models: &[M],
@@ -58,13 +60,33 @@ pub fn run_range<M: Imaginer>(
     cfg.validate()?;
     let start = Instant::now();
     let passes = passes(cfg);
-    let total = models.len() * passes.len();
+    let action_scale = match cfg.alternatives {
+        Alternatives::GaussianMatched => Some(training_action_scale(cache)?),
+        _ => None,
+    };
+    let sweeps: Vec<Option<u64>> = match &cfg.sweeps {
+        None => vec![None],
+        Some(s) => s.seeds.iter().copied().map(Some).collect(),
+    };
+    let total = models.len() * passes.len() * sweeps.len();
+    // Per sweep: its episodes and its curves in (model, pass) order.
+    let mut sweep_episodes: Vec<Vec<u64>> = vec![Vec::new(); sweeps.len()];
+    let mut sweep_curves: Vec<Vec<RangeCurve>> = vec![Vec::new(); sweeps.len()];
     let mut curves = Vec::new();
     let mut records = Vec::new();
-    for (m, model) in models.iter().enumerate() {
-        let episodes = expert_episodes(cache, model.standardiser())?;
-        check_lookaheads(cfg, &episodes, cache)?;
-        for (p, (horizon, lookaheads)) in passes.iter().enumerate() {
+    let mut done = 0;
+    for model in models {
+        let all = expert_episodes(cache, model.standardiser())?;
+        check_lookaheads(cfg, &all, cache)?;
+        let drawn: Vec<Vec<&ExpertEpisode>> = sweeps
+            .iter()
+            .map(|&sweep| sweep_draw(&all, cfg.sweeps.as_ref(), sweep))
+            .collect();
+        let union: Vec<&ExpertEpisode> = all
+            .iter()
+            .filter(|e| drawn.iter().flatten().any(|d| std::ptr::eq(*d, *e)))
+            .collect();
+        for (horizon, lookaheads) in &passes {
             let max_horizon = match cfg.horizons {
                 Horizons::List(ref ks) => *ks.iter().max().expect("validated"),
                 Horizons::Matched if cfg.fixed_windows => *lookaheads_max(cfg),
@@ -75,22 +97,41 @@ pub fn run_range<M: Imaginer>(
                 horizon: *horizon,
                 lookaheads,
                 max_horizon,
+                action_scale: action_scale.as_ref(),
             };
             let label = &model.info().label;
-            let pass_records = measure_pass(model, label, &episodes, &ctx);
-            curves.push(pass_curve(label, &ctx, &pass_records, &episodes));
+            let mut pass_records = Vec::new();
+            for (s, (&sweep, episodes)) in sweeps.iter().zip(&drawn).enumerate() {
+                let found = measure_pass(model, label, episodes, &ctx, sweep);
+                sweep_curves[s].push(pass_curve(label, &ctx, &found, episodes));
+                sweep_episodes[s] = episodes.iter().map(|e| e.episode_index).collect();
+                pass_records.extend(found);
+                done += 1;
+                on_progress(done, total);
+            }
+            let curve = pass_curve(label, &ctx, &pass_records, &union);
+            curves.push(match cfg.sweeps {
+                None => curve,
+                Some(_) => {
+                    let each: Vec<&RangeCurve> = sweep_curves
+                        .iter()
+                        .map(|c| c.last().expect("pushed"))
+                        .collect();
+                    mean_of_sweeps(curve, &each, cfg)
+                }
+            });
             records.extend(pass_records);
-            on_progress(m * passes.len() + p + 1, total);
         }
     }
-    if matches!(cfg.horizons, Horizons::Matched) {
+    let matched = matches!(cfg.horizons, Horizons::Matched);
+    if matched {
         curves = merge_matched(curves, cfg);
     }
     if records.is_empty() {
         return Err(InvalidSetting::new(
             "horizons",
             format!(
-                "{} leaves no window in {}: no expert episode is long enough for the \
+                "{} leaves no window in {}: no demonstration is long enough for the \
                  history of 4 states plus the rollout horizon, strictly inside the episode",
                 cfg.horizons,
                 cache.dir.display()
@@ -98,6 +139,23 @@ pub fn run_range<M: Imaginer>(
         )
         .into());
     }
+    let sweeps = match &cfg.sweeps {
+        None => Vec::new(),
+        Some(_) => sweeps
+            .iter()
+            .zip(sweep_episodes)
+            .zip(sweep_curves)
+            .map(|((seed, episodes), curves)| SweepFindings {
+                seed: seed.expect("a sweep has a seed"),
+                episodes,
+                curves: if matched {
+                    merge_matched(curves, cfg)
+                } else {
+                    curves
+                },
+            })
+            .collect(),
+    };
     Ok(RangeResult {
         config: cfg.clone(),
         models: models.iter().map(|m| m.info().clone()).collect(),
@@ -107,9 +165,51 @@ pub fn run_range<M: Imaginer>(
         findings: RangeFindings {
             curves,
             windows: records,
+            demonstrations: demonstrations(cache),
+            action_scale,
+            sweeps,
         },
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The episodes of one sweep: all of them without sweeps, else `episodes`
+/// of them drawn without replacement by the sweep's seed (all when there
+/// are fewer), in dataset order.
+fn sweep_draw<'a>(
+    all: &'a [ExpertEpisode],
+    sweeps: Option<&Sweeps>,
+    seed: Option<u64>,
+) -> Vec<&'a ExpertEpisode> {
+    let (Some(sweeps), Some(seed)) = (sweeps, seed) else {
+        return all.iter().collect();
+    };
+    let mut order: Vec<usize> = (0..all.len()).collect();
+    let mut rng = rng_for(seed, &["range-sweep"]);
+    let (chosen, _) = order.partial_shuffle(&mut rng, sweeps.episodes.min(all.len()));
+    let mut chosen = chosen.to_vec();
+    chosen.sort_unstable();
+    chosen.into_iter().map(|i| &all[i]).collect()
+}
+
+/// The curve of several sweeps: per lookahead, the mean over sweeps of each
+/// sweep's task-weighted means (sweeps without a valid window left out),
+/// their windows summed; per task, `union`'s curves over every sweep's
+/// windows; `P*` read off the mean.
+fn mean_of_sweeps(mut union: RangeCurve, sweeps: &[&RangeCurve], cfg: &RangeConfig) -> RangeCurve {
+    for (j, point) in union.points.iter_mut().enumerate() {
+        let at: Vec<&PercentilePoint> = sweeps.iter().map(|c| &c.points[j]).collect();
+        let mean = |f: fn(&PercentilePoint) -> Option<f64>| {
+            let values: Vec<f64> = at.iter().filter_map(|p| f(p)).collect();
+            (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
+        };
+        point.percentile = mean(|p| p.percentile);
+        point.dispersion = mean(|p| p.dispersion);
+        point.contrast = mean(|p| p.contrast);
+        point.windows = at.iter().map(|p| p.windows).sum();
+    }
+    union.reading = Ranges::of(&union.points, &cfg.thresholds);
+    union
 }
 
 fn lookaheads_max(cfg: &RangeConfig) -> &usize {
@@ -148,6 +248,7 @@ struct Pass<'a> {
     horizon: usize,
     lookaheads: &'a [usize],
     max_horizon: usize,
+    action_scale: Option<&'a ActionScale>,
 }
 
 impl Pass<'_> {
@@ -156,15 +257,20 @@ impl Pass<'_> {
     }
 }
 
+/// The windows of one pass over `episodes` (of one sweep, named by its seed,
+/// whose seed then draws the alternatives).
 fn measure_pass(
     model: &impl Imaginer,
     label: &str,
-    episodes: &[ExpertEpisode],
+    episodes: &[&ExpertEpisode],
     pass: &Pass,
+    sweep: Option<u64>,
 ) -> Vec<WindowRecord> {
     let (k, m) = (pass.horizon, pass.cfg.candidates);
+    let seed = sweep.unwrap_or(pass.cfg.seed);
     let mut records = Vec::new();
-    for ep in episodes {
+    for &ep in episodes {
+        let block_dim = ep.block_dim();
         let n = ep.blocks();
         let starts = window_starts(
             n,
@@ -176,7 +282,7 @@ fn measure_pass(
         if starts.is_empty() {
             continue;
         }
-        let mut blocks = Vec::with_capacity(starts.len() * (m + 1) * k * BLOCK_DIM);
+        let mut blocks = Vec::with_capacity(starts.len() * (m + 1) * k * block_dim);
         for &t in &starts {
             let expert: Vec<f32> = Vec::try_from(
                 ep.actions
@@ -193,10 +299,11 @@ fn measure_pass(
             blocks.extend_from_slice(&expert);
             blocks.extend(alternatives(
                 pass.cfg.alternatives,
+                pass.action_scale,
                 &expert,
                 m,
                 k,
-                pass.cfg.seed,
+                seed,
                 key,
             ));
         }
@@ -204,7 +311,7 @@ fn measure_pass(
             starts.len() as i64,
             (m + 1) as i64,
             k as i64,
-            BLOCK_DIM as i64,
+            block_dim as i64,
         ]);
         let all = model.imagine_windows(ep, &starts, &candidates);
         for (w, &t) in starts.iter().enumerate() {
@@ -231,6 +338,7 @@ fn measure_pass(
                     lookahead: l,
                     scores: window_scores(scores[0], &scores[1..]),
                     observed_approach,
+                    sweep,
                 });
             }
         }
@@ -266,7 +374,7 @@ fn pass_curve(
     label: &str,
     pass: &Pass,
     records: &[WindowRecord],
-    episodes: &[ExpertEpisode],
+    episodes: &[&ExpertEpisode],
 ) -> RangeCurve {
     let (lengths, _, _) = task_weighted_mean(
         episodes

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::diagnostics::curve::{cell, mean_over_tasks, Curve, CurveKey, Point, Record};
 use crate::diagnostics::DiagnosticResult;
 pub use plannable_range::{plannable_range, PlannableRange};
-pub use settings::{Alternatives, Horizons, RangeConfig, DEFAULT_FRACTIONS};
+pub use settings::{Alternatives, Horizons, RangeConfig, Sweeps, DEFAULT_FRACTIONS};
 
 /// One window's measurements at one lookahead.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -60,6 +60,9 @@ pub struct WindowRecord {
     /// is zero, and in results written before it existed.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub observed_approach: Vec<f64>,
+    /// The sweep (its seed) the window belongs to, under [`Sweeps`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweep: Option<u64>,
 }
 
 impl Record for WindowRecord {
@@ -210,13 +213,57 @@ impl CurveKey for RangeKey {
 /// The range curve of one model at one rollout horizon.
 pub type RangeCurve = Curve<RangeKey, PercentilePoint>;
 
+/// The recorded action scale that `gaussian-matched` alternatives are drawn
+/// with: per dimension of an action block, over the training split's blocks.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ActionScale {
+    /// The mean of each dimension.
+    pub mean: Vec<f64>,
+    /// The (population) std of each dimension.
+    pub std: Vec<f64>,
+    /// The blocks they were computed over.
+    pub blocks: usize,
+}
+
+/// Which episodes were measured.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Demonstrations {
+    /// The expert episodes that reached task success.
+    SuccessfulExperts,
+    /// Every demonstration: the dataset records no success, so no success
+    /// filter was applied.
+    AllNoSuccessFilter,
+}
+
+/// One sweep of a measurement under [`Sweeps`]: its seed, its episodes and
+/// its own curves (the result's curves are their mean).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SweepFindings {
+    /// The sweep's seed (of the episode draw and the alternatives).
+    pub seed: u64,
+    /// The dataset episode indices it measured.
+    pub episodes: Vec<u64>,
+    /// One curve per model and horizon, as [`RangeFindings::curves`].
+    pub curves: Vec<RangeCurve>,
+}
+
 /// What a range measurement found.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RangeFindings {
-    /// One curve per model and horizon, in that order.
+    /// One curve per model and horizon, in that order (under sweeps, the
+    /// mean of the sweeps' curves).
     pub curves: Vec<RangeCurve>,
-    /// Every window's measurements.
+    /// Every window's measurements (under sweeps, `sweep` names the seed).
     pub windows: Vec<WindowRecord>,
+    /// Which episodes count as demonstrations.
+    pub demonstrations: Demonstrations,
+    /// The scale of `gaussian-matched` alternatives, when they were drawn.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub action_scale: Option<ActionScale>,
+    /// Each sweep, under [`Sweeps`].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub sweeps: Vec<SweepFindings>,
 }
 
 /// Everything a range measurement produced, `M` describing each model.
@@ -245,6 +292,7 @@ mod tests {
                 contrast: 0.8,
             },
             observed_approach: vec![],
+            sweep: None,
         }
     }
 

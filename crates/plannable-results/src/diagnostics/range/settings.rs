@@ -27,7 +27,7 @@ pub enum Horizons {
 
 /// How the alternatives to the expert are drawn.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum Alternatives {
     /// Standard Gaussian, clipped to [-1, 1].
     Random,
@@ -36,6 +36,21 @@ pub enum Alternatives {
         /// The noise std.
         sigma: f64,
     },
+    /// Corpus-matched Gaussian (PROTOCOL.md section 7): per action
+    /// dimension, the mean and std of the recorded actions of the cache's
+    /// training split, not clipped (real-robot actions are not in [-1, 1]).
+    GaussianMatched,
+}
+
+/// Twenty-episode sweeps across seeds (PROTOCOL.md section 7): each seed
+/// draws `episodes` of the demonstrations (without replacement) and its own
+/// alternatives; curves are the mean of the sweeps' curves.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Sweeps {
+    /// Episodes per sweep.
+    pub episodes: usize,
+    /// One sweep per seed.
+    pub seeds: Vec<u64>,
 }
 
 /// `5` or `5,10,20`, or `matched`, as the command line gives them.
@@ -54,6 +69,7 @@ impl std::fmt::Display for Alternatives {
         match self {
             Alternatives::Random => f.write_str("random"),
             Alternatives::Perturbed { sigma } => write!(f, "perturbed:{sigma}"),
+            Alternatives::GaussianMatched => f.write_str("gaussian-matched"),
         }
     }
 }
@@ -77,8 +93,12 @@ pub struct RangeConfig {
     pub fractions: Vec<f64>,
     /// The percentile thresholds `P*` is read at.
     pub thresholds: Vec<f64>,
-    /// The seed of the alternatives.
+    /// The seed of the alternatives (each sweep's own seed under `sweeps`).
     pub seed: u64,
+    /// Average sweeps of a few episodes across seeds instead of measuring
+    /// every episode once.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sweeps: Option<Sweeps>,
 }
 
 impl Default for RangeConfig {
@@ -93,6 +113,7 @@ impl Default for RangeConfig {
             fractions: DEFAULT_FRACTIONS.to_vec(),
             thresholds: vec![5.0, 10.0, 20.0],
             seed: 0,
+            sweeps: None,
         }
     }
 }
@@ -130,6 +151,14 @@ impl RangeConfig {
                 "thresholds",
                 format!("{bad} is not a percentile in (0, 100]"),
             ));
+        }
+        if let Some(sweeps) = &self.sweeps {
+            if sweeps.episodes == 0 || sweeps.seeds.is_empty() {
+                return Err(InvalidSetting::new(
+                    "episodes",
+                    "sweeps need at least one episode and one seed, e.g. --episodes 20 --seeds 0,1,2",
+                ));
+            }
         }
         if self.thresholds.is_empty() {
             return Err(InvalidSetting::new(
@@ -171,6 +200,15 @@ mod tests {
             Err("alternatives")
         );
         assert_eq!(refused(|c| c.thresholds = vec![]), Err("thresholds"));
+        let sweeps = |episodes, seeds: &[u64]| {
+            Some(Sweeps {
+                episodes,
+                seeds: seeds.to_vec(),
+            })
+        };
+        assert_eq!(refused(|c| c.sweeps = sweeps(20, &[0, 1, 2])), Ok(()));
+        assert_eq!(refused(|c| c.sweeps = sweeps(0, &[0])), Err("episodes"));
+        assert_eq!(refused(|c| c.sweeps = sweeps(20, &[])), Err("episodes"));
     }
 
     #[test]
@@ -193,6 +231,10 @@ mod tests {
         assert_eq!(
             Alternatives::Perturbed { sigma: 0.25 }.to_string(),
             "perturbed:0.25"
+        );
+        assert_eq!(
+            Alternatives::GaussianMatched.to_string(),
+            "gaussian-matched"
         );
         assert_eq!(Horizons::List(vec![5, 10]).to_string(), "5,10");
         assert_eq!(Horizons::Matched.to_string(), "matched");
