@@ -12,7 +12,12 @@ use plannable_core::Classify;
 use plannable_data::lerobot::{decode_png_rgb, DatasetError, Dtype, LeRobotDataset, RgbImage};
 
 const CAMERAS: [&str; 2] = ["observation.images.image_0", "observation.images.image_1"];
-const LENGTHS: [u64; 3] = [12, 16, 14];
+const LENGTHS: [u64; 6] = [16, 20, 14, 18, 15, 17];
+const TASKS: [&str; 3] = [
+    "put the spoon in the pot",
+    "open the drawer",
+    "move the cloth to the left",
+];
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -70,17 +75,18 @@ fn both_fixtures_open_with_their_version_fps_cameras_and_episodes() {
         let lengths: Vec<u64> = ds.episodes().iter().map(|e| e.length).collect();
         assert_eq!(lengths, LENGTHS, "{name}");
         assert_eq!(ds.total_frames(), LENGTHS.iter().sum::<u64>());
+        assert_eq!(ds.tasks(), TASKS, "{name}");
+        let tasks: Vec<&str> = ds.episodes().iter().map(|e| e.tasks[0].as_str()).collect();
         assert_eq!(
-            ds.tasks(),
-            ["put the spoon in the pot", "open the drawer"],
+            tasks,
+            [TASKS[0], TASKS[1], TASKS[0], TASKS[2], TASKS[1], TASKS[0]],
             "{name}"
         );
-        assert_eq!(ds.episodes()[1].tasks, ["open the drawer"]);
     }
 }
 
 #[test]
-fn state_is_8_d_and_action_7_d_in_both_versions() {
+fn state_is_8_d_and_action_7_d_the_next_states_difference_in_both_versions() {
     let mut per_version = Vec::new();
     for name in ["bridge-v30", "bridge-v21"] {
         let ds = LeRobotDataset::open(fixture(name)).unwrap();
@@ -91,7 +97,8 @@ fn state_is_8_d_and_action_7_d_in_both_versions() {
             ["x", "y", "z", "roll", "pitch", "yaw", "pad", "gripper"]
         );
         let mut columns = Vec::new();
-        for e in 0..3 {
+        let mut actions = Vec::new();
+        for e in 0..LENGTHS.len() as u64 {
             let episode = ds.read_episode(e).unwrap();
             let state = episode.column("observation.state").unwrap();
             let action = episode.column("action").unwrap();
@@ -101,11 +108,41 @@ fn state_is_8_d_and_action_7_d_in_both_versions() {
                 action.as_f32().unwrap().len(),
                 7 * LENGTHS[e as usize] as usize
             );
-            // The script's synthetic state: x = 0.3 + 0.01 t, pad = 0.
-            let s = state.as_f32().unwrap();
-            assert!((s[8] - 0.31).abs() < 1e-6 && s[6] == 0.0, "{s:?}");
+            // The script's actions: xyz and roll/pitch/yaw of the next state minus this
+            // one's, the gripper of the next state (0 or 1); pad 0. The last frame's action
+            // leads to a state the script dropped, so it is a real move too, not zeros.
+            let (s, a) = (state.as_f32().unwrap(), action.as_f32().unwrap());
+            let frames = state.frames();
+            for t in 0..frames {
+                let (st, at) = (&s[8 * t..8 * t + 8], &a[7 * t..7 * t + 7]);
+                assert_eq!(st[6], 0.0, "pad, episode {e} frame {t}");
+                assert!(st[7] == 0.0 || st[7] == 1.0, "gripper {st:?}");
+                assert!(at[6] == 0.0 || at[6] == 1.0, "gripper action {at:?}");
+                assert!(at[..3].iter().any(|v| v.abs() > 1e-4), "{e} {t}: {at:?}");
+                if t + 1 < frames {
+                    let next = &s[8 * (t + 1)..8 * (t + 2)];
+                    for d in 0..6 {
+                        let diff = next[d] - st[d];
+                        assert!((at[d] - diff).abs() < 1e-6, "{e} {t} {d}: {at:?}");
+                    }
+                    assert_eq!(at[6], next[7], "episode {e} frame {t}");
+                }
+            }
+            actions.extend_from_slice(a);
             assert!(episode.column("observation.images.image_0").is_none());
             columns.push(episode.columns);
+        }
+        // Every action dimension varies over the dataset (the alternatives of `range
+        // --alternatives gaussian-matched` are drawn from its per-dimension std).
+        for d in 0..7 {
+            let values: Vec<f32> = actions.iter().skip(d).step_by(7).copied().collect();
+            let mean = values.iter().sum::<f32>() / values.len() as f32;
+            let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / values.len() as f32;
+            assert!(
+                var.sqrt() > 1e-3,
+                "{name}: action dimension {d} has std {}",
+                var.sqrt()
+            );
         }
         per_version.push(columns);
     }
@@ -119,7 +156,7 @@ fn video_frames_equal_lerobots_decoded_frames_exactly() {
     for name in ["bridge-v30", "bridge-v21"] {
         let ds = LeRobotDataset::open(fixture(name)).unwrap();
         for camera in CAMERAS {
-            for e in 0..3u64 {
+            for e in 0..LENGTHS.len() as u64 {
                 let frames = ds.read_frames(e, camera).unwrap();
                 assert_eq!(frames.len() as u64, LENGTHS[e as usize]);
                 for (t, frame) in frames.iter().enumerate() {
@@ -240,12 +277,12 @@ fn shift_from_timestamp(dir: &Path, episode: usize, camera: &str, by: f64) {
 fn timestamps_outside_the_video_or_between_frames_are_errors() {
     let (_tmp, dir) = copy_of("bridge-v30");
     // The last episode moved 10 s later: its times lie past the file's last frame.
-    shift_from_timestamp(&dir, 2, CAMERAS[0], 10.0);
+    shift_from_timestamp(&dir, 5, CAMERAS[0], 10.0);
     // The first episode moved by half a frame: every query falls between two frames.
     shift_from_timestamp(&dir, 0, CAMERAS[1], 0.1);
     let ds = LeRobotDataset::open(&dir).unwrap();
     let video0 = dir.join("videos/observation.images.image_0/chunk-000/file-000.mp4");
-    let err = ds.read_frames(2, CAMERAS[0]).unwrap_err();
+    let err = ds.read_frames(5, CAMERAS[0]).unwrap_err();
     assert!(
         matches!(err, DatasetError::TimestampOutsideVideo { .. }),
         "{err}"
@@ -270,5 +307,5 @@ fn timestamps_outside_the_video_or_between_frames_are_errors() {
         &[&video1.display().to_string(), "0.0001 s", "0.100000"],
     );
     // The other camera of the same episode is untouched.
-    assert_eq!(ds.read_frames(0, CAMERAS[0]).unwrap().len(), 12);
+    assert_eq!(ds.read_frames(0, CAMERAS[0]).unwrap().len(), 16);
 }
