@@ -2,7 +2,7 @@
 //! episodes of the evaluated cache, standardised for one model.
 
 use plannable_core::protocol::EPISODE_BLOCKS;
-use plannable_data::latents::{EpisodeEntry, LatentCache};
+use plannable_data::latents::{EpisodeEntry, LatentCache, Split};
 use plannable_model::Standardiser;
 use plannable_results::diagnostics::range::Demonstrations;
 use tch::Tensor;
@@ -26,6 +26,8 @@ pub struct ExpertEpisode {
     pub actions: Tensor,
     /// Low-dimensional states, row-major `[S, state_dim]`.
     pub state: Vec<f32>,
+    /// Whether the episode is in the training split.
+    pub split: Split,
 }
 
 impl ExpertEpisode {
@@ -84,6 +86,7 @@ pub fn expert_episodes(
             latents,
             actions,
             state: ep.state,
+            split: entry.split,
         });
     }
     if episodes.is_empty() {

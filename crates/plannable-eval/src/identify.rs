@@ -43,7 +43,7 @@ use plannable_results::diagnostics::identify::{
 use plannable_results::diagnostics::{increasing, list};
 use tch::Tensor;
 
-use crate::episodes::{expert_episodes, ExpertEpisode};
+use crate::episodes::ExpertEpisode;
 use crate::error::DiagError;
 use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
@@ -65,7 +65,7 @@ pub fn run_identify<M: Imaginer>(
     let mut curves = Vec::new();
     let mut records = Vec::new();
     for (m, model) in models.iter().enumerate() {
-        let episodes = expert_episodes(cache, model.standardiser())?;
+        let episodes = model.demonstrations(cache)?;
         let mut model_records = Vec::new();
         for (e, ep) in episodes.iter().enumerate() {
             model_records.extend(measure_episode(model, ep, cfg, &lookaheads));

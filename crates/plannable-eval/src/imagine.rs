@@ -6,7 +6,10 @@
 use plannable_model::Standardiser;
 use tch::Tensor;
 
-use crate::episodes::ExpertEpisode;
+use plannable_data::latents::LatentCache;
+
+use crate::episodes::{expert_episodes, ExpertEpisode};
+use crate::error::DiagError;
 use crate::measured::{MeasuredModel, ModelInfo};
 
 /// Imagines the futures of candidate block sequences from a window.
@@ -36,6 +39,13 @@ pub trait Imaginer {
 
     /// The history length `H` in states.
     fn history(&self) -> usize;
+
+    /// The demonstrations of `cache` as this model reads them: standardised
+    /// with [`Imaginer::standardiser`], actions in the model's own action
+    /// space (by default the recorded blocks).
+    fn demonstrations(&self, cache: &LatentCache) -> Result<Vec<ExpertEpisode>, DiagError> {
+        expert_episodes(cache, self.standardiser())
+    }
 
     /// What the results say about the model.
     fn info(&self) -> &ModelInfo;

@@ -5,9 +5,11 @@
 //! the prediction-error probe ([`probe`]: a ridge decoder to object
 //! position, in mm, against baselines).
 //!
-//! Each diagnostic measures [`measured::MeasuredModel`]s (checkpoints opened
-//! through `plannable_model::TrainedModel`, or the untrained control) at the
-//! successful expert episodes of the cache ([`episodes`]) through the
+//! Each diagnostic measures [`measured::DiagnosticModel`]s (checkpoints
+//! opened through `plannable_model::TrainedModel`, the untrained control, or
+//! the released V-JEPA 2-AC of [`released`]) at the demonstrations of the
+//! cache ([`episodes`]: its successful expert episodes, or every episode of
+//! a dataset without success labels) through the
 //! [`imagine::Imaginer`] trait, so an oracle can stand in for a model in
 //! tests. The settings and results are the torch-free types of
 //! `plannable_results::diagnostics`, which this crate fills and
@@ -22,4 +24,5 @@ pub mod imagine;
 pub mod measured;
 pub mod probe;
 pub mod range;
+pub mod released;
 pub mod rollouts;

@@ -11,7 +11,13 @@ use plannable_model::{
 use serde::Serialize;
 use tch::Device;
 
+use plannable_encoders::vjepa2_ac::is_vjepa2_ac_folder;
+use tch::Tensor;
+
+use crate::episodes::ExpertEpisode;
 use crate::error::DiagError;
+use crate::imagine::Imaginer;
+use crate::released::ReleasedModel;
 
 /// What a result file says about one measured model.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -101,7 +107,7 @@ pub fn load_models(
     cache: &LatentCache,
     init_seed: u64,
     device: Device,
-) -> Result<Vec<MeasuredModel>, DiagError> {
+) -> Result<Vec<DiagnosticModel>, DiagError> {
     if specs.is_empty() {
         return Err(DiagError::Input(
             "give at least one checkpoint folder (or random-init)".into(),
@@ -119,12 +125,18 @@ pub fn load_models(
         }
     }
     let first_folder: Option<PathBuf> = parsed.iter().find_map(|(_, spec)| match spec {
-        ModelSpec::Trained(dir) => Some(dir.clone()),
-        ModelSpec::RandomInit { .. } => None,
+        ModelSpec::Trained(dir) if !is_vjepa2_ac_folder(dir) => Some(dir.clone()),
+        _ => None,
     });
     parsed
         .into_iter()
         .map(|(label, spec)| {
+            if let ModelSpec::Trained(dir) = &spec {
+                if is_vjepa2_ac_folder(dir) {
+                    let model = ReleasedModel::open(label, dir, cache, device)?;
+                    return Ok(DiagnosticModel::Released(Box::new(model)));
+                }
+            }
             let (dir, choice) = match spec {
                 ModelSpec::Trained(dir) => (Some(dir), PredictorChoice::Trained),
                 ModelSpec::RandomInit { shape_of } => (
@@ -132,15 +144,75 @@ pub fn load_models(
                     PredictorChoice::RandomInit { seed: init_seed },
                 ),
             };
-            match dir {
+            let measured = match dir {
                 Some(dir) => {
                     let model = TrainedModel::open(&dir, choice, device)?;
                     MeasuredModel::of_trained(label, model, cache)
                 }
                 None => baseline_random_init(label, cache, init_seed, device),
-            }
+            };
+            measured.map(DiagnosticModel::Trained)
         })
         .collect()
+}
+
+/// A model a diagnostic measures: a plannable checkpoint (or its untrained
+/// control), or a released world model with its own predictor.
+pub enum DiagnosticModel {
+    /// A checkpoint of `plannable train`, or `random-init`.
+    Trained(MeasuredModel),
+    /// The released V-JEPA 2-AC (a `convert-weights --encoder vjepa2-ac` folder).
+    Released(Box<ReleasedModel>),
+}
+
+impl std::fmt::Debug for DiagnosticModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let kind = match self {
+            DiagnosticModel::Trained(_) => "Trained",
+            DiagnosticModel::Released(_) => "Released",
+        };
+        f.debug_tuple(kind).field(&self.info().label).finish()
+    }
+}
+
+impl DiagnosticModel {
+    fn imaginer(&self) -> &dyn Imaginer {
+        match self {
+            DiagnosticModel::Trained(m) => m,
+            DiagnosticModel::Released(m) => m.as_ref(),
+        }
+    }
+}
+
+impl Imaginer for DiagnosticModel {
+    fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
+        self.imaginer().imagine(episode, start, candidates)
+    }
+
+    fn imagine_windows(
+        &self,
+        episode: &ExpertEpisode,
+        starts: &[usize],
+        candidates: &Tensor,
+    ) -> Tensor {
+        self.imaginer().imagine_windows(episode, starts, candidates)
+    }
+
+    fn history(&self) -> usize {
+        self.imaginer().history()
+    }
+
+    fn info(&self) -> &ModelInfo {
+        self.imaginer().info()
+    }
+
+    fn standardiser(&self) -> &Standardiser {
+        self.imaginer().standardiser()
+    }
+
+    fn demonstrations(&self, cache: &LatentCache) -> Result<Vec<ExpertEpisode>, DiagError> {
+        self.imaginer().demonstrations(cache)
+    }
 }
 
 /// The untrained control with no checkpoint to copy: the protocol's

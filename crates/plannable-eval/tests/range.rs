@@ -226,7 +226,7 @@ fn batched_windows_imagine_what_single_windows_do() {
     let dir = tempfile::tempdir().unwrap();
     let cache = write_cache(dir.path(), &[30], "expert");
     let models = load_models(&["random-init".into()], &cache, 0, Device::Cpu).unwrap();
-    let episodes = expert_episodes(&cache, &models[0].standardiser).unwrap();
+    let episodes = expert_episodes(&cache, models[0].standardiser()).unwrap();
     let starts = [4usize, 9, 17];
     let candidates = Tensor::rand([3, 7, 5, 8], (tch::Kind::Float, Device::Cpu)) * 2.0 - 1.0;
     let batched = models[0].imagine_windows(&episodes[0], &starts, &candidates);

@@ -1,7 +1,7 @@
 //! Scoring imagined futures against a target latent (PROTOCOL.md section 3):
 //! `J(a) = min over k in 1..K of d(ẑ_{t+k}(a), g)` with `d = 1 - cos` over
-//! the flattened tokens of a state, or the squared Euclidean distance. Lower
-//! is better. Shared by the planner's learned critic and the offline range.
+//! the flattened tokens of a state, the squared Euclidean distance, or the
+//! mean absolute difference. Lower is better. Shared by the planner's learned critic and the offline range.
 
 pub use plannable_core::distance::Distance;
 use tch::{Kind, Tensor};
@@ -22,6 +22,7 @@ pub fn step_distances(imagined: &Tensor, target: &Tensor, distance: Distance) ->
         Distance::SquaredEuclidean => (flat - goal)
             .square()
             .sum_dim_intlist(2, false, Kind::Float),
+        Distance::L1 => (flat - goal).abs().mean_dim(2, false, Kind::Float),
     }
 }
 
@@ -53,5 +54,7 @@ mod tests {
         let j: Vec<f32> =
             Vec::try_from(score(&imagined, &target, Distance::SquaredEuclidean)).unwrap();
         assert_eq!(j, vec![1.0, 25.0]);
+        let j: Vec<f32> = Vec::try_from(score(&imagined, &target, Distance::L1)).unwrap();
+        assert_eq!(j, vec![0.5, 3.5], "mean absolute difference");
     }
 }

@@ -58,6 +58,16 @@ pub struct Standardiser {
 }
 
 impl Standardiser {
+    /// No standardisation (mean 0, std 1) of states of `tokens` x `dim`: for
+    /// a released model that reads its encoder's latents as they are.
+    pub fn identity(tokens: usize, dim: usize) -> Standardiser {
+        let shape = [tokens as i64, dim as i64];
+        Standardiser {
+            mean: Tensor::zeros(shape, (Kind::Float, tch::Device::Cpu)),
+            std: Tensor::ones(shape, (Kind::Float, tch::Device::Cpu)),
+        }
+    }
+
     /// The statistics of a latent cache.
     pub fn of_cache(cache: &LatentCache) -> Standardiser {
         let (n, d) = (

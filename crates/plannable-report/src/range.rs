@@ -419,7 +419,7 @@ fn demonstrations_prose<M>(result: &RangeResult<M>) -> String {
                 .join(", ")
         );
     }
-    if let Some(scale) = &f.action_scale {
+    for scale in &f.action_scales {
         let fmt = |v: &[f64]| {
             v.iter()
                 .map(|x| format!("{x:.4}"))
@@ -427,8 +427,9 @@ fn demonstrations_prose<M>(result: &RangeResult<M>) -> String {
                 .join(", ")
         };
         out += &format!(
-            " Gaussian-matched alternatives: per-dimension mean [{}] and std [{}] of {} \
+            " Gaussian-matched alternatives of {}: per-dimension mean [{}] and std [{}] of {} \
              recorded training blocks.",
+            scale.model,
             fmt(&scale.mean),
             fmt(&scale.std),
             scale.blocks

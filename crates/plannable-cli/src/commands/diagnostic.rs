@@ -12,7 +12,7 @@ use plannable_core::lock::OutputLock;
 use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
 use plannable_eval::error::DiagError;
-use plannable_eval::measured::{load_models, MeasuredModel, ModelInfo};
+use plannable_eval::measured::{load_models, DiagnosticModel, ModelInfo};
 use plannable_model::parse_device;
 use plannable_report::result_folder::diagnostic_manifest;
 use plannable_results::diagnostics::DiagnosticResult;
@@ -68,6 +68,7 @@ impl DiagnosticInputs {
             _writer: writer,
             cache,
             models,
+            device,
             bar: progress::bar(0, command),
         })
     }
@@ -83,7 +84,9 @@ pub struct DiagnosticRun {
     /// The evaluated cache.
     pub cache: LatentCache,
     /// The models measured.
-    pub models: Vec<MeasuredModel>,
+    pub models: Vec<DiagnosticModel>,
+    /// The device they run on (`--device`).
+    pub device: tch::Device,
     bar: ProgressBar,
 }
 

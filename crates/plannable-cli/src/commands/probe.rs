@@ -56,7 +56,7 @@ pub fn run(args: ProbeArgs) -> CliResult {
     let cfg = args.config();
     cfg.validate().map_err(flagged)?;
     let run = args.inputs.open("probe")?;
-    let device = run.models[0].predictor().device();
+    let device = run.device;
     let measured = run_probe(&run.cache, &run.models, &cfg, device, run.progress());
     let (result, files) = run.finish(measured, &args.inputs.out, write_probe_report)?;
     println!(

@@ -99,6 +99,15 @@ use tch::Tensor;
 /// The `model_type` of the folders convert-weights writes.
 pub(crate) const MODEL_TYPE: &str = "vjepa2_ac";
 
+/// Whether `dir` is a folder `plannable convert-weights --encoder vjepa2-ac`
+/// wrote (its `config.json` says `model_type` `vjepa2_ac`).
+pub fn is_vjepa2_ac_folder(dir: &std::path::Path) -> bool {
+    std::fs::read_to_string(dir.join("config.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .is_some_and(|config| config["model_type"] == MODEL_TYPE)
+}
+
 /// The epsilon of `normalize_reps` (`F.layer_norm`'s default).
 pub const NORMALIZE_REPS_EPS: f64 = 1e-5;
 
@@ -174,6 +183,21 @@ impl PredictorConfig {
     pub fn tokens_per_frame(&self) -> i64 {
         self.grid_height * self.grid_width
     }
+
+    /// The parameters of the checkpoint's predictor tensors (the unused
+    /// extrinsics encoder included): 305,220,992 for the release.
+    pub fn parameter_count(&self) -> usize {
+        let (e, w, m) = (
+            self.embed_dim,
+            self.predictor_embed_dim,
+            self.mlp_hidden_dim,
+        );
+        let linear = |i: i64, o: i64| i * o + o;
+        let block = 2 * w + linear(w, 3 * w) + linear(w, w) + 2 * w + linear(w, m) + linear(m, w);
+        let inputs =
+            linear(e, w) + linear(self.action_dim, w) + linear(self.state_dim, w) + linear(6, w);
+        (inputs + self.depth * block + 2 * w + linear(w, e)) as usize
+    }
 }
 
 /// `normalize_reps`: layer norm over the last dimension without affine
@@ -231,5 +255,15 @@ impl plannable_core::Classify for Vjepa2AcError {
     /// Shapes come from the caller's data: an input error; libtorch failing is not.
     fn is_input_error(&self) -> bool {
         !matches!(self, Vjepa2AcError::Torch(_))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_release_has_305m_predictor_parameters() {
+        assert_eq!(PredictorConfig::default().parameter_count(), 305_220_992);
     }
 }

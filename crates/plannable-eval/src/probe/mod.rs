@@ -259,6 +259,7 @@ fn model_errors(
         latents,
         actions,
         state: ep.state.clone(),
+        split: ep.entry.split,
     };
     // One window per start, as long as its farthest lookahead (transitions
     // are ordered by start, then lookahead).

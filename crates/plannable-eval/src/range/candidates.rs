@@ -13,7 +13,10 @@
 //! rollout horizon gets a prefix of a longer one's candidates.
 
 use plannable_core::seeding::rng_for;
-use plannable_data::latents::{LatentCache, LatentError, Split};
+use plannable_data::latents::Split;
+use tch::Kind;
+
+use crate::episodes::ExpertEpisode;
 use plannable_results::diagnostics::range::{ActionScale, Alternatives};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -30,15 +33,17 @@ pub struct WindowKey<'a> {
     pub start: usize,
 }
 
-/// The per-dimension mean and std of every recorded action block of the
-/// training split of `cache` (the scale `gaussian-matched` alternatives
-/// are drawn with).
-pub fn training_action_scale(cache: &LatentCache) -> Result<ActionScale, LatentError> {
-    let width = cache.manifest.block_dim();
+/// The per-dimension mean and std of the action blocks of the training-split
+/// episodes among `episodes` (the scale `gaussian-matched` alternatives of
+/// `model` are drawn with: for a dataset without success labels, every
+/// training episode's recorded actions).
+pub fn training_action_scale(model: &str, episodes: &[ExpertEpisode]) -> ActionScale {
+    let width = episodes.first().map_or(0, ExpertEpisode::block_dim);
     let (mut sum, mut sum_sq, mut blocks) = (vec![0.0f64; width], vec![0.0f64; width], 0usize);
-    for entry in cache.index.iter().filter(|e| e.split == Split::Train) {
-        let ep = cache.read_episode(entry)?;
-        for block in ep.actions.chunks_exact(width) {
+    for ep in episodes.iter().filter(|e| e.split == Split::Train) {
+        let values: Vec<f32> =
+            Vec::try_from(ep.actions.to_kind(Kind::Float).reshape([-1])).expect("f32 blocks");
+        for block in values.chunks_exact(width.max(1)) {
             for ((s, q), &v) in sum.iter_mut().zip(sum_sq.iter_mut()).zip(block) {
                 *s += f64::from(v);
                 *q += f64::from(v) * f64::from(v);
@@ -53,7 +58,12 @@ pub fn training_action_scale(cache: &LatentCache) -> Result<ActionScale, LatentE
         .zip(&mean)
         .map(|(q, m)| (q / n - m * m).max(0.0).sqrt())
         .collect();
-    Ok(ActionScale { mean, std, blocks })
+    ActionScale {
+        model: model.to_string(),
+        mean,
+        std,
+        blocks,
+    }
 }
 
 /// `count` alternatives of `horizon` blocks each, candidate-major
@@ -267,6 +277,7 @@ mod tests {
         // Two dimensions of very different scale, as Bridge's position deltas
         // (centimetres) beside its gripper (0 or 1).
         let scale = ActionScale {
+            model: "m".into(),
             mean: vec![0.01, 0.5],
             std: vec![0.02, 0.5],
             blocks: 10,

@@ -31,7 +31,7 @@ use plannable_results::diagnostics::{increasing, list};
 use rand::seq::SliceRandom;
 use tch::{Kind, Tensor};
 
-use crate::episodes::{demonstrations, expert_episodes, ExpertEpisode};
+use crate::episodes::{demonstrations, ExpertEpisode};
 use crate::error::DiagError;
 use crate::imagine::Imaginer;
 use crate::measured::ModelInfo;
@@ -60,10 +60,6 @@ pub fn run_range<M: Imaginer>(
     cfg.validate()?;
     let start = Instant::now();
     let passes = passes(cfg);
-    let action_scale = match cfg.alternatives {
-        Alternatives::GaussianMatched => Some(training_action_scale(cache)?),
-        _ => None,
-    };
     let sweeps: Vec<Option<u64>> = match &cfg.sweeps {
         None => vec![None],
         Some(s) => s.seeds.iter().copied().map(Some).collect(),
@@ -74,10 +70,14 @@ pub fn run_range<M: Imaginer>(
     let mut sweep_curves: Vec<Vec<RangeCurve>> = vec![Vec::new(); sweeps.len()];
     let mut curves = Vec::new();
     let mut records = Vec::new();
+    let mut action_scales = Vec::new();
     let mut done = 0;
     for model in models {
-        let all = expert_episodes(cache, model.standardiser())?;
+        let all = model.demonstrations(cache)?;
         check_lookaheads(cfg, &all, cache)?;
+        let label = &model.info().label;
+        let action_scale = matches!(cfg.alternatives, Alternatives::GaussianMatched)
+            .then(|| training_action_scale(label, &all));
         let drawn: Vec<Vec<&ExpertEpisode>> = sweeps
             .iter()
             .map(|&sweep| sweep_draw(&all, cfg.sweeps.as_ref(), sweep))
@@ -99,7 +99,6 @@ pub fn run_range<M: Imaginer>(
                 max_horizon,
                 action_scale: action_scale.as_ref(),
             };
-            let label = &model.info().label;
             let mut pass_records = Vec::new();
             for (s, (&sweep, episodes)) in sweeps.iter().zip(&drawn).enumerate() {
                 let found = measure_pass(model, label, episodes, &ctx, sweep);
@@ -122,6 +121,7 @@ pub fn run_range<M: Imaginer>(
             });
             records.extend(pass_records);
         }
+        action_scales.extend(action_scale);
     }
     let matched = matches!(cfg.horizons, Horizons::Matched);
     if matched {
@@ -166,7 +166,7 @@ pub fn run_range<M: Imaginer>(
             curves,
             windows: records,
             demonstrations: demonstrations(cache),
-            action_scale,
+            action_scales,
             sweeps,
         },
         seconds: start.elapsed().as_secs_f64(),

@@ -213,10 +213,13 @@ impl CurveKey for RangeKey {
 /// The range curve of one model at one rollout horizon.
 pub type RangeCurve = Curve<RangeKey, PercentilePoint>;
 
-/// The recorded action scale that `gaussian-matched` alternatives are drawn
-/// with: per dimension of an action block, over the training split's blocks.
+/// The recorded action scale that one model's `gaussian-matched`
+/// alternatives are drawn with: per dimension of an action block, over the
+/// training split's blocks (in the model's action space).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ActionScale {
+    /// The model's label.
+    pub model: String,
     /// The mean of each dimension.
     pub mean: Vec<f64>,
     /// The (population) std of each dimension.
@@ -258,9 +261,10 @@ pub struct RangeFindings {
     pub windows: Vec<WindowRecord>,
     /// Which episodes count as demonstrations.
     pub demonstrations: Demonstrations,
-    /// The scale of `gaussian-matched` alternatives, when they were drawn.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub action_scale: Option<ActionScale>,
+    /// The scale of each model's `gaussian-matched` alternatives, when they
+    /// were drawn.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub action_scales: Vec<ActionScale>,
     /// Each sweep, under [`Sweeps`].
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub sweeps: Vec<SweepFindings>,
