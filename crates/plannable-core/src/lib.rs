@@ -1,4 +1,5 @@
 //! The vocabulary every plannable crate shares, with no heavy dependency:
+//! what the CPU offers for bf16/fp32 arithmetic ([`cpu`]),
 //! the protocol's fixed sizes ([`protocol`]), the distance inside the score
 //! ([`distance::Distance`]), how an error is classified for
 //! the exit status ([`Classify`]), durable file writes ([`fsutil`]), one
@@ -13,6 +14,7 @@
 
 #![deny(missing_docs)]
 
+pub mod cpu;
 pub mod distance;
 pub mod fsutil;
 pub mod lock;
