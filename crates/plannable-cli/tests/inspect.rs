@@ -30,9 +30,9 @@ fn inspect_prints_version_fps_features_and_cameras() {
             format!("codebase version {version}"),
             "fps              5".into(),
             "robot type       widowx".into(),
-            "episodes         3".into(),
-            "frames           42".into(),
-            "tasks            2".into(),
+            "episodes         6".into(),
+            "frames           100".into(),
+            "tasks            3".into(),
             "cameras          2".into(),
         ] {
             assert!(text.contains(&line), "{line:?} not in:\n{text}");
