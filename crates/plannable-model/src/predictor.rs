@@ -54,7 +54,110 @@ use std::sync::Mutex;
 use tch::nn::{self, Module};
 use tch::{Device, Kind, Tensor};
 
+use serde::{Deserialize, Serialize};
+
 use crate::config::{ConfigError, PredictorConfig};
+
+/// The arithmetic of the predictor's inference ([`Predictor::set_precision`]).
+///
+/// In [`Precision::Bf16`] the matrix products (input projections, QKV,
+/// output and MLP projections, readout head) and attention run in bf16 on
+/// bf16 copies of the weights; the residual stream, the layer norms, the
+/// rotary rotation and the predicted latents stay f32 (attention's softmax
+/// accumulates in f32 inside libtorch's kernel), and so does everything
+/// downstream of a rollout ([`crate::score`]). Training always runs in fp32.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Everything in f32 (the default).
+    #[default]
+    Fp32,
+    /// Matrix products and attention in bf16, the rest in f32.
+    Bf16,
+}
+
+impl Precision {
+    /// `true` for the default, [`Precision::Fp32`] (results that do not name
+    /// their precision were measured in it).
+    pub fn is_fp32(&self) -> bool {
+        *self == Precision::Fp32
+    }
+
+    /// The name on the command line and in results: `fp32` or `bf16`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Precision::Fp32 => "fp32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+}
+
+impl std::fmt::Display for Precision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Precision, String> {
+        match s {
+            "fp32" | "f32" => Ok(Precision::Fp32),
+            "bf16" => Ok(Precision::Bf16),
+            other => Err(format!("unknown precision `{other}` (fp32 or bf16)")),
+        }
+    }
+}
+
+/// A bf16 copy of a linear layer's weights (inference only).
+#[derive(Debug)]
+struct HalfLinear {
+    ws: Tensor,
+    bs: Option<Tensor>,
+}
+
+impl HalfLinear {
+    fn of(l: &nn::Linear) -> HalfLinear {
+        tch::no_grad(|| HalfLinear {
+            ws: l.ws.detach().to_kind(Kind::BFloat16),
+            bs: l.bs.as_ref().map(|b| b.detach().to_kind(Kind::BFloat16)),
+        })
+    }
+
+    /// `x W^T + b` in bf16 (`x` cast first); the result is bf16.
+    fn apply(&self, x: &Tensor) -> Tensor {
+        x.to_kind(Kind::BFloat16).linear(&self.ws, self.bs.as_ref())
+    }
+}
+
+/// A linear layer in the predictor's precision: its own f32 weights, or
+/// their bf16 copy.
+fn linear(x: &Tensor, l: &nn::Linear, half: Option<&HalfLinear>) -> Tensor {
+    match half {
+        Some(h) => h.apply(x),
+        None => x.apply(l),
+    }
+}
+
+/// The bf16 copies of one block's matrices.
+#[derive(Debug)]
+struct HalfBlock {
+    qkv: HalfLinear,
+    proj: HalfLinear,
+    fc1: HalfLinear,
+    fc2: HalfLinear,
+}
+
+/// The bf16 copies of every matrix of a predictor, taken by
+/// [`Predictor::set_precision`].
+#[derive(Debug)]
+struct HalfWeights {
+    visual_in: HalfLinear,
+    action_in: HalfLinear,
+    blocks: Vec<HalfBlock>,
+    head: HalfLinear,
+}
 
 /// Base of the geometric frequency ladders of the spatial and rotary encodings.
 const ENCODING_BASE: f64 = 10_000.0;
@@ -145,17 +248,21 @@ impl Block {
         rotary: &Rotary,
         past: Option<&KeyValues>,
         mask: Option<&Tensor>,
+        half: Option<&HalfBlock>,
     ) -> (Tensor, KeyValues) {
         let (b, s, w) = x.size3().expect("block input is [B, S, W]");
         let head_dim = w / self.heads;
-        let qkv = x
-            .apply(&self.norm1)
-            .apply(&self.qkv)
+        let qkv = linear(&x.apply(&self.norm1), &self.qkv, half.map(|h| &h.qkv))
             .reshape([b, s, 3, self.heads, head_dim])
             .permute([2, 0, 3, 1, 4]);
-        let q = rotary.rotate(&qkv.get(0));
-        let k = rotary.rotate(&qkv.get(1));
+        let mut q = rotary.rotate(&qkv.get(0));
+        let mut k = rotary.rotate(&qkv.get(1));
         let v = qkv.get(2);
+        if half.is_some() {
+            // The rotation ran in f32 (the tables are f32); attention in bf16.
+            q = q.to_kind(Kind::BFloat16);
+            k = k.to_kind(Kind::BFloat16);
+        }
         let attended = match past {
             Some(past) => {
                 let keys = Tensor::cat(&[&past.keys, &k], 2);
@@ -167,12 +274,10 @@ impl Block {
             None => Tensor::scaled_dot_product_attention(&q, &k, &v, mask, 0.0, false, None, false),
         };
         let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
-        let x = x + attended.apply(&self.proj);
-        let mlp = x
-            .apply(&self.norm2)
-            .apply(&self.fc1)
-            .gelu("none")
-            .apply(&self.fc2);
+        // Adding a bf16 update to the f32 residual stream keeps it f32.
+        let x = x + linear(&attended, &self.proj, half.map(|h| &h.proj));
+        let hidden = linear(&x.apply(&self.norm2), &self.fc1, half.map(|h| &h.fc1)).gelu("none");
+        let mlp = linear(&hidden, &self.fc2, half.map(|h| &h.fc2));
         (x + mlp, KeyValues { keys: k, values: v })
     }
 
@@ -214,6 +319,8 @@ pub struct Predictor {
     /// Attention masks by number of time steps, built once per shape.
     masks: Mutex<HashMap<usize, Tensor>>,
     device: Device,
+    /// The bf16 copies of the matrices under [`Precision::Bf16`].
+    half: Option<HalfWeights>,
 }
 
 impl Predictor {
@@ -246,8 +353,49 @@ impl Predictor {
             inv_freq,
             masks: Mutex::new(HashMap::new()),
             device,
+            half: None,
             cfg,
         })
+    }
+
+    /// Sets the arithmetic of every later forward pass (see [`Precision`]).
+    /// [`Precision::Bf16`] takes bf16 copies of the weights as they are now:
+    /// for inference on a trained or loaded model (weights that change
+    /// afterwards are not seen; set it again). [`Precision::Fp32`] drops
+    /// the copies.
+    pub fn set_precision(&mut self, precision: Precision) {
+        self.half = match precision {
+            Precision::Fp32 => None,
+            Precision::Bf16 => Some(HalfWeights {
+                visual_in: HalfLinear::of(&self.visual_in),
+                action_in: HalfLinear::of(&self.action_in),
+                blocks: self
+                    .blocks
+                    .iter()
+                    .map(|b| HalfBlock {
+                        qkv: HalfLinear::of(&b.qkv),
+                        proj: HalfLinear::of(&b.proj),
+                        fc1: HalfLinear::of(&b.fc1),
+                        fc2: HalfLinear::of(&b.fc2),
+                    })
+                    .collect(),
+                head: HalfLinear::of(&self.head),
+            }),
+        };
+    }
+
+    /// The arithmetic forward passes run in.
+    pub fn precision(&self) -> Precision {
+        if self.half.is_some() {
+            Precision::Bf16
+        } else {
+            Precision::Fp32
+        }
+    }
+
+    /// The bf16 copies of block `i`, under [`Precision::Bf16`].
+    fn half_block(&self, i: usize) -> Option<&HalfBlock> {
+        self.half.as_ref().map(|h| &h.blocks[i])
     }
 
     /// The configuration this predictor was built from.
@@ -337,8 +485,8 @@ impl Predictor {
             let mut x = self.embed(&history_latents.narrow(1, 0, h - 1), history_actions);
             let rotary = self.rotary_tokens(&rotary_all, 0, h - 1);
             let mask = self.mask(h as usize - 1);
-            for (block, cache) in self.blocks.iter().zip(caches.iter_mut()) {
-                let (out, kv) = block.forward(&x, &rotary, None, Some(&mask));
+            for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
+                let (out, kv) = block.forward(&x, &rotary, None, Some(&mask), self.half_block(i));
                 x = out;
                 *cache = Some(expand_batch(trim(kv, keep), b));
             }
@@ -348,8 +496,9 @@ impl Predictor {
         for step in 0..k {
             let mut x = self.embed(&z.unsqueeze(1), &candidates.narrow(1, step, 1));
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
-            for (block, cache) in self.blocks.iter().zip(caches.iter_mut()) {
-                let (out, kv) = block.forward(&x, &rotary, cache.as_ref(), None);
+            for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
+                let (out, kv) =
+                    block.forward(&x, &rotary, cache.as_ref(), None, self.half_block(i));
                 x = out;
                 if keep > 0 {
                     let kv = match cache.take() {
@@ -460,8 +609,12 @@ impl Predictor {
                 && la[2] == a,
             "predictor: latents {lz:?} and actions {la:?} are not [B, T, {n}, {d}] and [B, T, {a}]"
         );
-        let visual = latents.apply(&self.visual_in) + &self.spatial;
-        let action = actions.apply(&self.action_in).unsqueeze(2);
+        let half = self.half.as_ref();
+        // A bf16 projection plus the f32 encoding is f32: the residual stream.
+        let visual = linear(latents, &self.visual_in, half.map(|h| &h.visual_in)) + &self.spatial;
+        let action = linear(actions, &self.action_in, half.map(|h| &h.action_in))
+            .to_kind(Kind::Float)
+            .unsqueeze(2);
         Tensor::cat(&[visual, action], 2).reshape([lz[0], lz[1] * (n + 1), -1])
     }
 
@@ -472,8 +625,10 @@ impl Predictor {
         let steps = latents.size()[1];
         let rotary = self.rotary_tokens(&self.rotary_steps(steps), 0, steps);
         let mask = self.mask(steps as usize);
-        for block in &self.blocks {
-            x = block.forward(&x, &rotary, None, Some(&mask)).0;
+        for (i, block) in self.blocks.iter().enumerate() {
+            x = block
+                .forward(&x, &rotary, None, Some(&mask), self.half_block(i))
+                .0;
         }
         x.reshape([
             latents.size()[0],
@@ -488,7 +643,8 @@ impl Predictor {
     fn readout(&self, hidden: &Tensor, z: &Tensor) -> Tensor {
         let dims = hidden.dim() as i64;
         let visual = hidden.narrow(dims - 2, 0, self.cfg.tokens_per_state as i64);
-        z + self.head.forward(&visual.apply(&self.final_norm))
+        let head = self.half.as_ref().map(|h| &h.head);
+        z + linear(&visual.apply(&self.final_norm), &self.head, head)
     }
 
     /// Rotary angles per time step `0..steps`: cos and sin `[steps, head_dim / 2]`.

@@ -1,7 +1,9 @@
 //! The predictor: cached rollout against the naive recomputation, the
 //! block-causal mask, determinism, parameter counts, checkpoints.
 
-use plannable_model::{Checkpoint, CheckpointError, PredictorConfig, WEIGHTS_FILE};
+use plannable_model::{
+    score, Checkpoint, CheckpointError, Distance, Precision, PredictorConfig, WEIGHTS_FILE,
+};
 use tch::{Device, Kind, Tensor};
 
 /// A small predictor (fast on two cores) with the baseline's history.
@@ -316,4 +318,98 @@ fn rollout_is_differentiable() {
             "{name}: zero gradient"
         );
     }
+}
+
+/// A small predictor whose steps move the state visibly: the residual head
+/// scaled up from its small initialisation, so bf16 rounding is measured on
+/// real motion, not on a near-identity map.
+fn moving(tokens: usize, precision: Precision) -> Checkpoint {
+    let mut ckpt = Checkpoint::random_init(small(24, tokens), 11, Device::Cpu).unwrap();
+    tch::no_grad(|| {
+        for (name, mut t) in ckpt.vs.variables() {
+            if name.starts_with("head.") {
+                let _ = t.f_mul_(&Tensor::from(10.0)).unwrap();
+            }
+        }
+    });
+    ckpt.predictor.set_precision(precision);
+    ckpt
+}
+
+#[test]
+fn bf16_rollout_is_close_to_fp32_and_ranks_candidates_alike() {
+    for tokens in [1usize, 32] {
+        let n = tokens as i64;
+        let fp32 = moving(tokens, Precision::Fp32);
+        let bf16 = moving(tokens, Precision::Bf16);
+        assert_eq!(bf16.predictor.precision(), Precision::Bf16);
+        let history = randn(&[1, 4, n, 24]);
+        let history_actions = randn(&[1, 3, 8]);
+        let candidates = randn(&[16, 10, 8]).clamp(-1.0, 1.0);
+        let (full, half) = tch::no_grad(|| {
+            (
+                fp32.predictor
+                    .rollout(&history, &history_actions, &candidates),
+                bf16.predictor
+                    .rollout(&history, &history_actions, &candidates),
+            )
+        });
+        // Latents stay f32 in both.
+        assert_eq!(half.kind(), Kind::Float);
+        // The motion away from the last history state, bf16 against fp32.
+        let last = history.select(1, 3).unsqueeze(1);
+        let (moved, moved_half) = (&full - &last, &half - &last);
+        let error = max_abs_diff(&moved, &moved_half) / moved.abs().max().double_value(&[]);
+        let mean_error = (&moved - &moved_half)
+            .abs()
+            .mean(Kind::Float)
+            .double_value(&[])
+            / moved.abs().mean(Kind::Float).double_value(&[]);
+        println!("tokens {tokens}: bf16 motion error max {error:.2e}, mean {mean_error:.2e}");
+        assert!(
+            error < 0.05,
+            "bf16 motion differs by {error} of its largest value"
+        );
+        assert!(
+            mean_error < 0.02,
+            "bf16 motion differs by {mean_error} on average"
+        );
+        // A clear case: the target is where candidate 0 ends up; both pick
+        // it, and every pair of candidates whose fp32 scores differ by more
+        // than 10% is ordered alike in bf16.
+        let target = full.select(0, 0).select(0, 9);
+        let scores = |imagined: &Tensor| {
+            Vec::<f64>::try_from(score(imagined, &target, Distance::SquaredEuclidean)).unwrap()
+        };
+        let (s_full, s_half) = (scores(&full), scores(&half));
+        let best = |s: &[f64]| (0..s.len()).min_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap();
+        assert_eq!(best(&s_full), 0);
+        assert_eq!(best(&s_half), 0, "bf16 picks another candidate");
+        for i in 0..s_full.len() {
+            for j in 0..s_full.len() {
+                if s_full[i] < 0.9 * s_full[j] {
+                    assert!(
+                        s_half[i] < s_half[j],
+                        "tokens {tokens}: candidates {i} and {j} swap in bf16 ({s_full:?} vs {s_half:?})"
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bf16_weights_are_a_snapshot_and_fp32_drops_them() {
+    let mut ckpt = moving(1, Precision::Bf16);
+    let history = randn(&[1, 4, 1, 24]);
+    let actions = randn(&[1, 3, 8]);
+    let candidates = randn(&[2, 3, 8]);
+    let half = tch::no_grad(|| ckpt.predictor.rollout(&history, &actions, &candidates));
+    ckpt.predictor.set_precision(Precision::Fp32);
+    assert_eq!(ckpt.predictor.precision(), Precision::Fp32);
+    let full = tch::no_grad(|| ckpt.predictor.rollout(&history, &actions, &candidates));
+    assert!(max_abs_diff(&half, &full) > 0.0, "bf16 changed nothing");
+    assert_eq!("bf16".parse::<Precision>().unwrap(), Precision::Bf16);
+    assert_eq!("fp32".parse::<Precision>().unwrap(), Precision::Fp32);
+    assert!("fp16".parse::<Precision>().is_err());
 }
