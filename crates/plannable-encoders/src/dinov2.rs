@@ -255,6 +255,11 @@ fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, W
 }
 
 impl Encoder for Dinov2 {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        crate::vit::set_blocks_precision(&mut self.blocks, precision);
+        true
+    }
+
     /// `dinov2-vitl14`, `dinov2-reg-vitl14` (other sizes likewise).
     fn name(&self) -> &str {
         &self.name

@@ -43,7 +43,7 @@ pub use pooling::{TokenSpec, TokenSpecError};
 pub use state::PrivilegedState;
 pub use videomaev2::VideoMaeV2;
 pub use videoprism::VideoPrism;
-pub use vit::LoadError;
+pub use vit::{LoadError, Precision};
 pub use vjepa2::Vjepa2;
 pub use vjepa2_1::Vjepa21;
 pub use vjepa2_ac::{Vjepa2AcEncoder, Vjepa2AcPredictor};
@@ -62,6 +62,15 @@ pub trait Encoder {
 
     /// Encodes `uint8 [B, 16, 256, 256, 3]` histories into `float32 [B, T, H, W, D]` tokens.
     fn encode(&self, histories: &tch::Tensor) -> Result<tch::Tensor, EncodeError>;
+
+    /// Computes the encoder's transformer blocks in `precision` from now on;
+    /// `false` where the encoder has no such blocks and only fp32 applies
+    /// (the weight-free encoders), so that a caller can refuse bf16 for them.
+    /// Outputs stay float32 either way. Set it once, after loading: bf16
+    /// rounds the stored weights, so a later fp32 computes with the rounded ones.
+    fn set_precision(&mut self, precision: Precision) -> bool {
+        precision == Precision::Fp32
+    }
 }
 
 /// Errors of encoding itself (loading errors are [`LoadError`] and [`WeightError`]).

@@ -191,6 +191,11 @@ fn sinusoid_table(n: i64, d: i64) -> Tensor {
 }
 
 impl Encoder for VideoMaeV2 {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        crate::vit::set_blocks_precision(&mut self.blocks, precision);
+        true
+    }
+
     /// `videomaev2-vitl16-224` (other sizes likewise).
     fn name(&self) -> &str {
         &self.name

@@ -250,6 +250,12 @@ fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, W
 }
 
 impl Encoder for VideoPrism {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        crate::vit::set_blocks_precision(&mut self.spatial_blocks, precision);
+        crate::vit::set_blocks_precision(&mut self.temporal_blocks, precision);
+        true
+    }
+
     /// `videoprism-vitl18-288` (other sizes likewise; the tag counts the spatial layers).
     fn name(&self) -> &str {
         &self.name

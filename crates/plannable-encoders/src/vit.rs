@@ -3,7 +3,10 @@
 //! they come in.
 //!
 //! Inference only: the blocks hold frozen plain tensors (no `VarStore`, no
-//! gradients, no dropout or drop-path) on the encoder's device, float32.
+//! gradients, no dropout or drop-path) on the encoder's device, float32;
+//! [`Block::set_precision`] turns a block's matmuls and attention to bf16
+//! ([`Precision::Bf16`]) while its layer norms, softmax (inside the attention
+//! kernel, accumulated in f32), residual stream and outputs stay f32.
 //! Each layer's `load` reads its tensors from a [`WeightsView`] under its
 //! own name (`weight`, `bias`, `fc1`, ...); the encoder files name those
 //! views where they build the layers, so each file shows the tensor names
@@ -14,6 +17,72 @@ use serde::de::DeserializeOwned;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
+
+/// The arithmetic of an encoder's transformer blocks (`plannable encode
+/// --precision`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Everything in float32 (the default).
+    #[default]
+    Fp32,
+    /// Linear layers (qkv, attention output, MLP) and attention in bfloat16:
+    /// weights stored in bf16, activations cast to bf16 before each matmul;
+    /// layer norms, the attention softmax (f32 accumulation in the kernel;
+    /// VideoPrism's soft-capped logits in f32), the residual stream, patch
+    /// embedding and outputs in float32.
+    Bf16,
+}
+
+impl Precision {
+    /// Both, in the order the command line lists them.
+    pub const ALL: [Precision; 2] = [Precision::Fp32, Precision::Bf16];
+
+    /// The flag's spelling: `fp32` or `bf16`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::Fp32 => "fp32",
+            Precision::Bf16 => "bf16",
+        }
+    }
+
+    /// The tensor kind of the matmuls.
+    pub fn kind(self) -> Kind {
+        match self {
+            Precision::Fp32 => Kind::Float,
+            Precision::Bf16 => Kind::BFloat16,
+        }
+    }
+
+    /// How the blocks compute, in words (for the cache manifest's
+    /// preprocessing text).
+    pub fn description(self) -> &'static str {
+        match self {
+            Precision::Fp32 => "compute fp32",
+            Precision::Bf16 => {
+                "compute bf16 (matmuls and attention in bf16; layer norms, softmax, residual stream and outputs in f32)"
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Precision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Precision, String> {
+        match s {
+            "fp32" | "f32" | "float32" => Ok(Precision::Fp32),
+            "bf16" | "bfloat16" => Ok(Precision::Bf16),
+            _ => Err(format!("unknown precision `{s}` (fp32 or bf16)")),
+        }
+    }
+}
 
 /// What can be wrong with an encoder's Hugging Face folder.
 #[derive(Debug, thiserror::Error)]
@@ -282,9 +351,23 @@ impl Linear {
         })
     }
 
-    /// `x W^T + b` over the last dimension of `x`.
+    /// Stores the weights in `precision`'s kind: [`Linear::forward`] then
+    /// computes in it.
+    pub(crate) fn set_precision(&mut self, precision: Precision) {
+        let kind = precision.kind();
+        self.weight = self.weight.to_kind(kind);
+        self.bias = self.bias.as_ref().map(|b| b.to_kind(kind));
+    }
+
+    /// `x W^T + b` over the last dimension of `x`, in the weights' kind
+    /// (`x` is cast to it where it differs; so is the result).
     pub(crate) fn forward(&self, x: &Tensor) -> Tensor {
-        x.linear(&self.weight, self.bias.as_ref())
+        let kind = self.weight.kind();
+        if x.kind() == kind {
+            x.linear(&self.weight, self.bias.as_ref())
+        } else {
+            x.to_kind(kind).linear(&self.weight, self.bias.as_ref())
+        }
     }
 }
 
@@ -388,6 +471,7 @@ impl Mlp {
         })
     }
 
+    /// In the layers' kind.
     fn forward(&self, x: &Tensor) -> Tensor {
         self.fc2.forward(&self.fc1.forward(x).gelu("none"))
     }
@@ -420,7 +504,7 @@ impl SelfAttention {
         })
     }
 
-    /// `x`: `[B, N, D]`. `rotate`, if given, is applied to the queries and
+    /// `x`: `[B, N, D]`; the result is in the projections' kind. `rotate`, if given, is applied to the queries and
     /// keys laid out as `[B, heads, N, head_dim]` (rotary position
     /// embeddings); `mask`, if given, is a bool `[N, N]` (true: query `i`
     /// may attend to key `j`), as `scaled_dot_product_attention` takes it.
@@ -440,18 +524,20 @@ impl SelfAttention {
             .permute([2, 0, 3, 1, 4]);
         let (mut q, mut k, v) = (qkv.get(0), qkv.get(1), qkv.get(2));
         if let Some(rotate) = rotate {
-            q = rotate(&q);
-            k = rotate(&k);
+            // The rotation's f32 tables promote bf16 queries and keys: back to v's kind.
+            q = rotate(&q).to_kind(v.kind());
+            k = rotate(&k).to_kind(v.kind());
         }
         let out = match self.logit_cap {
             None => Tensor::scaled_dot_product_attention(&q, &k, &v, mask, 0.0, false, None, false),
             Some(cap) => {
-                let logits = q.matmul(&k.transpose(-2, -1)) * (head_dim as f64).powf(-0.5);
+                let logits = q.matmul(&k.transpose(-2, -1)).to_kind(Kind::Float)
+                    * (head_dim as f64).powf(-0.5);
                 let mut logits = (logits / cap).tanh() * cap;
                 if let Some(mask) = mask {
                     logits = logits.masked_fill(&mask.logical_not(), f64::NEG_INFINITY);
                 }
-                logits.softmax(-1, Kind::Float).matmul(&v)
+                logits.softmax(-1, Kind::Float).to_kind(v.kind()).matmul(&v)
             }
         };
         self.output.forward(&out.transpose(1, 2).reshape([b, n, d]))
@@ -498,6 +584,15 @@ impl Block {
         }
     }
 
+    /// Computes the block's matmuls and attention in `precision` (see
+    /// [`Precision`]); its layer norms, scales and residual stream stay f32.
+    pub(crate) fn set_precision(&mut self, precision: Precision) {
+        self.attention.qkv.set_precision(precision);
+        self.attention.output.set_precision(precision);
+        self.mlp.fc1.set_precision(precision);
+        self.mlp.fc2.set_precision(precision);
+    }
+
     /// Applies the block to `x: [B, N, D]`; `rotate` as in the attention.
     pub(crate) fn forward(&self, x: &Tensor, rotate: Option<&dyn Fn(&Tensor) -> Tensor>) -> Tensor {
         self.forward_masked(x, rotate, None)
@@ -511,14 +606,25 @@ impl Block {
         rotate: Option<&dyn Fn(&Tensor) -> Tensor>,
         mask: Option<&Tensor>,
     ) -> Tensor {
-        let scaled = |h: Tensor, s: &Option<Tensor>| match s {
-            Some(s) => h * s,
-            None => h,
+        // Back to the residual stream's kind (a no-op in fp32).
+        let scaled = |h: Tensor, s: &Option<Tensor>| {
+            let h = h.to_kind(x.kind());
+            match s {
+                Some(s) => h * s,
+                None => h,
+            }
         };
         let h = self.attention.forward(&self.norm1.forward(x), rotate, mask);
         let x = scaled(h, &self.scale1) + x;
         let h = self.mlp.forward(&self.norm2.forward(&x));
         scaled(h, &self.scale2) + x
+    }
+}
+
+/// [`Block::set_precision`] on every block of `blocks`.
+pub(crate) fn set_blocks_precision(blocks: &mut [Block], precision: Precision) {
+    for block in blocks {
+        block.set_precision(precision);
     }
 }
 

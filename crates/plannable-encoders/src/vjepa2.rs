@@ -159,6 +159,11 @@ fn block(vb: &WeightsView, cfg: &BlockConfig, qkv_bias: bool) -> Result<Block, W
 }
 
 impl Encoder for Vjepa2 {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        crate::vit::set_blocks_precision(&mut self.blocks, precision);
+        true
+    }
+
     /// `vjepa2-vitl16-256` (other sizes likewise).
     fn name(&self) -> &str {
         &self.name

@@ -128,6 +128,11 @@ pub(crate) struct OfficialVjepaVit {
 }
 
 impl OfficialVjepaVit {
+    /// Its blocks' matmuls and attention in `precision`.
+    pub(crate) fn set_precision(&mut self, precision: crate::Precision) {
+        crate::vit::set_blocks_precision(&mut self.blocks, precision);
+    }
+
     /// The ViT of sizes `v` and pieces `variant` from `folder`'s tensors
     /// (under their official names at the root of the file), each checked
     /// against the sizes.
@@ -323,6 +328,11 @@ impl Vjepa21 {
 }
 
 impl Encoder for Vjepa21 {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        self.vit.set_precision(precision);
+        true
+    }
+
     /// `vjepa2.1-vitl16-384` (other sizes likewise).
     fn name(&self) -> &str {
         &self.name
@@ -584,5 +594,31 @@ mod tests {
         let thin = noise(&[1, 2, 3, 16, 64], 10);
         let msg = interpolating.forward_pixels(&thin).unwrap_err().to_string();
         assert!(msg.contains("H >= 32"), "{msg}");
+    }
+
+    /// bf16 blocks (`--precision bf16`) against fp32 on the V-JEPA 2.1
+    /// test folder (interleaved RoPE, interpolation and the video modality
+    /// embedding on): every token's cosine to fp32 at least 0.999.
+    #[test]
+    fn bf16_tokens_keep_a_cosine_of_0_999_to_fp32() {
+        let dir = vjepa21_folder(serde_json::json!({"img_temporal_dim_size": null}), |w| {
+            w.push(("video_mod_embed".into(), noise(&[1, 1, 64], 1)));
+        });
+        let mut model = Vjepa21::load(dir.path(), Device::Cpu).unwrap();
+        tch::manual_seed(0);
+        let histories = Tensor::randint(256, [1, 16, 256, 256, 3], (Kind::Uint8, Device::Cpu));
+        let fp32 = model.encode(&histories).unwrap();
+        assert!(model.set_precision(crate::Precision::Bf16));
+        let bf16 = model.encode(&histories).unwrap();
+        assert_eq!(bf16.kind(), Kind::Float);
+        let d = fp32.size()[4];
+        let cos =
+            Tensor::cosine_similarity(&fp32.reshape([-1, d]), &bf16.reshape([-1, d]), 1, 1e-12);
+        let (min, mean) = (
+            cos.min().double_value(&[]),
+            cos.mean(Kind::Double).double_value(&[]),
+        );
+        eprintln!("vjepa2.1 bf16 vs fp32: token cosine min {min:.6}, mean {mean:.6}");
+        assert!(min >= 0.999, "min token cosine {min}");
     }
 }

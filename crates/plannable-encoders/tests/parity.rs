@@ -5,7 +5,7 @@
 mod common;
 
 use common::{edited_copy, fixture, max_abs, synthetic_histories, tensors, HISTORY_SEED};
-use plannable_encoders::{Dinov2, Encoder, LoadError, VideoMaeV2, VideoPrism, Vjepa2};
+use plannable_encoders::{Dinov2, Encoder, LoadError, Precision, VideoMaeV2, VideoPrism, Vjepa2};
 use std::collections::HashMap;
 use std::path::Path;
 use tch::{Device, Tensor};
@@ -197,4 +197,60 @@ fn encoders_reject_bad_histories() {
         .unwrap_err()
         .to_string()
         .contains("[B, 3, H >= 14, W >= 14]"));
+}
+
+/// `--precision bf16` against fp32 on fixture `folder`: every output token's
+/// cosine to the fp32 token is at least 0.999 (issue 16's parity bar), the
+/// output stays float32, and fp32 is still the reference's within [`TOL`].
+fn check_bf16<E: Encoder>(
+    folder: &str,
+    load: impl FnOnce(&Path, Device) -> Result<E, LoadError>,
+    batch: i64,
+) {
+    let mut model = load(&fixture(folder), Device::Cpu).unwrap();
+    let histories = synthetic_histories(batch, HISTORY_SEED, 16, 256);
+    let fp32 = model.encode(&histories).unwrap();
+    check(
+        &format!("{folder} encode (fp32)"),
+        &fp32,
+        &tensors(&format!("{folder}/reference.safetensors"))["encode"],
+    );
+    assert!(model.set_precision(Precision::Bf16));
+    let bf16 = model.encode(&histories).unwrap();
+    assert_eq!(bf16.kind(), tch::Kind::Float);
+    assert_eq!(bf16.size(), fp32.size());
+    let d = *fp32.size().last().unwrap();
+    let cos = Tensor::cosine_similarity(&fp32.reshape([-1, d]), &bf16.reshape([-1, d]), 1, 1e-12);
+    let min = cos.min().double_value(&[]);
+    let mean = cos.mean(tch::Kind::Double).double_value(&[]);
+    eprintln!("{folder} bf16 vs fp32: token cosine min {min:.6}, mean {mean:.6}");
+    assert!(min >= 0.999, "{folder}: min token cosine {min} below 0.999");
+}
+
+#[test]
+fn bf16_dinov2_keeps_a_cosine_of_0_999_to_fp32() {
+    check_bf16("dinov2", Dinov2::load, 2);
+    check_bf16("dinov2_with_registers", Dinov2::load, 2);
+}
+
+#[test]
+fn bf16_vjepa2_keeps_a_cosine_of_0_999_to_fp32() {
+    check_bf16("vjepa2", Vjepa2::load, 1);
+}
+
+#[test]
+fn bf16_videomaev2_keeps_a_cosine_of_0_999_to_fp32() {
+    check_bf16("videomaev2", VideoMaeV2::load, 1);
+}
+
+#[test]
+fn bf16_videoprism_keeps_a_cosine_of_0_999_to_fp32() {
+    check_bf16("videoprism", VideoPrism::load, 1);
+}
+
+#[test]
+fn weight_free_encoders_refuse_bf16() {
+    let mut pixels = plannable_encoders::Pixels;
+    assert!(!pixels.set_precision(Precision::Bf16));
+    assert!(pixels.set_precision(Precision::Fp32));
 }

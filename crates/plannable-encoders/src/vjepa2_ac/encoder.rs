@@ -96,6 +96,11 @@ impl Vjepa2AcEncoder {
 }
 
 impl Encoder for Vjepa2AcEncoder {
+    fn set_precision(&mut self, precision: crate::Precision) -> bool {
+        self.vit.set_precision(precision);
+        true
+    }
+
     /// `vjepa2-ac-vitg16-256` for the release.
     fn name(&self) -> &str {
         &self.name
