@@ -67,24 +67,16 @@ fn range(cache: &Path, checkpoints: &str, out: &Path) -> std::process::Command {
     cmd
 }
 
-/// The per-dimension stds the gaussian-matched alternatives were drawn with,
-/// one list per model: `action_scales` (one per model) or, in results
-/// written before models each had their own, the single `action_scale`.
-fn action_stds(range: &Value) -> Vec<Vec<f64>> {
-    let scales: Vec<&Value> = match (&range["action_scales"], &range["action_scale"]) {
-        (Value::Array(list), _) => list.iter().collect(),
-        (_, scale @ Value::Object(_)) => vec![scale],
-        _ => panic!("no action scale in range.json: {range}"),
-    };
+/// The per-dimension stds each model's gaussian-matched alternatives were
+/// drawn with, by model label.
+fn action_stds(range: &Value) -> Vec<(String, Vec<f64>)> {
+    let scales = range["action_scales"].as_array().unwrap();
     scales
         .iter()
         .map(|s| {
-            s["std"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect()
+            let std = s["std"].as_array().unwrap();
+            let std = std.iter().map(|v| v.as_f64().unwrap()).collect();
+            (s["model"].as_str().unwrap().to_string(), std)
         })
         .collect()
 }
@@ -132,12 +124,25 @@ fn pipeline(name: &str, tmp: &Path) {
     let result = json(&out.join("range.json"));
     assert_eq!(result["demonstrations"], "all-no-success-filter");
     assert_eq!(result["config"]["alternatives"]["kind"], "gaussian-matched");
+    // Both models draw from the training split's recorded actions: 7
+    // non-zero stds each, the same for both (the same cache and split).
     let stds = action_stds(&result);
-    assert!(!stds.is_empty());
-    for std in &stds {
-        assert_eq!(std.len(), 7, "one std per action dimension: {std:?}");
-        assert!(std.iter().all(|s| *s > 1e-4), "{std:?}");
+    let labels: Vec<&str> = stds.iter().map(|(label, _)| label.as_str()).collect();
+    assert_eq!(
+        labels,
+        ["model", "random-init"],
+        "{}",
+        result["action_scales"]
+    );
+    for (label, std) in &stds {
+        assert_eq!(
+            std.len(),
+            7,
+            "{label}: one std per action dimension: {std:?}"
+        );
+        assert!(std.iter().all(|s| *s > 1e-4), "{label}: {std:?}");
     }
+    assert_eq!(stds[0].1, stds[1].1);
     let sweeps = result["sweeps"].as_array().unwrap();
     assert_eq!(sweeps.len(), 2, "{sweeps:?}");
     for (sweep, seed) in sweeps.iter().zip([0, 1]) {
