@@ -18,6 +18,12 @@ can take turns with it:
   decision, `iterations` cached rollouts of `candidates` x k blocks from a
   batch-1 history without gradients (the first request of a case warms up
   with one rollout first);
+- {"op": "decision-rerun", "tokens": n, "horizon": k}: the same decision the
+  way common research planners imagine (no KV cache): at every imagined step
+  the last `history` states and their blocks are re-run from scratch through
+  the whole predictor (plain block-causal attention over the window) and the
+  last step's prediction appended, `history` times the per-step work of the
+  cached rollout;
 - {"op": "train", "tokens": n}: the milliseconds of one training step on a
   random micro-batch: rollout, loss (MSE + cosine distance averaged over the
   steps), backward, torch.optim.AdamW (lr 1e-3, betas 0.9/0.999, eps 1e-8,
@@ -150,6 +156,33 @@ class Predictor(nn.Module):
         return torch.stack(predictions, 1)
 
 
+    def forward_window(self, latents, actions):
+        """z_{t+1} from one window of at most `history` steps, recomputed from scratch."""
+        steps = latents.shape[1]
+        x = self.embed(latents, actions)
+        rotary, mask = self.rotary_tokens(self.rotary_steps(steps), 0, steps), self.mask(steps)
+        for block in self.blocks:
+            x = block(x, rotary, None, mask)[0]
+        hidden = x.reshape(latents.shape[0], steps, self.n + 1, -1)
+        return self.readout(hidden[:, -1], latents[:, -1])
+
+    def rollout_rerun(self, history_latents, history_actions, candidates):
+        """The uncached rollout of common research planners: every imagined step
+        re-runs the last `history` states (and their blocks) from scratch."""
+        b, k = candidates.shape[:2]
+        h = history_latents.shape[1]
+        states = list(history_latents.expand(b, -1, -1, -1).unbind(1))
+        blocks = list(history_actions.expand(b, -1, -1).unbind(1))
+        predictions = []
+        for step in range(k):
+            blocks.append(candidates[:, step])
+            window = min(self.history, h + step)
+            z = self.forward_window(torch.stack(states[-window:], 1), torch.stack(blocks[-window:], 1))
+            states.append(z)
+            predictions.append(z)
+        return torch.stack(predictions, 1)
+
+
 def load(folder):
     cfg = json.loads((folder / "config.json").read_text())
     model = Predictor(cfg)
@@ -177,17 +210,22 @@ def check(model, folder, tokens):
     t = load_file(folder / "check.safetensors")
     with torch.no_grad():
         got = model.rollout(t["history_latents"], t["history_actions"], t["candidates"])
+        rerun = model.rollout_rerun(t["history_latents"], t["history_actions"], t["candidates"])
     emit(
         kind="check",
         tokens=tokens,
         horizon=t["candidates"].shape[1],
         max_abs_diff=(got - t["expected"]).abs().max().item(),
         max_abs=t["expected"].abs().max().item(),
+        # The re-running rollout's first step is the cached one's (later steps
+        # differ by design: the window's oldest tokens lose their context).
+        rerun_first_step_diff=(rerun[:, 0] - t["expected"][:, 0]).abs().max().item(),
     )
 
 
-def decision_case(model, cfg, args, horizon):
-    """One decision's inputs; returns a function running the decision, warmed up."""
+def decision_case(model, cfg, args, horizon, rerun=False):
+    """One decision's inputs; returns a function running the decision (cached,
+    or re-running the window when `rerun`), warmed up."""
     n, d, a, h = cfg["tokens_per_state"], cfg["latent_dim"], cfg["action_dim"], cfg["history"]
     history_latents = torch.randn(1, h, n, d)
     history_actions = torch.randn(1, h - 1, a)
@@ -195,7 +233,8 @@ def decision_case(model, cfg, args, horizon):
 
     def imagine():
         with torch.no_grad():
-            return model.rollout(history_latents, history_actions, plans).mean().item()
+            rollout = model.rollout_rerun if rerun else model.rollout
+            return rollout(history_latents, history_actions, plans).mean().item()
 
     imagine()
     return lambda: [imagine() for _ in range(args.iterations)]
@@ -246,8 +285,9 @@ def main():
             continue
         key = (request["op"], tokens, request.get("horizon"))
         if key not in cases:
-            if request["op"] == "decision":
-                cases[key] = decision_case(model, cfg, args, request["horizon"])
+            if request["op"] in ("decision", "decision-rerun"):
+                rerun = request["op"] == "decision-rerun"
+                cases[key] = decision_case(model, cfg, args, request["horizon"], rerun)
             else:
                 cases[key] = train_case(model, cfg, args)
         emit(kind="time", ms=elapsed_ms(cases[key]))

@@ -182,6 +182,7 @@ fn models(
                 predictor: PredictorChoice::Trained,
                 encoder_weights: cfg.encoder_weights.clone(),
                 device: cfg.device,
+                precision: Default::default(),
             };
             let (model, identity) = LiveWorldModel::load(&spec)?;
             Ok((dir.display().to_string(), identity.tokens, model))

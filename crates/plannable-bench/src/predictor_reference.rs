@@ -25,7 +25,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::predictor::{median, rollout_flops, DecisionCase, TrainStepCase};
 use plannable_model::resume::write_safetensors_atomic;
-use plannable_model::{Checkpoint, PredictorConfig};
+use plannable_model::{Checkpoint, Precision, PredictorConfig};
 
 /// What [`bench_predictor`] measures.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -50,6 +50,8 @@ pub struct PredictorBench {
     pub micro_batch: usize,
     /// Recursive rollout steps of a training window.
     pub h_train: usize,
+    /// The arithmetic of the Rust decisions: each is timed, taking turns.
+    pub precisions: Vec<Precision>,
 }
 
 impl PredictorBench {
@@ -68,6 +70,7 @@ impl PredictorBench {
             history: 4,
             micro_batch: 16,
             h_train: 5,
+            precisions: vec![Precision::Fp32],
         }
     }
 
@@ -100,10 +103,14 @@ pub struct DecisionRow {
     pub horizon: usize,
     /// Analytic FLOPs of one decision.
     pub flops: f64,
-    /// Rust (tch) milliseconds per decision.
-    pub rust_ms: f64,
-    /// PyTorch eager milliseconds per decision.
+    /// Rust (tch) milliseconds per decision, one per precision of the
+    /// bench ([`PredictorBench::precisions`]).
+    pub rust_ms: Vec<f64>,
+    /// PyTorch eager milliseconds per decision (KV-cached, fp32).
     pub pytorch_ms: f64,
+    /// PyTorch eager milliseconds per decision re-running the last
+    /// `history` states at every imagined step (no cache, fp32).
+    pub pytorch_rerun_ms: f64,
 }
 
 /// One training case: Rust and PyTorch medians per step.
@@ -129,6 +136,10 @@ pub struct CheckRow {
     pub max_abs_diff: f64,
     /// The largest absolute value of the Rust rollout.
     pub max_abs: f64,
+    /// The largest difference of the re-running rollout's first step to the
+    /// Rust rollout's (the same prediction; later steps differ by design).
+    #[serde(default)]
+    pub rerun_first_step_diff: Option<f64>,
 }
 
 /// The benchmark's results.
@@ -138,6 +149,8 @@ pub struct PredictorBenchReport {
     pub bench: PredictorBench,
     /// The PyTorch version the reference ran on.
     pub pytorch: String,
+    /// The CPU, in one line (model and bf16/AVX features).
+    pub cpu: String,
     /// One row per token count and horizon.
     pub decisions: Vec<DecisionRow>,
     /// One row per token count.
@@ -186,6 +199,32 @@ impl plannable_core::Classify for BenchError {
     fn is_input_error(&self) -> bool {
         false
     }
+}
+
+/// The CPU's model and its bf16/AVX features, read from `/proc/cpuinfo`.
+fn cpu_line() -> String {
+    let text = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = text
+        .lines()
+        .find_map(|l| {
+            let (key, value) = l.split_once(':')?;
+            (key.trim() == "model name").then(|| value.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".to_string());
+    let flags: Vec<&str> = text
+        .lines()
+        .find_map(|l| {
+            let (key, value) = l.split_once(':')?;
+            (key.trim() == "flags").then(|| value.split_whitespace().collect())
+        })
+        .unwrap_or_default();
+    let has = |f: &str| if flags.contains(&f) { "yes" } else { "no" };
+    format!(
+        "{model}; AMX-BF16 {}, AVX512-BF16 {}, AVX2 {}",
+        has("amx_bf16"),
+        has("avx512_bf16"),
+        has("avx2")
+    )
 }
 
 /// A work folder removed when dropped.
@@ -402,6 +441,7 @@ pub fn bench_predictor(
     let mut report = PredictorBenchReport {
         bench: bench.clone(),
         pytorch,
+        cpu: cpu_line(),
         decisions: Vec::new(),
         training: Vec::new(),
         checks: Vec::new(),
@@ -409,18 +449,42 @@ pub fn bench_predictor(
     for (tokens, checkpoint) in &models {
         let tokens = *tokens;
         report.checks.push(reference.check(tokens)?);
+        // The same weights (seed 0) once per precision.
+        let mut predictors = Vec::new();
+        for &precision in &bench.precisions {
+            let mut copy = Checkpoint::random_init(bench.model(tokens), 0, Device::Cpu)
+                .expect("the baseline configuration is valid");
+            copy.predictor.set_precision(precision);
+            predictors.push(copy);
+        }
         for &horizon in &bench.horizons {
-            let case = DecisionCase::new(
-                &checkpoint.predictor,
-                bench.history,
-                horizon,
-                bench.candidates,
-                bench.iterations,
-            );
-            case.imagine();
-            let request = json!({"op": "decision", "tokens": tokens, "horizon": horizon});
-            let (rust_ms, pytorch_ms) =
-                reference.take_turns(bench.repeats, request, || case.time())?;
+            let cases: Vec<DecisionCase> = predictors
+                .iter()
+                .map(|c| {
+                    DecisionCase::new(
+                        &c.predictor,
+                        bench.history,
+                        horizon,
+                        bench.candidates,
+                        bench.iterations,
+                    )
+                })
+                .collect();
+            cases.iter().for_each(DecisionCase::imagine);
+            let requests = ["decision", "decision-rerun"]
+                .map(|op| json!({"op": op, "tokens": tokens, "horizon": horizon}));
+            let mut ours = vec![Vec::new(); cases.len()];
+            let mut theirs = vec![Vec::new(); requests.len()];
+            for _ in 0..bench.repeats.max(1) {
+                for (case, times) in cases.iter().zip(ours.iter_mut()) {
+                    times.push(case.time() * 1e3);
+                }
+                for (request, times) in requests.iter().zip(theirs.iter_mut()) {
+                    times.push(reference.time(request.clone())?);
+                }
+            }
+            let rust_ms: Vec<f64> = ours.into_iter().map(median).collect();
+            let theirs: Vec<f64> = theirs.into_iter().map(median).collect();
             report.decisions.push(DecisionRow {
                 tokens,
                 horizon,
@@ -432,9 +496,11 @@ pub fn bench_predictor(
                         bench.candidates,
                     ),
                 rust_ms,
-                pytorch_ms,
+                pytorch_ms: theirs[0],
+                pytorch_rerun_ms: theirs[1],
             });
         }
+        // Training runs in fp32 whatever the decisions ran in.
         let mut case =
             TrainStepCase::new(checkpoint, bench.history, bench.h_train, bench.micro_batch);
         case.step();
@@ -491,32 +557,82 @@ impl PredictorBenchReport {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Baseline predictor (width 256, depth 4, heads 4, history {}) on the CPU, {} threads; \
+            "Baseline predictor (width 256, depth 4, heads 4, history {}) on the CPU ({}), {} threads; \
              Rust and PyTorch {} eager (the reference) taking turns, median of {} repetitions; \
              ratio < 1: Rust faster.\n",
-            b.history, b.threads, self.pytorch, b.repeats
+            b.history,
+            self.cpu,
+            b.threads,
+            self.pytorch,
+            b.repeats
         );
         let _ = writeln!(
             s,
-            "One CEM decision's predictor work ({} candidates x K x {} iterations, KV-cached rollout):\n",
-            b.candidates, b.iterations
+            "One CEM decision's predictor work ({} candidates x K x {} iterations): PyTorch fp32 \
+             re-running the last {} states from scratch at every imagined step (no cache, as common \
+             research planners do), PyTorch fp32 KV-cached (the same rollout as Rust's), and Rust's \
+             KV-cached rollout in each precision, with its ratio to both; GFLOP counts the cached \
+             work:\n",
+            b.candidates, b.iterations, b.history
         );
-        let decisions = self.decisions.iter().map(|r| {
+        let mut header =
+            "| latents | K | GFLOP | PyTorch re-run ms | PyTorch KV ms | PyTorch KV GFLOP/s |"
+                .to_string();
+        let mut rule = "|---|---:|---:|---:|---:|---:|".to_string();
+        for p in &b.precisions {
+            let _ = write!(
+                header,
+                " Rust {p} ms | Rust {p} GFLOP/s | Rust {p} / KV | Rust {p} / re-run |"
+            );
+            rule.push_str("---:|---:|---:|---:|");
+        }
+        let _ = writeln!(s, "{header}\n{rule}");
+        for r in &self.decisions {
             let rate = |ms: f64| r.flops / (ms * 1e-3) / 1e9;
-            format!(
-                "{} | {} | {:.2} | {}",
+            let _ = write!(
+                s,
+                "| {} | {} | {:.2} | {:.1} | {:.1} | {:.1} |",
                 latents(r.tokens),
                 r.horizon,
                 r.flops / 1e9,
-                versus(r.rust_ms, r.pytorch_ms, rate)
-            )
-        });
-        s.push_str(&versus_table(
-            "latents | K | GFLOP",
-            "---|---:|---:",
-            "GFLOP/s",
-            decisions,
-        ));
+                r.pytorch_rerun_ms,
+                r.pytorch_ms,
+                rate(r.pytorch_ms)
+            );
+            for &ms in &r.rust_ms {
+                let _ = write!(
+                    s,
+                    " {ms:.1} | {:.1} | {:.3} | {:.3} |",
+                    rate(ms),
+                    ms / r.pytorch_ms,
+                    ms / r.pytorch_rerun_ms
+                );
+            }
+            s.push('\n');
+        }
+        let (Some(&short), Some(&long)) = (b.horizons.first(), b.horizons.last()) else {
+            return s;
+        };
+        if long > short {
+            let _ = writeln!(s, "\nRust decision cost K = {long} / K = {short}:");
+            for &tokens in &b.token_counts {
+                let ms = |k: usize| {
+                    self.decisions
+                        .iter()
+                        .find(|r| r.tokens == tokens && r.horizon == k)
+                        .map(|r| r.rust_ms.clone())
+                };
+                if let (Some(a), Some(z)) = (ms(short), ms(long)) {
+                    let ratios: Vec<String> = b
+                        .precisions
+                        .iter()
+                        .zip(a.iter().zip(&z))
+                        .map(|(p, (a, z))| format!("{p} {:.2}", z / a))
+                        .collect();
+                    let _ = writeln!(s, "- {}: {}", latents(tokens), ratios.join(", "));
+                }
+            }
+        }
         let _ = writeln!(
             s,
             "\nTraining step (micro-batch {}, H_train {}: recursive rollout, backward, AdamW):\n",
@@ -530,7 +646,7 @@ impl PredictorBenchReport {
         s.push_str(&versus_table("latents", "---", "samples/s", training));
         s.push_str("\nSame model: the reference's rollout of the Rust weights and inputs differs by at most\n");
         for c in &self.checks {
-            let _ = writeln!(
+            let _ = write!(
                 s,
                 "- {:.1e} for {} (K = {}; largest |z| {:.2})",
                 c.max_abs_diff,
@@ -538,6 +654,12 @@ impl PredictorBenchReport {
                 c.horizon,
                 c.max_abs
             );
+            match c.rerun_first_step_diff {
+                Some(d) => {
+                    let _ = writeln!(s, "; the re-running rollout's first step by {d:.1e}");
+                }
+                None => s.push('\n'),
+            }
         }
         s
     }

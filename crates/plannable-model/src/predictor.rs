@@ -51,7 +51,7 @@
 use std::collections::HashMap;
 use std::sync::Mutex;
 
-use tch::nn::{self, Module};
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use serde::{Deserialize, Serialize};

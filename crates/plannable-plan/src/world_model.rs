@@ -12,8 +12,8 @@ use plannable_data::latents::{CacheManifest, LatentDtype};
 use plannable_encoders::zoo::{self, ZooError, AVAILABLE};
 use plannable_encoders::{PrivilegedState, TokenSpec};
 use plannable_model::{
-    Checkpoint, PredictorChoice, PredictorConfig, Standardiser, TrainedModel, TrainedModelError,
-    CONFIG_FILE,
+    Checkpoint, Precision, PredictorChoice, PredictorConfig, Standardiser, TrainedModel,
+    TrainedModelError, CONFIG_FILE,
 };
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -34,6 +34,8 @@ pub struct WorldModelSpec {
     pub encoder_weights: Option<PathBuf>,
     /// Where the encoder and the predictor run.
     pub device: Device,
+    /// The arithmetic of the predictor's rollouts.
+    pub precision: Precision,
 }
 
 /// What identifies a world model in a condition: the encoder and its
@@ -58,6 +60,10 @@ pub struct WorldModelIdentity {
     pub checkpoint_sha256: String,
     /// SHA-256 of the checkpoint's `stats.safetensors`.
     pub stats_sha256: String,
+    /// The arithmetic of the predictor's rollouts (absent: fp32, so fp32
+    /// conditions keep the hash they had before precision was a setting).
+    #[serde(skip_serializing_if = "Precision::is_fp32")]
+    pub predictor_precision: Precision,
 }
 
 impl WorldModelIdentity {
@@ -212,7 +218,8 @@ impl LiveWorldModel {
         spec: &WorldModelSpec,
     ) -> Result<(LiveWorldModel, WorldModelIdentity), WorldModelError> {
         let dir = &spec.checkpoint;
-        let model = TrainedModel::open(dir, spec.predictor, spec.device)?;
+        let mut model = TrainedModel::open(dir, spec.predictor, spec.device)?;
+        model.checkpoint.predictor.set_precision(spec.precision);
         let manifest = model.trained_on().clone();
         check_live_latents(dir, &manifest)?;
         let identity = WorldModelIdentity {
@@ -225,6 +232,7 @@ impl LiveWorldModel {
             predictor_config: model.checkpoint.predictor.config().clone(),
             checkpoint_sha256: model.weights_sha256.clone(),
             stats_sha256: model.stats_sha256.clone(),
+            predictor_precision: spec.precision,
         };
         let encoder = live_encoder(spec, &manifest, model.standardiser)?;
         Ok((
@@ -376,6 +384,7 @@ mod tests {
             predictor: PredictorChoice::Trained,
             encoder_weights: None,
             device: Device::Cpu,
+            precision: Default::default(),
         };
         let err = LiveWorldModel::load(&spec).err().unwrap();
         assert!(

@@ -72,6 +72,7 @@ fn live_latents_of_a_replayed_collected_episode_equal_the_cache() {
         predictor: PredictorChoice::Trained,
         encoder_weights: None,
         device: Device::Cpu,
+        precision: Default::default(),
     })
     .unwrap();
     assert_eq!(

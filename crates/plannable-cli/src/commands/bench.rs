@@ -55,6 +55,16 @@ pub struct PredictorBenchArgs {
     /// Every case in seconds: one repeat, decisions of 4 candidates x K x 1 iteration.
     #[arg(long)]
     quick: bool,
+    /// Arithmetic of the Rust decisions, comma-separated to time several
+    /// taking turns: fp32, or bf16 matmuls and attention (layer norms and
+    /// latents f32); the PyTorch references and training stay fp32.
+    #[arg(
+        long,
+        value_name = "fp32|bf16,...",
+        value_delimiter = ',',
+        default_value = "fp32"
+    )]
+    precision: Vec<plannable_model::Precision>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -211,6 +221,7 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> Cli
         PredictorBench::protocol(threads)
     };
     bench.repeats = args.repeats.unwrap_or(bench.repeats);
+    bench.precisions = args.precision;
     let python = PythonEnv::discover(venv)?;
     let script = PythonEnv::source_root().join("bench/predictor_reference.py");
     if !script.is_file() {

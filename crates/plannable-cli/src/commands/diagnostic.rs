@@ -13,7 +13,7 @@ use plannable_core::InvalidSetting;
 use plannable_data::latents::LatentCache;
 use plannable_eval::error::DiagError;
 use plannable_eval::measured::{load_models, DiagnosticModel, ModelInfo};
-use plannable_model::parse_device;
+use plannable_model::{parse_device, Precision};
 use plannable_report::result_folder::diagnostic_manifest;
 use plannable_results::diagnostics::DiagnosticResult;
 use serde::Serialize;
@@ -51,6 +51,11 @@ pub struct DiagnosticInputs {
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Arithmetic of the plannable predictors' rollouts: fp32, or bf16
+    /// matmuls and attention (layer norms, softmax, the score and the
+    /// latents stay f32); recorded as `predictor_precision` in manifest.json.
+    #[arg(long, value_name = "fp32|bf16", default_value_t = Precision::Fp32)]
+    pub precision: Precision,
 }
 
 impl DiagnosticInputs {
@@ -61,10 +66,17 @@ impl DiagnosticInputs {
         let device = parse_device(&self.device).context("--device")?;
         let writer = OutputLock::acquire(&self.out)?;
         let cache = LatentCache::open(&self.cache)?;
-        let models =
+        let mut models =
             load_models(&self.checkpoints, &cache, self.init_seed, device).map_err(failure)?;
+        for model in &mut models {
+            // Released models run their own predictor, in fp32.
+            if let DiagnosticModel::Trained(m) = model {
+                m.checkpoint.predictor.set_precision(self.precision);
+            }
+        }
         Ok(DiagnosticRun {
             command,
+            precision: self.precision,
             _writer: writer,
             cache,
             models,
@@ -80,6 +92,7 @@ pub type Measured<C, F> = DiagnosticResult<C, F, ModelInfo>;
 /// A diagnostic under way: its cache and models, opened, and its progress bar.
 pub struct DiagnosticRun {
     command: &'static str,
+    precision: Precision,
     _writer: OutputLock,
     /// The evaluated cache.
     pub cache: LatentCache,
@@ -110,13 +123,14 @@ impl DiagnosticRun {
     ) -> CliResult<(Measured<C, F>, usize)> {
         self.bar.finish_and_clear();
         let result = measured.map_err(failure)?;
-        let manifest = diagnostic_manifest(
+        let mut manifest = diagnostic_manifest(
             self.command,
             &result.config,
             &self.cache,
             &result.models,
             result.seconds,
         )?;
+        manifest["predictor_precision"] = self.precision.name().into();
         let written = write(&result, &manifest, dir)?;
         Ok((result, written.len()))
     }

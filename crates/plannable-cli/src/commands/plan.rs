@@ -425,6 +425,11 @@ struct ModelArgs {
     /// libtorch intra-op threads per worker job (default: cores / jobs, at least 1).
     #[arg(long, value_name = "N", value_parser = at_least_one::<usize>)]
     threads: Option<usize>,
+    /// Arithmetic of the predictor's rollouts: fp32, or bf16 matmuls and
+    /// attention (layer norms, softmax, the score and the latents stay f32);
+    /// part of the condition (its hash) when bf16.
+    #[arg(long, value_name = "fp32|bf16", default_value_t = plannable_model::Precision::Fp32)]
+    precision: plannable_model::Precision,
 }
 
 /// Runs the condition and reports where its results went.
@@ -514,6 +519,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
         predictor,
         encoder_weights: m.encoder_weights,
         device,
+        precision: m.precision,
     };
     let threads = m
         .threads
@@ -556,7 +562,10 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
             Feedback::Mpc => format!("MPC every {}", condition.model_loop.observe_every),
             Feedback::Imagination => "no feedback".to_string(),
         },
-        format_args!(", {threads} libtorch threads per job"),
+        format_args!(
+            ", {threads} libtorch threads per job, predictor in {}",
+            m.precision
+        ),
     );
     announce(&hash, &critic, &condition.plan, &scope);
     let report = with_progress(|on_episode| {
