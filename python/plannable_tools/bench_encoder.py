@@ -1,7 +1,7 @@
 """The PyTorch side of `plannable bench encoder`.
 
     python -m plannable_tools.bench_encoder prepare --encoder vjepa2 --out DIR
-    python -m plannable_tools.bench_encoder time --encoder vjepa2 --weights DIR --batch 1 --repeats 2
+    python -m plannable_tools.bench_encoder time --encoder vjepa2 --weights DIR --batch 1 --repeats 2 --precision fp32,bf16
 
 `prepare` writes a random-weight folder with the released ViT-L
 configuration in the layout plannable's Rust loader reads (transformers'
@@ -14,9 +14,12 @@ transformers (`Dinov2Model`, `VJEPA2Model`, `VideoMAEModel` for VideoMAEv2
 (the same network), `VideoPrismVisionModel`), and times what plannable's
 `encode` does for a batch of 16-frame 256x256 histories: the reference
 preprocessing (the transformers processor; for VideoMAEv2 a torch bilinear
-resize in place of OpenCV's) and the model, after one warm-up call. It
-prints one JSON line: seconds per call of the whole and of the model alone,
-or `{"unavailable": reason}` when there is no reference (V-JEPA 2.1 has no
+resize in place of OpenCV's) and the model, after one warm-up call, in each
+`--precision`: `fp32`, and `bf16` as a PyTorch user gets it, the fp32 model
+under `torch.autocast(device, dtype=torch.bfloat16)`; the precisions take
+turns call by call. It prints one JSON line: per precision, seconds per
+call of the whole and of the model alone, or `{"unavailable": reason}` when
+there is no reference (V-JEPA 2.1 has no
 transformers port; transformers may not be installed: it is not a runtime
 requirement of plannable).
 """
@@ -182,8 +185,8 @@ def reference(encoder, weights):
     raise KeyError(encoder)
 
 
-def time_reference(encoder, weights, batch, repeats, device):
-    """Seconds per call of the reference (preprocessing + model, and the model alone)."""
+def time_reference(encoder, weights, batch, repeats, device, precisions=("fp32",)):
+    """Seconds per call of the reference (preprocessing + model, and the model alone), per precision."""
     if encoder == "vjepa2.1":
         return {"unavailable": "V-JEPA 2.1 has no transformers port (its code lives in facebookresearch/vjepa2 only)"}
     if encoder == "pixels":
@@ -199,26 +202,28 @@ def time_reference(encoder, weights, batch, repeats, device):
     import numpy as np
 
     histories = np.random.default_rng(0).integers(0, 256, (batch, HISTORY_FRAMES, 256, 256, 3), dtype=np.uint8)
-    whole, alone = [], []
+    device_type = "cuda" if device.startswith("cuda") else "cpu"
+    runs = {p: {"seconds": [], "model_seconds": []} for p in precisions}
     with torch.no_grad():
         for i in range(repeats + 1):
-            start = time.perf_counter()
-            inputs = {k: v.to(device) if torch.is_tensor(v) else v for k, v in preprocess(histories).items()}
-            ready = time.perf_counter()
-            model(**inputs)
-            if device.startswith("cuda"):
-                torch.cuda.synchronize()
-            end = time.perf_counter()
-            if i > 0:
-                whole.append(end - start)
-                alone.append(end - ready)
+            for precision in precisions:
+                start = time.perf_counter()
+                inputs = {k: v.to(device) if torch.is_tensor(v) else v for k, v in preprocess(histories).items()}
+                ready = time.perf_counter()
+                with torch.autocast(device_type, dtype=torch.bfloat16, enabled=precision == "bf16"):
+                    model(**inputs)
+                if device.startswith("cuda"):
+                    torch.cuda.synchronize()
+                end = time.perf_counter()
+                if i > 0:
+                    runs[precision]["seconds"].append(end - start)
+                    runs[precision]["model_seconds"].append(end - ready)
     return {
         "reference": f"transformers {t.__version__} {type(model).__name__}"
         f" (attention: {model.config._attn_implementation})",
         "torch": torch.__version__,
         "threads": torch.get_num_threads(),
-        "seconds": whole,
-        "model_seconds": alone,
+        "runs": runs,
     }
 
 
@@ -234,11 +239,17 @@ def main(argv=None):
     t.add_argument("--batch", type=int, default=1)
     t.add_argument("--repeats", type=int, default=2)
     t.add_argument("--device", default="cpu")
+    t.add_argument("--precision", default="fp32", help="comma-separated: fp32 and/or bf16 (autocast)")
     args = parser.parse_args(argv)
     if args.command == "prepare":
         prepare(args.encoder, args.out)
     else:
-        print(json.dumps(time_reference(args.encoder, args.weights, args.batch, args.repeats, args.device)))
+        precisions = tuple(p for p in args.precision.split(",") if p)
+        unknown = [p for p in precisions if p not in ("fp32", "bf16")]
+        if unknown or not precisions:
+            raise SystemExit(f"--precision takes fp32 and/or bf16, got {args.precision!r}")
+        timing = time_reference(args.encoder, args.weights, args.batch, args.repeats, args.device, precisions)
+        print(json.dumps(timing))
     return 0
 
 

@@ -1,6 +1,7 @@
 //! The encoder benchmark (`plannable bench encoder`): seconds per `encode`
-//! call of a Rust encoder, and of its PyTorch reference run by
-//! `python -m plannable_tools.bench_encoder` on the same weights.
+//! call of a Rust encoder (in fp32 and/or bf16), and of its PyTorch
+//! reference run by `python -m plannable_tools.bench_encoder` on the same
+//! weights (fp32, and bf16 autocast), the two sides taking turns.
 
 use plannable_encoders::python_tools::PythonTools;
 use plannable_encoders::{EncodeError, Encoder, FRAME_SIZE, HISTORY_FRAMES};
@@ -52,6 +53,15 @@ impl plannable_core::Classify for BenchError {
     }
 }
 
+/// One precision's calls of the reference.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReferenceRun {
+    /// Seconds per call: preprocessing and model.
+    pub seconds: Vec<f64>,
+    /// Seconds per call: the model alone.
+    pub model_seconds: Vec<f64>,
+}
+
 /// The reference's timing, as `plannable_tools.bench_encoder time` prints it.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(untagged)]
@@ -64,10 +74,9 @@ pub enum ReferenceTiming {
         torch: String,
         /// torch's intra-op threads.
         threads: i64,
-        /// Seconds per call: preprocessing and model.
-        seconds: Vec<f64>,
-        /// Seconds per call: the model alone.
-        model_seconds: Vec<f64>,
+        /// Per precision (`fp32`; `bf16`: the fp32 model under
+        /// `torch.autocast(dtype=torch.bfloat16)`), its calls.
+        runs: std::collections::BTreeMap<String, ReferenceRun>,
     },
     /// No reference, and why.
     Unavailable {
@@ -144,7 +153,8 @@ pub fn prepare_random_weights(
 }
 
 /// Times the reference implementation of `encoder` on `weights` (`device`
-/// as `cpu`, `cuda` or `cuda:N`).
+/// as `cpu`, `cuda` or `cuda:N`) in each of `precisions` (`fp32`, `bf16`:
+/// autocast), call by call in turn.
 pub fn time_reference(
     tools: &PythonTools,
     encoder: &str,
@@ -152,8 +162,10 @@ pub fn time_reference(
     batch: usize,
     repeats: usize,
     device: &str,
+    precisions: &[&str],
 ) -> Result<ReferenceTiming, BenchError> {
     let (batch, repeats) = (batch.to_string(), repeats.to_string());
+    let precisions = precisions.join(",");
     let mut args = vec![
         "--encoder",
         encoder,
@@ -163,6 +175,8 @@ pub fn time_reference(
         &repeats,
         "--device",
         device,
+        "--precision",
+        &precisions,
     ];
     let weights = weights.map(|w| w.to_string_lossy().to_string());
     if let Some(w) = &weights {
@@ -187,10 +201,14 @@ mod tests {
     #[test]
     fn reference_lines_parse_both_ways() {
         let timed: ReferenceTiming = serde_json::from_str(
-            r#"{"reference": "transformers 5 X", "torch": "2.13", "threads": 2, "seconds": [1.5], "model_seconds": [1.0]}"#,
+            r#"{"reference": "transformers 5 X", "torch": "2.13", "threads": 2, "runs": {"fp32": {"seconds": [1.5], "model_seconds": [1.0]}, "bf16": {"seconds": [0.5], "model_seconds": [0.4]}}}"#,
         )
         .unwrap();
-        assert!(matches!(timed, ReferenceTiming::Timed { threads: 2, .. }));
+        let ReferenceTiming::Timed { threads, runs, .. } = timed else {
+            panic!("not timed")
+        };
+        assert_eq!(threads, 2);
+        assert_eq!(runs["bf16"].model_seconds, [0.4]);
         let none: ReferenceTiming = serde_json::from_str(r#"{"unavailable": "no port"}"#).unwrap();
         assert!(matches!(none, ReferenceTiming::Unavailable { .. }));
     }

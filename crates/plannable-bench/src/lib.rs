@@ -5,6 +5,7 @@
 //! - [`sim`]: env steps/s through the Meta-World worker against plain
 //!   Python, and branch-rollout throughput;
 //! - [`plan`]: decisions/s of the exact-dynamics planner and its IPC share;
+//! - [`matmul`]: this machine's fp32 and bf16 matmul peak, for headers;
 //! - [`encoder`]: seconds per history of a Rust encoder against its PyTorch
 //!   (transformers) reference;
 //! - [`predictor`] and [`predictor_reference`]: one CEM decision's predictor
@@ -16,6 +17,7 @@
 
 pub mod control_step;
 pub mod encoder;
+pub mod matmul;
 pub mod plan;
 pub mod policy;
 pub mod predictor;

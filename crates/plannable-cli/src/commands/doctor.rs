@@ -32,6 +32,25 @@ pub fn run(venv: Option<&Path>) -> CliResult {
             "not available (CPU only; --device cuda needs an NVIDIA GPU and driver)".to_string()
         },
     );
+    let cpu = plannable_core::cpu::detect();
+    line(
+        true,
+        "cpu",
+        cpu.line().strip_prefix("CPU: ").unwrap_or_default(),
+    );
+    line(
+        true,
+        "matmul",
+        &plannable_bench::matmul::measure()
+            .line()
+            .replacen("matmul peak ", "peak ", 1),
+    );
+    if !cpu.has_fast_bf16() {
+        println!(
+            "        {:<12} no AMX-BF16 or AVX512-BF16: --precision bf16 is emulated here and usually slower than fp32",
+            ""
+        );
+    }
     match PythonEnv::discover(venv) {
         Err(e) => {
             line(false, "virtualenv", &e.to_string());

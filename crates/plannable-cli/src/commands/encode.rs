@@ -1,11 +1,11 @@
 //! `plannable encode`.
 
-use crate::exit::{CliResult, WithContext};
+use crate::exit::{CliResult, UsageError, WithContext};
 use crate::progress;
 use clap::{Args, ValueEnum};
 use plannable_data::latents::LatentDtype;
 use plannable_encoders::stage::{encode_dataset, EncodeConfig, LatentSource};
-use plannable_encoders::{zoo, TokenSpec};
+use plannable_encoders::{zoo, Encoder, Precision, TokenSpec};
 use std::path::PathBuf;
 
 /// Storage precision of the cache.
@@ -55,12 +55,48 @@ pub struct EncodeArgs {
     /// Storage precision of the latents.
     #[arg(long, value_enum, default_value = "f32")]
     dtype: DtypeArg,
+    /// Arithmetic of the ViT encoders' blocks: `fp32`, or `bf16` (matmuls
+    /// and attention in bfloat16; layer norms, softmax and outputs in f32;
+    /// token cosine to fp32 >= 0.999 on the parity fixtures). Latents are
+    /// stored as --dtype says either way; the manifest's preprocessing
+    /// records bf16. Fast where the CPU has AMX-BF16 or AVX512-BF16
+    /// (`plannable doctor` says), and on CUDA.
+    #[arg(long, default_value_t = Precision::Fp32, value_parser = precision_arg)]
+    precision: Precision,
     /// Histories per encoder call.
     #[arg(long, default_value_t = 16)]
     batch: usize,
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
+}
+
+/// `fp32` or `bf16`.
+pub(crate) fn precision_arg(text: &str) -> Result<Precision, String> {
+    text.parse()
+}
+
+/// Sets `encoder`'s precision; bf16 is refused for encoders without
+/// transformer blocks (the weight-free ones).
+pub(crate) fn apply_precision(encoder: &mut dyn Encoder, precision: Precision) -> CliResult {
+    if encoder.set_precision(precision) {
+        Ok(())
+    } else {
+        Err(UsageError(format!(
+            "--precision {precision}: `{}` has no transformer blocks (only fp32 applies)",
+            encoder.name()
+        ))
+        .into())
+    }
+}
+
+/// The manifest's preprocessing text: the encoder's, with the precision
+/// appended where it is not fp32 (so fp32 caches keep their text and resume).
+pub(crate) fn preprocessing_text(preprocessing: &str, precision: Precision) -> String {
+    match precision {
+        Precision::Fp32 => preprocessing.to_string(),
+        other => format!("{preprocessing}; {}", other.description()),
+    }
 }
 
 /// `0-99` or `0,3,7-9`: episode indices and inclusive ranges.
@@ -90,7 +126,18 @@ fn episode_list(text: &str) -> Result<Vec<u64>, String> {
 /// Encodes and reports where the cache went.
 pub fn run(args: EncodeArgs) -> CliResult {
     let device = plannable_model::parse_device(&args.device).context("--device")?;
-    let source = zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
+    let mut source = zoo::load_source(&args.encoder, args.weights.as_deref(), device)?;
+    match &mut source {
+        zoo::Source::Encoder(loaded) => apply_precision(loaded.encoder.as_mut(), args.precision)?,
+        zoo::Source::State(_) if args.precision != Precision::Fp32 => {
+            return Err(UsageError(format!(
+                "--precision {}: `{}` is the simulator's state, not an encoder",
+                args.precision, args.encoder
+            ))
+            .into())
+        }
+        zoo::Source::State(_) => {}
+    }
     let cfg = EncodeConfig {
         tokens: args.tokens,
         dtype: match args.dtype {
@@ -100,7 +147,7 @@ pub fn run(args: EncodeArgs) -> CliResult {
         batch: args.batch,
         device,
         weights_sha256: source.weights_sha256(),
-        preprocessing: source.preprocessing().to_string(),
+        preprocessing: preprocessing_text(source.preprocessing(), args.precision),
         camera: args.camera.clone(),
         episodes: args.episodes.clone(),
     };

@@ -1,0 +1,114 @@
+//! This machine's measured matmul peak through libtorch: GFLOP/s of a square
+//! fp32 and bf16 matmul on one thread and on all of libtorch's threads. The
+//! one line [`MatmulPeak::line`] goes beside [`plannable_core::cpu`]'s CPU
+//! line in `plannable doctor` and in benchmark headers, so a reader can tell
+//! what a number means on this machine (bf16 runs several times faster than
+//! fp32 where the CPU has AMX-BF16, and slower where it is emulated).
+
+use serde::Serialize;
+use std::time::Instant;
+use tch::{Device, Kind, Tensor};
+
+/// The side of the square matrices timed.
+pub const SIDE: i64 = 2048;
+
+/// GFLOP/s of a `SIDE x SIDE` matmul (the best of a few calls after a warm-up).
+#[derive(Clone, Debug, Serialize)]
+pub struct MatmulPeak {
+    /// The matrices' side.
+    pub side: i64,
+    /// libtorch's intra-op threads of the "all threads" columns.
+    pub threads: i64,
+    /// fp32, one thread.
+    pub fp32_one_thread: f64,
+    /// fp32, all threads.
+    pub fp32_all_threads: f64,
+    /// bf16, one thread.
+    pub bf16_one_thread: f64,
+    /// bf16, all threads.
+    pub bf16_all_threads: f64,
+}
+
+/// GFLOP/s of `a.matmul(b)`: the best of `calls` calls after one warm-up.
+fn gflops(a: &Tensor, b: &Tensor, calls: usize) -> f64 {
+    let n = a.size()[0] as f64;
+    let flops = 2.0 * n * n * n;
+    let _ = a.matmul(b);
+    let best = (0..calls)
+        .map(|_| {
+            let start = Instant::now();
+            let c = a.matmul(b);
+            drop(c);
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min);
+    flops / best / 1e9
+}
+
+/// Measures the peak on the CPU (about a second); libtorch's thread count is
+/// restored afterwards.
+pub fn measure() -> MatmulPeak {
+    measure_side(SIDE, 3)
+}
+
+/// [`measure`] with `side x side` matrices and `calls` timed calls each.
+pub fn measure_side(side: i64, calls: usize) -> MatmulPeak {
+    let threads = tch::get_num_threads().max(1) as i64;
+    tch::manual_seed(0);
+    let a = Tensor::randn([side, side], (Kind::Float, Device::Cpu));
+    let b = Tensor::randn([side, side], (Kind::Float, Device::Cpu));
+    let (a16, b16) = (a.to_kind(Kind::BFloat16), b.to_kind(Kind::BFloat16));
+    let peak = tch::no_grad(|| {
+        let fp32_all_threads = gflops(&a, &b, calls);
+        let bf16_all_threads = gflops(&a16, &b16, calls);
+        tch::set_num_threads(1);
+        let fp32_one_thread = gflops(&a, &b, calls);
+        let bf16_one_thread = gflops(&a16, &b16, calls);
+        tch::set_num_threads(threads as i32);
+        MatmulPeak {
+            side,
+            threads,
+            fp32_one_thread,
+            fp32_all_threads,
+            bf16_one_thread,
+            bf16_all_threads,
+        }
+    });
+    peak
+}
+
+impl MatmulPeak {
+    /// E.g. `matmul peak (2048^2, libtorch): fp32 140 GFLOP/s on 1 thread,
+    /// 270 on 2; bf16 1200 on 1, 2300 on 2 (bf16/fp32 8.6x on 1 thread)`.
+    pub fn line(&self) -> String {
+        format!(
+            "matmul peak ({s}x{s}, libtorch): fp32 {:.0} GFLOP/s on 1 thread, {:.0} on {t}; bf16 {:.0} on 1, {:.0} on {t} (bf16/fp32 {:.1}x on 1 thread)",
+            self.fp32_one_thread,
+            self.fp32_all_threads,
+            self.bf16_one_thread,
+            self.bf16_all_threads,
+            self.bf16_one_thread / self.fp32_one_thread.max(1e-9),
+            s = self.side,
+            t = self.threads,
+        )
+    }
+}
+
+/// The two header lines of a benchmark: the CPU's and the matmul peak's.
+pub fn header_lines() -> [String; 2] {
+    [plannable_core::cpu::detect().line(), measure().line()]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_small_peak_is_positive_and_restores_the_threads() {
+        let before = tch::get_num_threads();
+        let peak = measure_side(128, 1);
+        assert_eq!(tch::get_num_threads(), before);
+        assert!(peak.fp32_one_thread > 0.0 && peak.bf16_all_threads > 0.0);
+        assert!(peak.line().starts_with("matmul peak (128x128"));
+    }
+}
