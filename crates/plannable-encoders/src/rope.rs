@@ -26,13 +26,17 @@ pub(crate) enum RopeLayout {
     Interleaved,
 }
 
-/// The rotation tables of one token layout.
+/// The rotation tables of one token layout, over the whole head: `out = x
+/// cos + swap(x) sin`, where `swap` exchanges the channels of each pair
+/// `(2m, 2m+1)` and the pair's sign (`r_2m = -x_(2m+1)`) is folded into the
+/// sine table; the unrotated tail has cosine 1 and sine 0. Element by
+/// element the same products and sum as rotating segment by segment, in
+/// four tensor passes instead of some thirty.
 pub(crate) struct Rope {
-    /// Channels per axis segment.
-    segment: i64,
-    /// Per axis (depth, height, width): `[N, segment]` cosines and sines.
-    cos: [Tensor; 3],
-    sin: [Tensor; 3],
+    /// `[N, head_dim]` cosines (1 on the tail).
+    cos: Tensor,
+    /// `[N, head_dim]` sines, negated on the even channel of each pair (0 on the tail).
+    sin: Tensor,
 }
 
 /// The (depth, height, width) positions, as float32 `[N]` tensors, of
@@ -67,30 +71,42 @@ impl Rope {
             (spread(angle.cos()), spread(angle.sin()))
         };
         let [(cd, sd), (ch, sh), (cw, sw)] = [0, 1, 2].map(|axis| table(&positions[axis]));
+        let tokens = positions[0].size()[0];
+        // The tables cover whole pairs; an odd last channel passes through in `apply`.
+        let even = head_dim - head_dim % 2;
+        let tail = even - 3 * segment;
+        let ones = Tensor::ones([tokens, tail], (Kind::Float, device));
+        let zeros = Tensor::zeros([tokens, tail], (Kind::Float, device));
+        let cos = Tensor::cat(&[cd, ch, cw, ones], -1);
+        let sin = Tensor::cat(&[sd, sh, sw, zeros], -1);
+        // -1 on even channels, +1 on odd ones.
+        let sign = Tensor::from_slice(&[-1.0f32, 1.0])
+            .to_device(device)
+            .repeat([even / 2]);
         Rope {
-            segment,
-            cos: [cd, ch, cw],
-            sin: [sd, sh, sw],
+            cos,
+            sin: sin * sign,
         }
     }
 
     /// Rotates queries or keys `[B, heads, N, head_dim]`.
+    /// A bf16 `x` comes back f32 (the tables are f32).
     pub(crate) fn apply(&self, x: &Tensor) -> Tensor {
-        let s = self.segment;
-        let head_dim = x.size()[3];
-        let mut parts: Vec<Tensor> = (0..3)
-            .map(|axis| {
-                let seg = x.narrow(3, axis as i64 * s, s);
-                let pairs = seg.unflatten(-1, [-1, 2]).unbind(-1);
-                let turned =
-                    Tensor::stack(&[-&pairs[1], pairs[0].shallow_clone()], -1).flatten(-2, -1);
-                seg * &self.cos[axis] + turned * &self.sin[axis]
-            })
-            .collect();
-        if 3 * s < head_dim {
-            parts.push(x.narrow(3, 3 * s, head_dim - 3 * s));
+        let (head_dim, even) = (x.size()[3], self.cos.size()[1]);
+        if head_dim > even {
+            let rotated = self.apply(&x.narrow(3, 0, even));
+            return Tensor::cat(
+                &[
+                    rotated,
+                    x.narrow(3, even, head_dim - even).to_kind(Kind::Float),
+                ],
+                -1,
+            );
         }
-        Tensor::cat(&parts, -1)
+        let swapped = x.unflatten(-1, [-1, 2]).flip([-1]).flatten(-2, -1);
+        let mut out = x * &self.cos;
+        out += swapped * &self.sin;
+        out
     }
 }
 
