@@ -151,7 +151,7 @@ pub fn load_models(
                 }
                 None => baseline_random_init(label, cache, init_seed, device),
             };
-            measured.map(DiagnosticModel::Trained)
+            measured.map(|m| DiagnosticModel::Trained(Box::new(m)))
         })
         .collect()
 }
@@ -160,7 +160,7 @@ pub fn load_models(
 /// control), or a released world model with its own predictor.
 pub enum DiagnosticModel {
     /// A checkpoint of `plannable train`, or `random-init`.
-    Trained(MeasuredModel),
+    Trained(Box<MeasuredModel>),
     /// The released V-JEPA 2-AC (a `convert-weights --encoder vjepa2-ac` folder).
     Released(Box<ReleasedModel>),
 }
@@ -178,7 +178,7 @@ impl std::fmt::Debug for DiagnosticModel {
 impl DiagnosticModel {
     fn imaginer(&self) -> &dyn Imaginer {
         match self {
-            DiagnosticModel::Trained(m) => m,
+            DiagnosticModel::Trained(m) => m.as_ref(),
             DiagnosticModel::Released(m) => m.as_ref(),
         }
     }
