@@ -173,8 +173,8 @@ fn bad_inputs_are_refused_with_one_sentence() {
     let unparsed = [
         (
             untrained(&["--alternatives", "perturbed"]),
-            "'perturbed' for '--alternatives <ALTERNATIVES>': expected `random` or \
-             `perturbed:SIGMA`",
+            "'perturbed' for '--alternatives <ALTERNATIVES>': expected `random`, \
+             `perturbed:SIGMA` (e.g. perturbed:0.25) or `gaussian-matched`",
         ),
         (
             untrained(&["--horizon", "5,x"]),
@@ -185,8 +185,8 @@ fn bad_inputs_are_refused_with_one_sentence() {
             "'x' for '--lookahead <LOOKAHEAD>'",
         ),
         (
-            untrained(&["--distance", "l1"]),
-            "[possible values: cosine, squared-euclidean]",
+            untrained(&["--distance", "l2"]),
+            "[possible values: cosine, squared-euclidean, l1]",
         ),
     ];
     for (o, expected) in unparsed {
