@@ -58,7 +58,7 @@ pub fn measure_side(side: i64, calls: usize) -> MatmulPeak {
     let a = Tensor::randn([side, side], (Kind::Float, Device::Cpu));
     let b = Tensor::randn([side, side], (Kind::Float, Device::Cpu));
     let (a16, b16) = (a.to_kind(Kind::BFloat16), b.to_kind(Kind::BFloat16));
-    let peak = tch::no_grad(|| {
+    tch::no_grad(|| {
         let fp32_all_threads = gflops(&a, &b, calls);
         let bf16_all_threads = gflops(&a16, &b16, calls);
         tch::set_num_threads(1);
@@ -73,8 +73,7 @@ pub fn measure_side(side: i64, calls: usize) -> MatmulPeak {
             bf16_one_thread,
             bf16_all_threads,
         }
-    });
-    peak
+    })
 }
 
 impl MatmulPeak {
