@@ -80,13 +80,21 @@ impl MatmulPeak {
     /// E.g. `matmul peak (2048^2, libtorch): fp32 140 GFLOP/s on 1 thread,
     /// 270 on 2; bf16 1200 on 1, 2300 on 2 (bf16/fp32 8.6x on 1 thread)`.
     pub fn line(&self) -> String {
+        let ratio = self.bf16_one_thread / self.fp32_one_thread.max(1e-9);
+        if self.threads == 1 {
+            return format!(
+                "matmul peak ({s}x{s}, libtorch, 1 thread): fp32 {:.0} GFLOP/s, bf16 {:.0} (bf16/fp32 {ratio:.1}x)",
+                self.fp32_one_thread.max(self.fp32_all_threads),
+                self.bf16_one_thread.max(self.bf16_all_threads),
+                s = self.side,
+            );
+        }
         format!(
-            "matmul peak ({s}x{s}, libtorch): fp32 {:.0} GFLOP/s on 1 thread, {:.0} on {t}; bf16 {:.0} on 1, {:.0} on {t} (bf16/fp32 {:.1}x on 1 thread)",
+            "matmul peak ({s}x{s}, libtorch): fp32 {:.0} GFLOP/s on 1 thread, {:.0} on {t}; bf16 {:.0} on 1, {:.0} on {t} (bf16/fp32 {ratio:.1}x on 1 thread)",
             self.fp32_one_thread,
             self.fp32_all_threads,
             self.bf16_one_thread,
             self.bf16_all_threads,
-            self.bf16_one_thread / self.fp32_one_thread.max(1e-9),
             s = self.side,
             t = self.threads,
         )
