@@ -12,11 +12,14 @@
 //!   work and one training step, against the same model in PyTorch eager;
 //! - [`control_step`]: one learned-model control step split into encode,
 //!   plan and step;
+//! - [`lockstep`]: CEM decisions/s with `M` episodes' candidates in one
+//!   predictor call;
 //! - [`policy`]: proposals through openpi's protocol (msgpack-numpy against
 //!   openpi-client's, a loopback request against the in-process proposal).
 
 pub mod control_step;
 pub mod encoder;
+pub mod lockstep;
 pub mod matmul;
 pub mod plan;
 pub mod policy;

@@ -476,22 +476,150 @@ impl Predictor {
         history_actions: &Tensor,
         candidates: &Tensor,
     ) -> Tensor {
-        let (b, k, h) = self.check_rollout(history_latents, history_actions, candidates);
+        self.check_rollout(history_latents, history_actions, candidates);
+        self.rollout_groups(history_latents, history_actions, candidates, None)
+    }
+
+    /// [`Predictor::rollout`] of several histories at once (lockstep
+    /// batching of several episodes): `history_latents` `[G, H, N, D]` and
+    /// `history_actions` `[G, H - 1, action_dim]` are `G` histories;
+    /// `candidates` `[B, K, action_dim]` are theirs in order, `groups[g]` of
+    /// history `g` (`B` = their sum). Each history runs on its own (at batch
+    /// 1, as in `rollout`), its cache and last state are repeated
+    /// `groups[g]` times, and every imagined step runs all `B` candidates at
+    /// once. Row for row bit-identical to [`Predictor::rollout`] of each
+    /// history alone with its candidates, where libtorch computes a row of a
+    /// matrix product independently of the others (its fp32 CPU kernels do:
+    /// tested in `plannable-plan`'s lockstep module).
+    ///
+    /// # Panics
+    /// If the shapes disagree with each other, `groups` or the configuration.
+    pub fn rollout_grouped(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+        groups: &[i64],
+    ) -> Tensor {
+        let g = history_latents.size().first().copied().unwrap_or(0);
+        let b = candidates.size().first().copied().unwrap_or(0);
+        assert!(
+            g == groups.len() as i64
+                && groups.iter().all(|&n| n >= 1)
+                && groups.iter().sum::<i64>() == b,
+            "rollout_grouped: {g} histories and {b} candidates do not match the groups {groups:?}"
+        );
+        for (i, &n) in groups.iter().enumerate() {
+            let start = groups[..i].iter().sum::<i64>();
+            self.check_rollout(
+                &history_latents.narrow(0, i as i64, 1),
+                &history_actions.narrow(0, i as i64, 1),
+                &candidates.narrow(0, start, n),
+            );
+        }
+        self.rollout_groups(history_latents, history_actions, candidates, Some(groups))
+    }
+
+    /// The KV-cached rollout: with `groups`, of one history per group (each
+    /// run alone, then repeated over its candidates), else of the history
+    /// (batch 1 or `B`) expanded over the candidates.
+    fn rollout_groups(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+        groups: Option<&[i64]>,
+    ) -> Tensor {
+        let (b, k, h) = (
+            candidates.size()[0],
+            candidates.size()[1],
+            history_latents.size()[1],
+        );
         let (n, d) = (self.cfg.tokens_per_state as i64, self.cfg.latent_dim as i64);
         let keep = (self.cfg.history as i64 - 1) * (n + 1);
         let rotary_all = self.rotary_steps(h + k);
+        // The histories as run (one, or one per group) and how many
+        // candidates each one's rows spread to.
+        let histories: Vec<(Tensor, Tensor, i64)> = match groups {
+            None => vec![(
+                history_latents.shallow_clone(),
+                history_actions.shallow_clone(),
+                b,
+            )],
+            Some(groups) => groups
+                .iter()
+                .enumerate()
+                .map(|(i, &count)| {
+                    (
+                        history_latents.narrow(0, i as i64, 1),
+                        history_actions.narrow(0, i as i64, 1),
+                        count,
+                    )
+                })
+                .collect(),
+        };
+        // Each history's tensor expanded to its candidates (a view), then
+        // the groups' concatenated.
+        let spread = |parts: Vec<(Tensor, i64)>| -> Tensor {
+            let mut expanded: Vec<Tensor> = parts
+                .into_iter()
+                .map(|(t, count)| {
+                    let mut shape = t.size();
+                    if shape[0] == count {
+                        return t;
+                    }
+                    shape[0] = count;
+                    t.expand(&shape, false)
+                })
+                .collect();
+            if expanded.len() == 1 {
+                expanded.pop().expect("one part")
+            } else {
+                Tensor::cat(&expanded, 0)
+            }
+        };
         let mut caches: Vec<Option<KeyValues>> = (0..self.blocks.len()).map(|_| None).collect();
         if h > 1 && keep > 0 {
-            let mut x = self.embed(&history_latents.narrow(1, 0, h - 1), history_actions);
             let rotary = self.rotary_tokens(&rotary_all, 0, h - 1);
             let mask = self.mask(h as usize - 1);
-            for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
-                let (out, kv) = block.forward(&x, &rotary, None, Some(&mask), self.half_block(i));
-                x = out;
-                *cache = Some(expand_batch(trim(kv, keep), b));
+            let mut per_history: Vec<Vec<(KeyValues, i64)>> =
+                (0..self.blocks.len()).map(|_| Vec::new()).collect();
+            for (latents, actions, count) in &histories {
+                let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions);
+                for (i, block) in self.blocks.iter().enumerate() {
+                    let (out, kv) =
+                        block.forward(&x, &rotary, None, Some(&mask), self.half_block(i));
+                    x = out;
+                    per_history[i].push((trim(kv, keep), *count));
+                }
+            }
+            for (cache, parts) in caches.iter_mut().zip(per_history) {
+                let (keys, values): (Vec<_>, Vec<_>) = parts
+                    .into_iter()
+                    .map(|(kv, count)| ((kv.keys, count), (kv.values, count)))
+                    .unzip();
+                *cache = Some(KeyValues {
+                    keys: spread(keys),
+                    values: spread(values),
+                });
             }
         }
-        let mut z = history_latents.select(1, h - 1).expand([b, n, d], false);
+        let last: Vec<(Tensor, i64)> = histories
+            .iter()
+            .map(|(latents, _, count)| (latents.select(1, h - 1), *count))
+            .collect();
+        let mut z = spread(last);
+        if groups.is_some_and(|g| g.len() > 1) {
+            // Concatenated, the last states are contiguous; laid out as a
+            // lone history's expanded view is (not contiguous), the first
+            // step's input projection takes the same matmul-then-bias path
+            // in libtorch (a contiguous input takes a fused addmm, which
+            // rounds differently).
+            let padded = Tensor::zeros([b, n, d + 1], (z.kind(), z.device()));
+            let mut view = padded.narrow(2, 0, d);
+            view.copy_(&z);
+            z = view;
+        }
         let mut predictions = Vec::with_capacity(k as usize);
         for step in 0..k {
             let mut x = self.embed(&z.unsqueeze(1), &candidates.narrow(1, step, 1));
@@ -702,19 +830,6 @@ fn trim(kv: KeyValues, keep: i64) -> KeyValues {
     KeyValues {
         keys: kv.keys.narrow(2, len - keep, keep),
         values: kv.values.narrow(2, len - keep, keep),
-    }
-}
-
-/// Expands a batch-1 cache entry to `b` (a view; no copy).
-fn expand_batch(kv: KeyValues, b: i64) -> KeyValues {
-    let mut shape = kv.keys.size();
-    if shape[0] == b {
-        return kv;
-    }
-    shape[0] = b;
-    KeyValues {
-        keys: kv.keys.expand(&shape, false),
-        values: kv.values.expand(&shape, false),
     }
 }
 

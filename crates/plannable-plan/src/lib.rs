@@ -21,6 +21,7 @@ pub mod closed_loop;
 pub mod frame_history;
 pub mod latent_history;
 pub mod live_encoder;
+pub mod lockstep;
 pub mod model_critic;
 pub mod model_planner;
 pub mod model_run;

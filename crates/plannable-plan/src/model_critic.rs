@@ -5,6 +5,7 @@
 
 use crate::cem::Critic;
 use crate::latent_history::LatentHistory;
+use crate::lockstep::Member;
 use plannable_core::protocol::BLOCK_DIM;
 use plannable_model::{score, Distance, Predictor};
 use std::time::{Duration, Instant};
@@ -16,7 +17,10 @@ pub struct ModelCritic<'a> {
     history: &'a LatentHistory,
     target: &'a Tensor,
     distance: Distance,
-    /// Wall time spent imagining and scoring (including the device round trip).
+    /// The lockstep group the candidates are scored with, if any.
+    lockstep: Option<&'a Member>,
+    /// Wall time spent imagining and scoring (including the device round
+    /// trip and, in lockstep, the wait for the other episodes).
     pub elapsed: Duration,
 }
 
@@ -33,8 +37,16 @@ impl<'a> ModelCritic<'a> {
             history,
             target,
             distance,
+            lockstep: None,
             elapsed: Duration::ZERO,
         }
+    }
+
+    /// Scores through `member`'s lockstep group (one predictor call for the
+    /// whole group; the same scores) instead of alone, when given.
+    pub fn in_lockstep(mut self, member: Option<&'a Member>) -> Self {
+        self.lockstep = member;
+        self
     }
 }
 
@@ -53,6 +65,17 @@ impl Critic for ModelCritic<'_> {
         let start = Instant::now();
         let blocks = candidate_tensor(candidates, horizon, self.predictor.device());
         let (latents, actions) = self.history.tensors();
+        if let Some(member) = self.lockstep {
+            let scores = member.score(
+                self.predictor,
+                (latents, actions),
+                &blocks,
+                self.target,
+                self.distance,
+            )?;
+            self.elapsed += start.elapsed();
+            return Ok(scores.into_iter().map(f64::from).collect());
+        }
         let j = tch::no_grad(|| {
             let imagined = self.predictor.rollout(latents, actions, &blocks);
             score(&imagined, self.target, self.distance)

@@ -23,6 +23,7 @@ use crate::closed_loop::{
 use crate::frame_history::{FrameHistory, MissingFrame};
 use crate::latent_history::LatentHistory;
 use crate::live_encoder::{synchronize, LiveEncodeError};
+use crate::lockstep::{LockstepGroup, Member};
 use crate::model_critic::{candidate_tensor, ModelCritic};
 use crate::run::PlanSettings;
 use crate::select::Search;
@@ -39,6 +40,7 @@ use plannable_sim::{Env, Frame, Observation, RenderWhen, SimError, State7, StepO
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
@@ -227,6 +229,8 @@ pub struct ModelPlanner<'m> {
     history: Option<LatentHistory>,
     control_step: usize,
     timers: Timers,
+    /// The lockstep group its candidates are scored with, if any.
+    lockstep: Option<Member>,
 }
 
 impl<'m> ModelPlanner<'m> {
@@ -258,7 +262,17 @@ impl<'m> ModelPlanner<'m> {
                 encode_demo: start.elapsed(),
                 ..Timers::default()
             },
+            lockstep: None,
         })
+    }
+
+    /// Scores the candidates of every decision in lockstep with the other
+    /// members of `member`'s group (the same decisions, see
+    /// [`crate::lockstep`]); the episode leaves the group when the planner
+    /// is dropped.
+    pub fn in_lockstep(mut self, member: Option<Member>) -> Self {
+        self.lockstep = member;
+        self
     }
 
     /// Encodes the real observation of the current control step (its frame
@@ -339,7 +353,8 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
         let (target, located) = self.target_latent(&current)?;
         let history = self.history.as_ref().expect(NOT_STARTED);
         let predictor = &self.model.checkpoint.predictor;
-        let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance);
+        let mut critic = ModelCritic::new(predictor, history, &target, self.cfg.distance)
+            .in_lockstep(self.lockstep.as_ref());
         let decision = self
             .search
             .decide(&mut critic, &mut self.rng, obs)
@@ -399,7 +414,9 @@ impl<E: Env> Controller<E> for ModelPlanner<'_> {
 }
 
 /// Runs one learned-model episode end to end: the rendered demonstrations,
-/// their target latents and the closed loop.
+/// their target latents and the closed loop; with `lockstep`, the episode
+/// joins that group once its planner starts and leaves it when it ends.
+#[allow(clippy::too_many_arguments)]
 pub fn run_model_episode<E: Env>(
     env: &mut E,
     ep: &PlanEpisode,
@@ -408,6 +425,7 @@ pub fn run_model_episode<E: Env>(
     cfg: &ModelLoopConfig,
     policy: Option<&plannable_policy::PolicySpec>,
     video: Option<&Path>,
+    lockstep: Option<&Arc<LockstepGroup>>,
 ) -> Result<EpisodeOutcome, ModelPlanError> {
     let (target, loop_cfg) = (&plan.target, &plan.episode_loop);
     let render = model.encoder.needs_frames() || video.is_some();
@@ -424,7 +442,8 @@ pub fn run_model_episode<E: Env>(
         &demos,
         loop_cfg,
         ep,
-    )?;
+    )?
+    .in_lockstep(lockstep.map(LockstepGroup::join));
     let mut filming = start_filming(video, ep, &demos, target)?;
     let outcome = run_closed_loop(
         env,

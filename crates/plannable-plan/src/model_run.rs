@@ -6,8 +6,14 @@
 //! that cannot move between threads; its libtorch uses `threads` intra-op
 //! threads, so that `--jobs` workers share the cores instead of each
 //! claiming all of them.
+//!
+//! With `lockstep` `M > 1` the workers form groups of `M` (in the order
+//! they start): the episodes a group's workers run at the same time score
+//! their CEM candidates in one predictor call ([`crate::lockstep`]; the
+//! same decisions). Like `jobs`, `lockstep` is not part of the condition.
 
 use crate::closed_loop::PlanEpisode;
+use crate::lockstep::LockstepGroup;
 use crate::model_planner::{run_model_episode, ModelLoopConfig};
 use crate::run::{run_condition, PlanError, PlanReport, PlanSettings, RunScope};
 use crate::world_model::{LiveWorldModel, WorldModelError, WorldModelIdentity, WorldModelSpec};
@@ -17,8 +23,11 @@ use plannable_results::EpisodeOutcome;
 use plannable_sim::PythonEnv;
 use serde::Serialize;
 use std::cell::RefCell;
+use std::collections::HashMap;
 use std::path::Path;
 use std::rc::Rc;
+use std::sync::{Arc, Mutex};
+use std::thread::ThreadId;
 
 /// The settings that define a condition of the learned-model planner.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -76,19 +85,60 @@ pub fn threads_per_job(cores: usize, jobs: usize) -> usize {
     (cores / jobs.max(1)).max(1)
 }
 
+/// The lockstep groups of a run's workers: worker `i` (in the order they
+/// ask) joins group `i / size`.
+struct WorkerGroups {
+    size: usize,
+    groups: Mutex<(
+        HashMap<ThreadId, Arc<LockstepGroup>>,
+        Vec<Arc<LockstepGroup>>,
+    )>,
+}
+
+impl WorkerGroups {
+    fn new(size: usize) -> WorkerGroups {
+        WorkerGroups {
+            size,
+            groups: Mutex::new((HashMap::new(), Vec::new())),
+        }
+    }
+
+    /// This worker thread's group; none without lockstep.
+    fn of_this_worker(&self) -> Option<Arc<LockstepGroup>> {
+        if self.size <= 1 {
+            return None;
+        }
+        let mut guard = self.groups.lock().unwrap_or_else(|e| e.into_inner());
+        let (by_thread, groups) = &mut *guard;
+        let workers = by_thread.len();
+        let group = by_thread
+            .entry(std::thread::current().id())
+            .or_insert_with(|| {
+                if workers.is_multiple_of(self.size) {
+                    groups.push(LockstepGroup::new());
+                }
+                Arc::clone(groups.last().expect("a group was made"))
+            });
+        Some(Arc::clone(group))
+    }
+}
+
 /// Runs (or resumes) the learned-model `condition` on `scope`, each worker
-/// loading the world model of `spec` with `threads` libtorch threads,
-/// appending to `out`.
+/// loading the world model of `spec` with `threads` libtorch threads and
+/// scoring in lockstep groups of `lockstep` workers, appending to `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn run_model_condition(
     python: &PythonEnv,
     scope: &RunScope,
     spec: &WorldModelSpec,
     threads: usize,
+    lockstep: usize,
     condition: &ModelCondition,
     out: &Path,
     on_episode: impl FnMut(&PlanEpisode, &EpisodeOutcome, usize, usize),
 ) -> Result<PlanReport, PlanError> {
     let plan = &condition.plan;
+    let groups = WorkerGroups::new(lockstep);
     run_condition(
         python,
         scope.render_settings(
@@ -109,6 +159,7 @@ pub fn run_model_condition(
                 &condition.model_loop,
                 scope.policy.as_ref(),
                 scope.video_of(ep).as_deref(),
+                groups.of_this_worker().as_ref(),
             )?)
         },
         on_episode,
@@ -125,5 +176,27 @@ mod tests {
         assert_eq!(threads_per_job(16, 4), 4);
         assert_eq!(threads_per_job(2, 8), 1);
         assert_eq!(threads_per_job(8, 0), 8);
+    }
+
+    #[test]
+    fn workers_form_lockstep_groups_in_the_order_they_start() {
+        assert!(WorkerGroups::new(1).of_this_worker().is_none());
+        let groups = WorkerGroups::new(2);
+        let mine = groups.of_this_worker().unwrap();
+        assert!(Arc::ptr_eq(&mine, &groups.of_this_worker().unwrap()));
+        let others: Vec<Arc<LockstepGroup>> = (0..3)
+            .map(|_| {
+                std::thread::scope(|s| s.spawn(|| groups.of_this_worker().unwrap()).join().unwrap())
+            })
+            .collect();
+        assert!(
+            Arc::ptr_eq(&mine, &others[0]),
+            "workers 0 and 1 share a group"
+        );
+        assert!(!Arc::ptr_eq(&mine, &others[1]));
+        assert!(
+            Arc::ptr_eq(&others[1], &others[2]),
+            "workers 2 and 3 share the next"
+        );
     }
 }

@@ -22,6 +22,8 @@ pub enum BenchCommand {
     Predictor(PredictorBenchArgs),
     /// One learned-model control step (encode + plan + step) and the share of each part.
     ControlStep(crate::commands::bench_control_step::ControlStepArgs),
+    /// CEM decisions/s with M episodes' candidates in one predictor call (lockstep batching).
+    Lockstep(crate::commands::bench_lockstep::LockstepArgs),
     /// Proposals through openpi's protocol: msgpack-numpy beside openpi-client's, loopback requests beside in-process proposals.
     Policy(PolicyBenchArgs),
 }
@@ -123,6 +125,7 @@ pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
     match cmd {
         BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
         BenchCommand::ControlStep(args) => crate::commands::bench_control_step::run(venv, args),
+        BenchCommand::Lockstep(args) => crate::commands::bench_lockstep::run(args),
         BenchCommand::Predictor(args) => bench_predictor_command(venv, args),
         BenchCommand::Policy(args) => bench_policy_command(venv, args),
         BenchCommand::Sim(args) => {

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_control_step;
 pub mod bench_encoder;
+pub mod bench_lockstep;
 pub mod collect;
 pub mod compare;
 pub mod convert;

@@ -430,6 +430,13 @@ struct ModelArgs {
     /// part of the condition (its hash) when bf16.
     #[arg(long, value_name = "fp32|bf16", default_value_t = plannable_model::Precision::Fp32)]
     precision: plannable_model::Precision,
+    /// Lockstep batching: M episodes at a time score their CEM candidates in
+    /// one predictor call (M x candidates rows), deciding as they do alone
+    /// (bit for bit with one libtorch thread per job); --jobs then defaults
+    /// to M and must be a multiple of it, and each group of M workers shares
+    /// one job's cores. Not part of the condition, like --jobs.
+    #[arg(long, value_name = "M", default_value_t = 1, value_parser = at_least_one::<usize>)]
+    lockstep: usize,
 }
 
 /// Runs the condition and reports where its results went.
@@ -487,8 +494,21 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
     let controller = args
         .select
         .controller(args.model.observe_every.unwrap_or(1))?;
-    let (plan, scope, out) = args.run.settings(controller)?;
+    let jobs_given = args.run.jobs.is_some();
+    let (plan, mut scope, out) = args.run.settings(controller)?;
     let m = args.model;
+    let lockstep = m.lockstep;
+    if lockstep > 1 {
+        if !jobs_given {
+            scope.jobs = lockstep;
+        } else if !scope.jobs.is_multiple_of(lockstep) {
+            return Err(UsageError(format!(
+                "--jobs {} is not a multiple of --lockstep {lockstep}: the workers run in groups of {lockstep}",
+                scope.jobs
+            ))
+            .into());
+        }
+    }
     if matches!(m.checkpoint, ModelSpec::Trained(_)) && m.init_seed.is_some() {
         return Err(
             UsageError("--init-seed applies to --checkpoint random-init:DIR".into()).into(),
@@ -523,7 +543,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
     };
     let threads = m
         .threads
-        .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs));
+        .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs / lockstep));
     let world_model = identify_world_model(&spec, threads).map_err(|e| {
         let about_weights = matches!(
             e,
@@ -563,14 +583,19 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
             Feedback::Imagination => "no feedback".to_string(),
         },
         format_args!(
-            ", {threads} libtorch threads per job, predictor in {}",
-            m.precision
+            ", {threads} libtorch threads per job, predictor in {}{}",
+            m.precision,
+            if lockstep > 1 {
+                format!(", lockstep groups of {lockstep}")
+            } else {
+                String::new()
+            }
         ),
     );
     announce(&hash, &critic, &condition.plan, &scope);
     let report = with_progress(|on_episode| {
         Ok(run_model_condition(
-            &python, &scope, &spec, threads, &condition, &out, on_episode,
+            &python, &scope, &spec, threads, lockstep, &condition, &out, on_episode,
         )?)
     })?;
     finish(&report, &out)
