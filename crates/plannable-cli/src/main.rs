@@ -95,7 +95,32 @@ fn quiet_on_closed_stdout() {
     }));
 }
 
+/// Makes libtorch's OpenMP threads sleep at their barriers instead of
+/// spinning: unless `OMP_WAIT_POLICY` is set, re-executes this program with
+/// `OMP_WAIT_POLICY=PASSIVE` (libgomp reads it once, when libtorch loads,
+/// before `main`). Spinning threads on a machine with more runnable threads
+/// than cores (other work, the simulator worker, several jobs) hold a core
+/// while the thread they wait for is descheduled: with two threads on two
+/// busy cores a training step took 30 times as long as with one (see
+/// docs/bench.md, "Predictor"). The child processes (simulator workers, the
+/// benchmarks' PyTorch references) inherit the setting.
+fn passive_openmp() {
+    if std::env::var_os("OMP_WAIT_POLICY").is_some() {
+        return;
+    }
+    #[cfg(unix)]
+    if let Ok(exe) = std::env::current_exe() {
+        use std::os::unix::process::CommandExt;
+        // `exec` returns only on failure; then run on as we are.
+        let _ = std::process::Command::new(exe)
+            .args(std::env::args_os().skip(1))
+            .env("OMP_WAIT_POLICY", "PASSIVE")
+            .exec();
+    }
+}
+
 fn main() -> std::process::ExitCode {
+    passive_openmp();
     quiet_on_closed_stdout();
     let args = commands::plan::critic_flag_as_subcommand(std::env::args_os().collect())
         .unwrap_or_else(|e| e.exit());
