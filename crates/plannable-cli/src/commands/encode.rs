@@ -201,7 +201,25 @@ pub fn run(args: EncodeArgs) -> CliResult {
 
 #[cfg(test)]
 mod tests {
-    use super::episode_list;
+    use super::{apply_precision, episode_list, preprocessing_text, Precision};
+
+    #[test]
+    fn bf16_is_recorded_in_the_preprocessing_and_fp32_text_is_unchanged() {
+        assert_eq!(
+            preprocessing_text("16 frames", Precision::Fp32),
+            "16 frames"
+        );
+        let bf16 = preprocessing_text("16 frames", Precision::Bf16);
+        assert!(bf16.starts_with("16 frames; compute bf16 ("), "{bf16}");
+        let mut pixels = plannable_encoders::Pixels;
+        assert!(apply_precision(&mut pixels, Precision::Fp32).is_ok());
+        let err = apply_precision(&mut pixels, Precision::Bf16).unwrap_err();
+        assert!(
+            err.message().contains("no transformer blocks"),
+            "{}",
+            err.message()
+        );
+    }
 
     #[test]
     fn episode_lists_read_indices_and_ranges() {
