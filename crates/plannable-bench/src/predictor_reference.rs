@@ -149,7 +149,8 @@ pub struct PredictorBenchReport {
     pub bench: PredictorBench,
     /// The PyTorch version the reference ran on.
     pub pytorch: String,
-    /// The CPU, in one line (model and bf16/AVX features).
+    /// The CPU, in one line (model, bf16/AVX features, measured matmul
+    /// peak in fp32 and bf16 at the bench's thread count).
     pub cpu: String,
     /// One row per token count and horizon.
     pub decisions: Vec<DecisionRow>,
@@ -201,30 +202,10 @@ impl plannable_core::Classify for BenchError {
     }
 }
 
-/// The CPU's model and its bf16/AVX features, read from `/proc/cpuinfo`.
+/// The CPU line and the measured matmul peak line of the header
+/// ([`crate::matmul::header_lines`]), joined.
 fn cpu_line() -> String {
-    let text = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let model = text
-        .lines()
-        .find_map(|l| {
-            let (key, value) = l.split_once(':')?;
-            (key.trim() == "model name").then(|| value.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".to_string());
-    let flags: Vec<&str> = text
-        .lines()
-        .find_map(|l| {
-            let (key, value) = l.split_once(':')?;
-            (key.trim() == "flags").then(|| value.split_whitespace().collect())
-        })
-        .unwrap_or_default();
-    let has = |f: &str| if flags.contains(&f) { "yes" } else { "no" };
-    format!(
-        "{model}; AMX-BF16 {}, AVX512-BF16 {}, AVX2 {}",
-        has("amx_bf16"),
-        has("avx512_bf16"),
-        has("avx2")
-    )
+    crate::matmul::header_lines().join("; ")
 }
 
 /// A work folder removed when dropped.
