@@ -89,17 +89,21 @@ pub fn threads_per_job(cores: usize, jobs: usize) -> usize {
 /// ask) joins group `i / size`.
 struct WorkerGroups {
     size: usize,
-    groups: Mutex<(
-        HashMap<ThreadId, Arc<LockstepGroup>>,
-        Vec<Arc<LockstepGroup>>,
-    )>,
+    assigned: Mutex<Assigned>,
+}
+
+/// Each worker thread's group, and the group being filled.
+#[derive(Default)]
+struct Assigned {
+    by_thread: HashMap<ThreadId, Arc<LockstepGroup>>,
+    filling: Option<Arc<LockstepGroup>>,
 }
 
 impl WorkerGroups {
     fn new(size: usize) -> WorkerGroups {
         WorkerGroups {
             size,
-            groups: Mutex::new((HashMap::new(), Vec::new())),
+            assigned: Mutex::default(),
         }
     }
 
@@ -108,16 +112,16 @@ impl WorkerGroups {
         if self.size <= 1 {
             return None;
         }
-        let mut guard = self.groups.lock().unwrap_or_else(|e| e.into_inner());
-        let (by_thread, groups) = &mut *guard;
+        let mut guard = self.assigned.lock().unwrap_or_else(|e| e.into_inner());
+        let Assigned { by_thread, filling } = &mut *guard;
         let workers = by_thread.len();
         let group = by_thread
             .entry(std::thread::current().id())
             .or_insert_with(|| {
                 if workers.is_multiple_of(self.size) {
-                    groups.push(LockstepGroup::new());
+                    *filling = Some(LockstepGroup::new());
                 }
-                Arc::clone(groups.last().expect("a group was made"))
+                Arc::clone(filling.as_ref().expect("a group is being filled"))
             });
         Some(Arc::clone(group))
     }

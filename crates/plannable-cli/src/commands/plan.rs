@@ -432,9 +432,9 @@ struct ModelArgs {
     precision: plannable_model::Precision,
     /// Lockstep batching: M episodes at a time score their CEM candidates in
     /// one predictor call (M x candidates rows), deciding as they do alone
-    /// (bit for bit with one libtorch thread per job); --jobs then defaults
-    /// to M and must be a multiple of it, and each group of M workers shares
-    /// one job's cores. Not part of the condition, like --jobs.
+    /// (bit for bit with one libtorch thread per job, as by default with
+    /// --jobs >= cores); --jobs then defaults to M and must be a multiple of
+    /// it. Not part of the condition, like --jobs.
     #[arg(long, value_name = "M", default_value_t = 1, value_parser = at_least_one::<usize>)]
     lockstep: usize,
 }
@@ -543,7 +543,7 @@ fn run_model(venv: Option<&Path>, args: ModelPlanArgs) -> CliResult {
     };
     let threads = m
         .threads
-        .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs / lockstep));
+        .unwrap_or_else(|| threads_per_job(default_jobs(), scope.jobs));
     let world_model = identify_world_model(&spec, threads).map_err(|e| {
         let about_weights = matches!(
             e,
