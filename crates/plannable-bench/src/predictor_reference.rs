@@ -595,7 +595,7 @@ impl PredictorBenchReport {
             return s;
         };
         if long > short {
-            let _ = writeln!(s, "\nRust decision cost K = {long} / K = {short}:");
+            let mut costs = Vec::new();
             for &tokens in &b.token_counts {
                 let ms = |k: usize| {
                     self.decisions
@@ -604,15 +604,16 @@ impl PredictorBenchReport {
                         .map(|r| r.rust_ms.clone())
                 };
                 if let (Some(a), Some(z)) = (ms(short), ms(long)) {
-                    let ratios: Vec<String> = b
-                        .precisions
-                        .iter()
-                        .zip(a.iter().zip(&z))
-                        .map(|(p, (a, z))| format!("{p} {:.2}", z / a))
-                        .collect();
-                    let _ = writeln!(s, "- {}: {}", latents(tokens), ratios.join(", "));
+                    for (p, (a, z)) in b.precisions.iter().zip(a.iter().zip(&z)) {
+                        costs.push(format!("{} {p} {:.2}", latents(tokens), z / a));
+                    }
                 }
             }
+            let _ = writeln!(
+                s,
+                "\nRust decision cost K = {long} / K = {short}: {}.",
+                costs.join("; ")
+            );
         }
         let _ = writeln!(
             s,

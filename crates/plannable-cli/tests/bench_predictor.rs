@@ -23,6 +23,7 @@ fn numbers(row: &str) -> Vec<f64> {
 fn the_quick_benchmark_fills_every_row_on_both_sides() {
     let out = plannable()
         .args(["bench", "predictor", "--quick", "--threads", "1"])
+        .args(["--precision", "fp32,bf16"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -36,12 +37,13 @@ fn the_quick_benchmark_fills_every_row_on_both_sides() {
     };
     for latents in ["pooled (1 x 1024)", "32 tokens x 1024"] {
         let rows = rows(latents);
-        // Decisions at K = 5 and 30 (K, GFLOP, Rust ms and GFLOP/s, PyTorch
-        // ms and GFLOP/s, ratio), then the training step (Rust ms and
-        // samples/s, PyTorch ms and samples/s, ratio).
+        // Decisions at K = 5 and 30 (K, GFLOP, PyTorch re-running ms,
+        // PyTorch KV-cached ms and GFLOP/s, then per Rust precision ms,
+        // GFLOP/s and the ratios to both references), then the training
+        // step (Rust ms and samples/s, PyTorch ms and samples/s, ratio).
         assert_eq!(rows.len(), 3, "{latents}:\n{stdout}");
         assert_eq!((rows[0][0], rows[1][0]), (5.0, 30.0), "{stdout}");
-        assert_eq!((rows[0].len(), rows[2].len()), (7, 5), "{stdout}");
+        assert_eq!((rows[0].len(), rows[2].len()), (5 + 2 * 4, 5), "{stdout}");
         for value in rows.iter().flatten() {
             assert!(value.is_finite() && *value > 0.0, "{latents}:\n{stdout}");
         }
