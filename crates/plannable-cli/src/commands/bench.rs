@@ -67,6 +67,10 @@ pub struct PredictorBenchArgs {
         default_value = "fp32"
     )]
     precision: Vec<plannable_model::Precision>,
+    /// Visual tokens per state to measure, comma-separated (default 1,32:
+    /// pooled and 2x4x4).
+    #[arg(long, value_name = "N,...", value_delimiter = ',', value_parser = at_least_one::<usize>)]
+    tokens: Vec<usize>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -225,6 +229,9 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> Cli
     };
     bench.repeats = args.repeats.unwrap_or(bench.repeats);
     bench.precisions = args.precision;
+    if !args.tokens.is_empty() {
+        bench.token_counts = args.tokens;
+    }
     let python = PythonEnv::discover(venv)?;
     let script = PythonEnv::source_root().join("bench/predictor_reference.py");
     if !script.is_file() {
