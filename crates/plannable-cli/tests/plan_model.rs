@@ -88,6 +88,24 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
         assert_eq!(s["model_loop"]["observe_every"], 1);
     }
 
+    // The same episodes in lockstep (three workers, one predictor call per
+    // CEM iteration for all three): the same condition, the same actions
+    // bit for bit (one libtorch thread per job).
+    let lockstep =
+        ok(plan("reach", &["--episodes", "3", "--lockstep", "3"], &p("l")).stdout(Stdio::piped()));
+    assert!(
+        String::from_utf8_lossy(&lockstep.stdout).contains("lockstep groups of 3"),
+        "{}",
+        String::from_utf8_lossy(&lockstep.stdout)
+    );
+    assert_same_outcomes(&p("a"), &p("l"));
+    for (k, r) in by_key(&p("l")) {
+        assert_eq!(
+            r.settings, a[&k].settings,
+            "lockstep is not part of the condition"
+        );
+    }
+
     // A rerun appends nothing.
     let before = std::fs::read(p("a")).unwrap();
     let again = ok(plan("reach", &["--episodes", "3"], &p("a")).stdout(Stdio::piped()));
@@ -263,7 +281,7 @@ fn bad_inputs_are_refused_with_one_sentence() {
     let weighted = copy("weighted", "dinov2-vitl14", Some("ab12"));
     let no_weights = p("no-such-weights").display().to_string();
     // Each checkpoint with its flags, and what the error line must say.
-    let cases: [(&Path, &[&str], &[&str]); 9] = [
+    let cases: [(&Path, &[&str], &[&str]); 10] = [
         (&empty, &[], &["is not a predictor checkpoint"]),
         (
             &unknown,
@@ -301,6 +319,11 @@ fn bad_inputs_are_refused_with_one_sentence() {
             checkpoint(),
             &["--goal-reset", "other"],
             &["--goal-reset applies to --target goal-image"],
+        ),
+        (
+            checkpoint(),
+            &["--lockstep", "3", "--jobs", "4"],
+            &["--jobs 4 is not a multiple of --lockstep 3"],
         ),
     ];
     for (ckpt, extra, expected) in cases {
