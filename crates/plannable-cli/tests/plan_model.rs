@@ -88,13 +88,13 @@ fn learned_critic_runs_are_deterministic_resume_after_a_kill_and_shard() {
         assert_eq!(s["model_loop"]["observe_every"], 1);
     }
 
-    // The same episodes in lockstep (three workers, one predictor call per
-    // CEM iteration for all three): the same condition, the same actions
-    // bit for bit (one libtorch thread per job).
+    // The same episodes in lockstep (the two workers in one group, one
+    // predictor call per CEM iteration for both): the same condition, the
+    // same actions bit for bit (one libtorch thread per job).
     let lockstep =
-        ok(plan("reach", &["--episodes", "3", "--lockstep", "3"], &p("l")).stdout(Stdio::piped()));
+        ok(plan("reach", &["--episodes", "3", "--lockstep", "2"], &p("l")).stdout(Stdio::piped()));
     assert!(
-        String::from_utf8_lossy(&lockstep.stdout).contains("lockstep groups of 3"),
+        String::from_utf8_lossy(&lockstep.stdout).contains("lockstep groups of 2"),
         "{}",
         String::from_utf8_lossy(&lockstep.stdout)
     );

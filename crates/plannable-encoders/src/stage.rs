@@ -306,12 +306,14 @@ pub fn encode_dataset(
     }
     let (grid, dim) = source.output_shape();
     cfg.tokens.check(grid)?;
+    // A collected dataset's frames are the planner's own (one camera, 256
+    // px): its text stays the encoder's, which the live planner checks.
     let preprocessing = match &camera {
-        Some(key) => format!(
+        Some(key) if !layout.ours => format!(
             "camera {key}; frames other than {FRAME_SIZE}x{FRAME_SIZE} resized to it (antialiased bilinear); {}",
             cfg.preprocessing
         ),
-        None => cfg.preprocessing.clone(),
+        _ => cfg.preprocessing.clone(),
     };
     let manifest = CacheManifest {
         encoder: source.name().to_string(),
