@@ -205,7 +205,10 @@ fn datasets_without_frames_and_grids_that_do_not_divide_are_refused() {
     write_dataset(&ds, 1, 4, false);
     let err = encode_pixels(&ds, &dir.path().join("c"), TokenSpec::Pooled).unwrap_err();
     assert!(matches!(err, EncodeStageError::Unusable { .. }), "{err}");
-    assert!(err.to_string().contains("no image or video feature"), "{err}");
+    assert!(
+        err.to_string().contains("no image or video feature"),
+        "{err}"
+    );
     assert!(err.is_input_error());
 
     let ds = dir.path().join("ok");
