@@ -135,38 +135,23 @@ fn pose_states(state: &[f32], width: usize) -> Vec<f32> {
 }
 
 impl Imaginer for ReleasedModel {
+    /// One window (the default [`Imaginer::imagine_windows`] runs them one
+    /// after the other: the predictor re-runs each trajectory anyway).
     fn imagine(&self, episode: &ExpertEpisode, start: usize, candidates: &Tensor) -> Tensor {
-        self.imagine_windows(episode, &[start], &candidates.unsqueeze(0))
-            .squeeze_dim(0)
-    }
-
-    fn imagine_windows(
-        &self,
-        episode: &ExpertEpisode,
-        starts: &[usize],
-        candidates: &Tensor,
-    ) -> Tensor {
         let c = CONTEXT_FRAMES as i64;
+        let first = start as i64 - c + 1;
         let device = self.predictor.device();
+        let on = |x: Tensor| x.to_kind(Kind::Float).to_device(device);
         let states = Tensor::from_slice(&episode.state).reshape([-1, 7]);
-        let each: Vec<Tensor> = starts
-            .iter()
-            .enumerate()
-            .map(|(w, &t)| {
-                let first = t as i64 - c + 1;
-                let on = |x: Tensor| x.to_kind(Kind::Float).to_device(device);
-                tch::no_grad(|| {
-                    self.predictor.imagine(
-                        &on(episode.latents.narrow(0, first, c)),
-                        &on(states.narrow(0, first, c)),
-                        &on(episode.actions.narrow(0, first, c - 1)),
-                        &on(candidates.get(w as i64)),
-                    )
-                })
-                .expect("shapes checked when the model was opened")
-            })
-            .collect();
-        Tensor::stack(&each, 0)
+        tch::no_grad(|| {
+            self.predictor.imagine(
+                &on(episode.latents.narrow(0, first, c)),
+                &on(states.narrow(0, first, c)),
+                &on(episode.actions.narrow(0, first, c - 1)),
+                &on(candidates.shallow_clone()),
+            )
+        })
+        .expect("shapes checked when the model was opened")
     }
 
     fn history(&self) -> usize {
