@@ -27,8 +27,10 @@ pub enum BenchError {
         source: std::io::Error,
     },
     /// The Python side failed.
-    #[error("python -m plannable_tools.{MODULE} {step} failed ({status}):\n{stderr}")]
+    #[error("python -m plannable_tools.{module} {step} failed ({status}):\n{stderr}")]
     Failed {
+        /// The module (`bench_encoder`, `bench_decode`).
+        module: &'static str,
         /// `prepare` or `time`.
         step: &'static str,
         /// Its exit status.
@@ -41,8 +43,8 @@ pub enum BenchError {
     #[error("{0}")]
     MissingPackages(String),
     /// Its output was not the JSON line expected.
-    #[error("python -m plannable_tools.{MODULE} time printed no result line: {0}")]
-    Output(String),
+    #[error("python -m plannable_tools.{0} printed no result line: {1}")]
+    Output(&'static str, String),
 }
 
 impl plannable_core::Classify for BenchError {
@@ -117,8 +119,20 @@ pub fn time_encode(
 }
 
 fn run(tools: &PythonTools, step: &'static str, args: &[&str]) -> Result<String, BenchError> {
+    run_module(tools, MODULE, step, args)
+}
+
+/// Runs `python -m plannable_tools.{module} {step} ARGS` and returns its
+/// stdout; a missing reference package (exit [`MISSING_PACKAGES_EXIT`]) is
+/// its one sentence.
+pub(crate) fn run_module(
+    tools: &PythonTools,
+    module: &'static str,
+    step: &'static str,
+    args: &[&str],
+) -> Result<String, BenchError> {
     let output = tools
-        .module(MODULE)
+        .module(module)
         .arg(step)
         .args(args)
         .output()
@@ -133,6 +147,7 @@ fn run(tools: &PythonTools, step: &'static str, args: &[&str]) -> Result<String,
     }
     if !output.status.success() {
         return Err(BenchError::Failed {
+            module,
             step,
             status: output.status.to_string(),
             stderr: stderr.trim().to_string(),
@@ -184,7 +199,7 @@ pub fn time_reference(
     }
     let stdout = run(tools, "time", &args)?;
     let line = stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(line).map_err(|_| BenchError::Output(stdout.trim().to_string()))
+    serde_json::from_str(line).map_err(|_| BenchError::Output(MODULE, stdout.trim().to_string()))
 }
 
 #[cfg(test)]

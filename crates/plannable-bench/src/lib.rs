@@ -6,6 +6,8 @@
 //!   Python, and branch-rollout throughput;
 //! - [`plan`]: decisions/s of the exact-dynamics planner and its IPC share;
 //! - [`matmul`]: this machine's fp32 and bf16 matmul peak, for headers;
+//! - [`decode`]: frames/s of decoding a LeRobot dataset's videos against
+//!   PyAV in-process;
 //! - [`encoder`]: seconds per history of a Rust encoder against its PyTorch
 //!   (transformers) reference;
 //! - [`predictor`] and [`predictor_reference`]: one CEM decision's predictor
@@ -18,6 +20,7 @@
 //!   openpi-client's, a loopback request against the in-process proposal).
 
 pub mod control_step;
+pub mod decode;
 pub mod encoder;
 pub mod lockstep;
 pub mod matmul;

@@ -270,3 +270,47 @@ fn a_checkpoint_is_refused_on_a_cache_of_another_action_shape(tmp: &Path) {
     .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+#[test]
+fn the_decode_benchmark_times_every_video_span_beside_pyav_or_names_its_set_up() {
+    let dataset = fixture("bridge-v30");
+    let out = ok(plannable()
+        .args([
+            "bench",
+            "decode",
+            "--repeats",
+            "1",
+            "--rounds",
+            "1",
+            "--no-reference",
+        ])
+        .arg("--dataset")
+        .arg(&dataset));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("6 episodes x 2 video cameras"), "{text}");
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("| plannable read_frames"))
+        .unwrap_or_else(|| panic!("no timing row in:\n{text}"));
+    let fps: f64 = row.split('|').nth(2).unwrap().trim().parse().unwrap();
+    assert!(fps > 0.0, "{row}");
+    // With the reference: PyAV's row where `make bench-setup` installed it,
+    // else one sentence naming that command.
+    let with = plannable()
+        .args(["bench", "decode", "--repeats", "1", "--rounds", "1"])
+        .arg("--dataset")
+        .arg(&dataset)
+        .output()
+        .unwrap();
+    if with.status.success() {
+        assert!(String::from_utf8_lossy(&with.stdout).contains("| PyAV in-process |"));
+    } else {
+        let line = refused(
+            plannable()
+                .args(["bench", "decode", "--repeats", "1", "--rounds", "1"])
+                .arg("--dataset")
+                .arg(&dataset),
+        );
+        assert!(line.contains("make bench-setup"), "{line}");
+    }
+}

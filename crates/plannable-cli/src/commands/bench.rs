@@ -16,6 +16,8 @@ pub enum BenchCommand {
     Sim(SimArgs),
     /// Decisions/s of the exact-dynamics planner on one and on several workers.
     Plan(PlanBenchArgs),
+    /// Frames/s of decoding a LeRobot dataset's videos beside PyAV in-process.
+    Decode(crate::commands::bench_decode::DecodeBenchArgs),
     /// Histories/s of an encoder in Rust beside its PyTorch reference (transformers).
     Encoder(crate::commands::bench_encoder::EncoderBenchArgs),
     /// The predictor's CEM-decision and training-step times beside the same model in PyTorch eager.
@@ -127,6 +129,7 @@ pub struct SimArgs {
 /// Runs a benchmark and prints its table.
 pub fn run(venv: Option<&Path>, cmd: BenchCommand) -> CliResult {
     match cmd {
+        BenchCommand::Decode(args) => crate::commands::bench_decode::run(venv, args),
         BenchCommand::Encoder(args) => crate::commands::bench_encoder::run(venv, args),
         BenchCommand::ControlStep(args) => crate::commands::bench_control_step::run(venv, args),
         BenchCommand::Lockstep(args) => crate::commands::bench_lockstep::run(args),
@@ -245,7 +248,7 @@ fn bench_predictor_command(venv: Option<&Path>, args: PredictorBenchArgs) -> Cli
     write_json(args.out.as_deref(), &report)
 }
 
-fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> CliResult {
+pub(crate) fn write_json(out: Option<&Path>, value: &impl serde::Serialize) -> CliResult {
     if let Some(out) = out {
         crate::exit::write_json(out, value)?;
         println!("wrote {}", out.display());

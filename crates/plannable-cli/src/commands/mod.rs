@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_control_step;
+pub mod bench_decode;
 pub mod bench_encoder;
 pub mod bench_lockstep;
 pub mod collect;
