@@ -1,7 +1,8 @@
 //! The vocabulary every plannable crate shares, with no heavy dependency:
 //! what the CPU offers for bf16/fp32 arithmetic ([`cpu`]),
 //! the protocol's fixed sizes ([`protocol`]), the distance inside the score
-//! ([`distance::Distance`]), how an error is classified for
+//! ([`distance::Distance`]), the arithmetic of inference
+//! ([`precision::Precision`]), how an error is classified for
 //! the exit status ([`Classify`]), durable file writes ([`fsutil`]), one
 //! writer per output ([`lock::OutputLock`]), the
 //! seeded random streams every draw comes from ([`seeding`]) and how the
@@ -18,6 +19,7 @@ pub mod cpu;
 pub mod distance;
 pub mod fsutil;
 pub mod lock;
+pub mod precision;
 pub mod protocol;
 pub mod python;
 pub mod seeding;

@@ -19,68 +19,18 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 /// The arithmetic of an encoder's transformer blocks (`plannable encode
-/// --precision`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    /// Everything in float32 (the default).
-    #[default]
-    Fp32,
-    /// Linear layers (qkv, attention output, MLP) and attention in bfloat16:
-    /// weights stored in bf16, activations cast to bf16 before each matmul;
-    /// layer norms, the attention softmax (f32 accumulation in the kernel;
-    /// VideoPrism's soft-capped logits in f32), the residual stream, patch
-    /// embedding and outputs in float32.
-    Bf16,
-}
+/// --precision`): in [`Precision::Bf16`] the linear layers (qkv, attention
+/// output, MLP) and attention run in bfloat16 with bf16 weights; layer
+/// norms, the attention softmax (f32 accumulation in the kernel;
+/// VideoPrism's soft-capped logits in f32), the residual stream, patch
+/// embedding and outputs stay float32.
+pub use plannable_core::precision::Precision;
 
-impl Precision {
-    /// Both, in the order the command line lists them.
-    pub const ALL: [Precision; 2] = [Precision::Fp32, Precision::Bf16];
-
-    /// The flag's spelling: `fp32` or `bf16`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Precision::Fp32 => "fp32",
-            Precision::Bf16 => "bf16",
-        }
-    }
-
-    /// The tensor kind of the matmuls.
-    pub fn kind(self) -> Kind {
-        match self {
-            Precision::Fp32 => Kind::Float,
-            Precision::Bf16 => Kind::BFloat16,
-        }
-    }
-
-    /// How the blocks compute, in words (for the cache manifest's
-    /// preprocessing text).
-    pub fn description(self) -> &'static str {
-        match self {
-            Precision::Fp32 => "compute fp32",
-            Precision::Bf16 => {
-                "compute bf16 (matmuls and attention in bf16; layer norms, softmax, residual stream and outputs in f32)"
-            }
-        }
-    }
-}
-
-impl std::fmt::Display for Precision {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Precision {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Precision, String> {
-        match s {
-            "fp32" | "f32" | "float32" => Ok(Precision::Fp32),
-            "bf16" | "bfloat16" => Ok(Precision::Bf16),
-            _ => Err(format!("unknown precision `{s}` (fp32 or bf16)")),
-        }
+/// The tensor kind of the blocks' matmuls in `precision`.
+fn matmul_kind(precision: Precision) -> Kind {
+    match precision {
+        Precision::Fp32 => Kind::Float,
+        Precision::Bf16 => Kind::BFloat16,
     }
 }
 
@@ -354,7 +304,7 @@ impl Linear {
     /// Stores the weights in `precision`'s kind: [`Linear::forward`] then
     /// computes in it.
     pub(crate) fn set_precision(&mut self, precision: Precision) {
-        let kind = precision.kind();
+        let kind = matmul_kind(precision);
         self.weight = self.weight.to_kind(kind);
         self.bias = self.bias.as_ref().map(|b| b.to_kind(kind));
     }

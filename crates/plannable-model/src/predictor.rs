@@ -54,8 +54,6 @@ use std::sync::Mutex;
 use tch::nn;
 use tch::{Device, Kind, Tensor};
 
-use serde::{Deserialize, Serialize};
-
 use crate::config::{ConfigError, PredictorConfig};
 
 /// The arithmetic of the predictor's inference ([`Predictor::set_precision`]).
@@ -66,49 +64,7 @@ use crate::config::{ConfigError, PredictorConfig};
 /// rotary rotation and the predicted latents stay f32 (attention's softmax
 /// accumulates in f32 inside libtorch's kernel), and so does everything
 /// downstream of a rollout ([`crate::score`]). Training always runs in fp32.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Precision {
-    /// Everything in f32 (the default).
-    #[default]
-    Fp32,
-    /// Matrix products and attention in bf16, the rest in f32.
-    Bf16,
-}
-
-impl Precision {
-    /// `true` for the default, [`Precision::Fp32`] (results that do not name
-    /// their precision were measured in it).
-    pub fn is_fp32(&self) -> bool {
-        *self == Precision::Fp32
-    }
-
-    /// The name on the command line and in results: `fp32` or `bf16`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Precision::Fp32 => "fp32",
-            Precision::Bf16 => "bf16",
-        }
-    }
-}
-
-impl std::fmt::Display for Precision {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl std::str::FromStr for Precision {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Precision, String> {
-        match s {
-            "fp32" | "f32" => Ok(Precision::Fp32),
-            "bf16" => Ok(Precision::Bf16),
-            other => Err(format!("unknown precision `{other}` (fp32 or bf16)")),
-        }
-    }
-}
+pub use plannable_core::precision::Precision;
 
 /// A bf16 copy of a linear layer's weights (inference only).
 #[derive(Debug)]

@@ -42,7 +42,12 @@ pub struct EncoderBenchArgs {
     /// The precisions timed, comma-separated: `fp32` and/or `bf16` (Rust:
     /// `plannable encode --precision`; the reference: fp32, and its fp32
     /// model under `torch.autocast(dtype=torch.bfloat16)`).
-    #[arg(long, value_name = "LIST", default_value = "fp32,bf16", value_delimiter = ',', value_parser = crate::commands::encode::precision_arg)]
+    #[arg(
+        long,
+        value_name = "LIST",
+        default_value = "fp32,bf16",
+        value_delimiter = ','
+    )]
     precision: Vec<Precision>,
     /// cpu, cuda or cuda:N (for both implementations).
     #[arg(long, default_value = "cpu")]

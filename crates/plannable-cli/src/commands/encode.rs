@@ -61,7 +61,7 @@ pub struct EncodeArgs {
     /// stored as --dtype says either way; the manifest's preprocessing
     /// records bf16. Fast where the CPU has AMX-BF16 or AVX512-BF16
     /// (`plannable doctor` says), and on CUDA.
-    #[arg(long, default_value_t = Precision::Fp32, value_parser = precision_arg)]
+    #[arg(long, default_value_t = Precision::Fp32)]
     precision: Precision,
     /// Histories per encoder call.
     #[arg(long, default_value_t = 16)]
@@ -69,11 +69,6 @@ pub struct EncodeArgs {
     /// cpu, cuda or cuda:N.
     #[arg(long, default_value = "cpu")]
     device: String,
-}
-
-/// `fp32` or `bf16`.
-pub(crate) fn precision_arg(text: &str) -> Result<Precision, String> {
-    text.parse()
 }
 
 /// Sets `encoder`'s precision; bf16 is refused for encoders without
@@ -95,7 +90,9 @@ pub(crate) fn apply_precision(encoder: &mut dyn Encoder, precision: Precision) -
 pub(crate) fn preprocessing_text(preprocessing: &str, precision: Precision) -> String {
     match precision {
         Precision::Fp32 => preprocessing.to_string(),
-        other => format!("{preprocessing}; {}", other.description()),
+        Precision::Bf16 => format!(
+            "{preprocessing}; compute bf16 (matmuls and attention in bf16; layer norms, softmax, residual stream and outputs in f32)"
+        ),
     }
 }
 
