@@ -64,8 +64,9 @@ pub fn run_range<M: Imaginer>(
         None => vec![None],
         Some(s) => s.seeds.iter().copied().map(Some).collect(),
     };
+    let sweeping = cfg.sweeps.is_some();
     let total = models.len() * passes.len() * sweeps.len();
-    // Per sweep: its episodes and its curves in (model, pass) order.
+    // Under sweeps, per sweep: its episodes and its curves in (model, pass) order.
     let mut sweep_episodes: Vec<Vec<u64>> = vec![Vec::new(); sweeps.len()];
     let mut sweep_curves: Vec<Vec<RangeCurve>> = vec![Vec::new(); sweeps.len()];
     let mut curves = Vec::new();
@@ -82,6 +83,11 @@ pub fn run_range<M: Imaginer>(
             .iter()
             .map(|&sweep| sweep_draw(&all, cfg.sweeps.as_ref(), sweep))
             .collect();
+        if sweeping {
+            for (episodes, these) in sweep_episodes.iter_mut().zip(&drawn) {
+                *episodes = these.iter().map(|e| e.episode_index).collect();
+            }
+        }
         let union: Vec<&ExpertEpisode> = all
             .iter()
             .filter(|e| drawn.iter().flatten().any(|d| std::ptr::eq(*d, *e)))
@@ -102,22 +108,22 @@ pub fn run_range<M: Imaginer>(
             let mut pass_records = Vec::new();
             for (s, (&sweep, episodes)) in sweeps.iter().zip(&drawn).enumerate() {
                 let found = measure_pass(model, label, episodes, &ctx, sweep);
-                sweep_curves[s].push(pass_curve(label, &ctx, &found, episodes));
-                sweep_episodes[s] = episodes.iter().map(|e| e.episode_index).collect();
+                if sweeping {
+                    sweep_curves[s].push(pass_curve(label, &ctx, &found, episodes));
+                }
                 pass_records.extend(found);
                 done += 1;
                 on_progress(done, total);
             }
             let curve = pass_curve(label, &ctx, &pass_records, &union);
-            curves.push(match cfg.sweeps {
-                None => curve,
-                Some(_) => {
-                    let each: Vec<&RangeCurve> = sweep_curves
-                        .iter()
-                        .map(|c| c.last().expect("pushed"))
-                        .collect();
-                    mean_of_sweeps(curve, &each, cfg)
-                }
+            curves.push(if sweeping {
+                let each: Vec<&RangeCurve> = sweep_curves
+                    .iter()
+                    .map(|c| c.last().expect("pushed"))
+                    .collect();
+                mean_of_sweeps(curve, &each, cfg)
+            } else {
+                curve
             });
             records.extend(pass_records);
         }
@@ -139,9 +145,8 @@ pub fn run_range<M: Imaginer>(
         )
         .into());
     }
-    let sweeps = match &cfg.sweeps {
-        None => Vec::new(),
-        Some(_) => sweeps
+    let sweeps = if sweeping {
+        sweeps
             .iter()
             .zip(sweep_episodes)
             .zip(sweep_curves)
@@ -154,7 +159,9 @@ pub fn run_range<M: Imaginer>(
                     curves
                 },
             })
-            .collect(),
+            .collect()
+    } else {
+        Vec::new()
     };
     Ok(RangeResult {
         config: cfg.clone(),
