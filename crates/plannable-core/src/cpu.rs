@@ -104,6 +104,16 @@ pub fn detect() -> CpuReport {
     CpuReport::from_cpuinfo(&text)
 }
 
+/// The load average over 1, 5 and 15 minutes as `/proc/loadavg` gives it
+/// (`unknown` where it cannot be read): benchmarks print it beside their
+/// numbers, which a busy machine slows.
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|t| t.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|| "unknown".into())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

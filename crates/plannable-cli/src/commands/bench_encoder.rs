@@ -101,14 +101,6 @@ impl Row {
     }
 }
 
-/// The load average (`/proc/loadavg`'s first three fields), or `unknown`.
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .map(|t| t.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// What `--out` records.
 #[derive(Serialize)]
 struct Report {
@@ -178,7 +170,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
     }
     let cpu = plannable_core::cpu::detect();
     let peak = plannable_bench::matmul::measure();
-    let load_before = load_average();
+    let load_before = plannable_core::cpu::load_average();
     // One loaded encoder per precision (bf16 rounds the stored weights).
     let mut loaded = Vec::new();
     for &precision in &precisions {
@@ -289,7 +281,7 @@ pub fn run(venv: Option<&Path>, args: EncoderBenchArgs) -> CliResult {
             r.vs_reference_fp32 = Some(base / r.seconds_per_call);
         }
     }
-    let load_after = load_average();
+    let load_after = plannable_core::cpu::load_average();
     let random = args.weights.is_none() && !zoo::is_weight_free(&args.encoder);
     println!(
         "Encoder {name} ({t}x{h}x{w} tokens of {d} per history), batch {}, {} round(s) of {} timed call(s) after one warm-up each, device {}:",

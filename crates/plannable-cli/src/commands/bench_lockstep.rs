@@ -44,14 +44,6 @@ pub struct LockstepArgs {
     out: Option<PathBuf>,
 }
 
-/// The machine's load average over the last minute, as `/proc/loadavg` says.
-fn load_average() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().map(str::to_string))
-        .unwrap_or_else(|| "unknown".into())
-}
-
 /// `plannable bench lockstep`.
 pub fn run(args: LockstepArgs) -> CliResult {
     let (width, depth, heads) = size_preset(&args.size)
@@ -69,7 +61,7 @@ pub fn run(args: LockstepArgs) -> CliResult {
         threads: args.threads,
     };
     let cpu = plannable_core::cpu::detect().line();
-    let load_before = load_average();
+    let load_before = plannable_core::cpu::load_average();
     let rows = bench_lockstep(&cfg).context("the predictor")?;
     println!(
         "CEM decisions of the learned critic, {} predictor (untrained), {}x{} latents, CEM {}, {} libtorch thread(s)",
@@ -82,7 +74,7 @@ pub fn run(args: LockstepArgs) -> CliResult {
     println!("{cpu}");
     println!(
         "load average {load_before} before, {} after",
-        load_average()
+        plannable_core::cpu::load_average()
     );
     println!(
         "{:>8} {:>13} {:>10} {:>11} {:>14} {:>15}",
@@ -103,9 +95,5 @@ pub fn run(args: LockstepArgs) -> CliResult {
             if r.same_decisions { "yes" } else { "NO" }
         );
     }
-    if let Some(path) = &args.out {
-        let json = serde_json::to_string_pretty(&rows).expect("rows serialise");
-        std::fs::write(path, json + "\n").context(path.display().to_string())?;
-    }
-    Ok(())
+    super::bench::write_json(args.out.as_deref(), &rows)
 }
