@@ -1,0 +1,49 @@
+//! `plannable bench lockstep` on a small model at the protocol's 100
+//! candidates (one iteration): a row per group size, each deciding what one
+//! episode decides alone, and a usage error for an unknown size preset.
+//! (With 8 candidates per episode the batched rows are not bit-identical on
+//! the development CPU: docs/plan.md.)
+
+mod common;
+
+use common::{ok, plannable, refused};
+
+#[test]
+fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("lockstep.json");
+    let search = ["--candidates", "100", "--iterations", "1", "--horizon", "2"];
+    let out = ok(plannable()
+        .args([
+            "bench",
+            "lockstep",
+            "--lockstep",
+            "1,3",
+            "--latent-dim",
+            "16",
+        ])
+        .args(search)
+        .args(["--decisions", "1", "--out"])
+        .arg(&json));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("load average"), "{text}");
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let sizes: Vec<u64> = rows
+        .iter()
+        .map(|r| r["lockstep"].as_u64().unwrap())
+        .collect();
+    assert_eq!(sizes, vec![1, 3]);
+    for r in &rows {
+        assert_eq!(r["same_decisions"], true, "{r}");
+        assert!(r["decisions_per_s"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    // Three episodes' 100 candidates go through one call.
+    assert_eq!(rows[1]["rows_per_call"], 300, "{}", rows[1]);
+}
+
+#[test]
+fn an_unknown_size_is_a_usage_error() {
+    let line = refused(plannable().args(["bench", "lockstep", "--size", "7m"]));
+    assert!(line.contains("--size 7m"), "{line}");
+}
