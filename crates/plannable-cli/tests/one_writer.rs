@@ -80,8 +80,6 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
     let out = dir.path().join("r.jsonl");
     let plan = || {
         let mut cmd = plannable();
-        // Four episodes on two jobs: after the first line, at least two
-        // remain, so the first run still holds the lock when the second starts.
         cmd.args(["plan", "sim", "--tasks", "reach", "--episodes", "4"])
             .args(TINY_SEARCH)
             .arg("--out")
@@ -100,6 +98,11 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
         assert!(start.elapsed() < Duration::from_secs(300), "no progress");
         std::thread::sleep(Duration::from_millis(20));
     }
+    // Freeze the first run (SIGSTOP) so that it still holds the lock, alive,
+    // whatever the machine's speed: without it the first run could finish
+    // its last episodes while the second starts, and the second would
+    // find nothing to do instead of being refused.
+    signal(first.id(), "STOP");
     let second = plan().output().unwrap();
     assert_eq!(second.status.code(), Some(2));
     let e = error_line(&second);
@@ -109,4 +112,15 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
     ok(&mut plan());
     let records = by_key(&out);
     assert_eq!(records.len(), 4, "each episode once");
+}
+
+/// Sends the signal `name` (`STOP`, `KILL`, ...) to `pid` through the shell's `kill` builtin (the test
+/// crate has no libc binding, and a shell is always there).
+fn signal(pid: u32, name: &str) {
+    let sent = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!("kill -{name} {pid}"))
+        .status()
+        .unwrap();
+    assert!(sent.success(), "kill -{name} {pid} failed");
 }
