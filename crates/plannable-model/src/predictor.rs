@@ -167,16 +167,19 @@ struct Rotary {
 }
 
 impl Rotary {
+    /// Rotates the last dimension of `x` (its two halves as the real and
+    /// imaginary parts), the tables broadcast over the leading dimensions.
     fn rotate(&self, x: &Tensor) -> Tensor {
-        let half = x.size()[3] / 2;
-        let x1 = x.narrow(3, 0, half);
-        let x2 = x.narrow(3, half, half);
+        let last = x.dim() as i64 - 1;
+        let half = x.size()[last as usize] / 2;
+        let x1 = x.narrow(last, 0, half);
+        let x2 = x.narrow(last, half, half);
         Tensor::cat(
             &[
                 &x1 * &self.cos - &x2 * &self.sin,
                 &x1 * &self.sin + &x2 * &self.cos,
             ],
-            3,
+            last,
         )
     }
 }
@@ -195,15 +198,13 @@ impl Block {
         }
     }
 
-    /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
-    /// (already within the window) and, under `mask`, to each other. Returns
-    /// the output and the new tokens' keys and values.
-    fn forward(
+    /// The queries, keys and values of `x` `[B, S, W]`, each
+    /// `[B, heads, S, head_dim]`, queries and keys rotated (f32 or, under
+    /// bf16, bf16 for attention).
+    fn project(
         &self,
         x: &Tensor,
         rotary: &Rotary,
-        past: Option<&KeyValues>,
-        mask: Option<&Tensor>,
         half: Option<&HalfBlock>,
     ) -> (Tensor, KeyValues) {
         let (b, s, w) = x.size3().expect("block input is [B, S, W]");
@@ -211,30 +212,72 @@ impl Block {
         let qkv = linear(&x.apply(&self.norm1), &self.qkv, half.map(|h| &h.qkv))
             .reshape([b, s, 3, self.heads, head_dim])
             .permute([2, 0, 3, 1, 4]);
-        let mut q = rotary.rotate(&qkv.get(0));
-        let mut k = rotary.rotate(&qkv.get(1));
-        let v = qkv.get(2);
+        // Queries and keys rotated together: one pass over both.
+        let mut rotated = rotary.rotate(&qkv.narrow(0, 0, 2));
         if half.is_some() {
             // The rotation ran in f32 (the tables are f32); attention in bf16.
-            q = q.to_kind(Kind::BFloat16);
-            k = k.to_kind(Kind::BFloat16);
+            rotated = rotated.to_kind(Kind::BFloat16);
         }
-        let attended = match past {
-            Some(past) => {
-                let keys = Tensor::cat(&[&past.keys, &k], 2);
-                let values = Tensor::cat(&[&past.values, &v], 2);
-                Tensor::scaled_dot_product_attention(
-                    &q, &keys, &values, mask, 0.0, false, None, false,
-                )
-            }
-            None => Tensor::scaled_dot_product_attention(&q, &k, &v, mask, 0.0, false, None, false),
+        let keys = KeyValues {
+            keys: rotated.get(1),
+            values: qkv.get(2),
         };
+        (rotated.get(0), keys)
+    }
+
+    /// The block's keys and values of `x` `[B, S, W]` alone: what a token
+    /// whose output nobody reads still gives the tokens after it.
+    fn keys_values(&self, x: &Tensor, rotary: &Rotary, half: Option<&HalfBlock>) -> KeyValues {
+        self.project(x, rotary, half).1
+    }
+
+    /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
+    /// (already within the window) and, under `mask`, to each other.
+    /// Returns the outputs of the first `outputs` tokens (all `S` when
+    /// `None`; the others' outputs are never computed, their keys and
+    /// values are) and the keys and values attended to: `past`'s, then the
+    /// new tokens'.
+    fn forward(
+        &self,
+        x: &Tensor,
+        rotary: &Rotary,
+        past: Option<&KeyValues>,
+        mask: Option<&Tensor>,
+        half: Option<&HalfBlock>,
+        outputs: Option<i64>,
+    ) -> (Tensor, KeyValues) {
+        let (b, s, w) = x.size3().expect("block input is [B, S, W]");
+        let (mut q, kv) = self.project(x, rotary, half);
+        let (mut x, mut mask, mut s) = (x.shallow_clone(), mask.map(|m| m.shallow_clone()), s);
+        if let Some(n) = outputs.filter(|&n| n < s) {
+            q = q.narrow(2, 0, n);
+            x = x.narrow(1, 0, n);
+            mask = mask.map(|m| m.narrow(0, 0, n));
+            s = n;
+        }
+        let kv = match past {
+            Some(past) => KeyValues {
+                keys: Tensor::cat(&[&past.keys, &kv.keys], 2),
+                values: Tensor::cat(&[&past.values, &kv.values], 2),
+            },
+            None => kv,
+        };
+        let attended = Tensor::scaled_dot_product_attention(
+            &q,
+            &kv.keys,
+            &kv.values,
+            mask.as_ref(),
+            0.0,
+            false,
+            None,
+            false,
+        );
         let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
         // Adding a bf16 update to the f32 residual stream keeps it f32.
         let x = x + linear(&attended, &self.proj, half.map(|h| &h.proj));
         let hidden = linear(&x.apply(&self.norm2), &self.fc1, half.map(|h| &h.fc1)).gelu("none");
         let mlp = linear(&hidden, &self.fc2, half.map(|h| &h.fc2));
-        (x + mlp, KeyValues { keys: k, values: v })
+        (x + mlp, kv)
     }
 
     fn tensors(&self) -> Vec<&Tensor> {
@@ -542,10 +585,18 @@ impl Predictor {
                 (0..self.blocks.len()).map(|_| Vec::new()).collect();
             for (latents, actions, count) in &histories {
                 let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions);
+                let last = self.blocks.len() - 1;
                 for (i, block) in self.blocks.iter().enumerate() {
-                    let (out, kv) =
-                        block.forward(&x, &rotary, None, Some(&mask), self.half_block(i));
-                    x = out;
+                    let half = self.half_block(i);
+                    // Only the keys and values of the history are kept: the
+                    // last block's outputs would feed nothing.
+                    let kv = if i == last {
+                        block.keys_values(&x, &rotary, half)
+                    } else {
+                        let (out, kv) = block.forward(&x, &rotary, None, Some(&mask), half, None);
+                        x = out;
+                        kv
+                    };
                     per_history[i].push((trim(kv, keep), *count));
                 }
             }
@@ -580,18 +631,21 @@ impl Predictor {
         for step in 0..k {
             let mut x = self.embed(&z.unsqueeze(1), &candidates.narrow(1, step, 1));
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
+            let last = self.blocks.len() - 1;
             for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
-                let (out, kv) =
-                    block.forward(&x, &rotary, cache.as_ref(), None, self.half_block(i));
+                // The readout reads the visual tokens of the last block
+                // only: its action token's output is never computed.
+                let outputs = (i == last).then_some(n);
+                let (out, kv) = block.forward(
+                    &x,
+                    &rotary,
+                    cache.as_ref(),
+                    None,
+                    self.half_block(i),
+                    outputs,
+                );
                 x = out;
                 if keep > 0 {
-                    let kv = match cache.take() {
-                        Some(past) => KeyValues {
-                            keys: Tensor::cat(&[&past.keys, &kv.keys], 2),
-                            values: Tensor::cat(&[&past.values, &kv.values], 2),
-                        },
-                        None => kv,
-                    };
                     *cache = Some(trim(kv, keep));
                 }
             }
@@ -711,7 +765,7 @@ impl Predictor {
         let mask = self.mask(steps as usize);
         for (i, block) in self.blocks.iter().enumerate() {
             x = block
-                .forward(&x, &rotary, None, Some(&mask), self.half_block(i))
+                .forward(&x, &rotary, None, Some(&mask), self.half_block(i), None)
                 .0;
         }
         x.reshape([
