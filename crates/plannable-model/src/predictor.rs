@@ -262,16 +262,7 @@ impl Block {
             },
             None => kv,
         };
-        let attended = Tensor::scaled_dot_product_attention(
-            &q,
-            &kv.keys,
-            &kv.values,
-            mask.as_ref(),
-            0.0,
-            false,
-            None,
-            false,
-        );
+        let attended = attention(&q, &kv, mask.as_ref());
         let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
         // Adding a bf16 update to the f32 residual stream keeps it f32.
         let x = x + linear(&attended, &self.proj, half.map(|h| &h.proj));
@@ -289,6 +280,37 @@ impl Block {
         out.extend(linear_tensors(&self.fc2));
         out
     }
+}
+
+/// The most query-key pairs per row and head for which [`attention`]
+/// computes the product explicitly.
+const EXPLICIT_ATTENTION_PAIRS: i64 = 64;
+
+/// Softmax attention of `q` `[B, heads, S, head_dim]` over `kv`
+/// (`[B, heads, T, head_dim]`), under a boolean `mask` `[S, T]` (true:
+/// attend). Through libtorch's fused kernel, except where `q` needs no
+/// gradient, there is no mask and `S x T` is at most
+/// [`EXPLICIT_ATTENTION_PAIRS`] (an imagined step of pooled latents: 2
+/// queries, 8 keys): there the explicit product (scores, softmax in f32 or f64,
+/// weighted values), the same arithmetic, costs half of the fused kernel's
+/// set-up on a CPU (docs/bench.md, "Predictor"). With gradients the fused
+/// kernel's backward pass is the faster one.
+fn attention(q: &Tensor, kv: &KeyValues, mask: Option<&Tensor>) -> Tensor {
+    let (s, t) = (q.size()[2], kv.keys.size()[2]);
+    if mask.is_none() && s * t <= EXPLICIT_ATTENTION_PAIRS && !q.requires_grad() {
+        let scale = 1.0 / (q.size()[3] as f64).sqrt();
+        let scores = q.matmul(&kv.keys.transpose(-2, -1)) * scale;
+        // Softmax in f32 at least (bf16 scores), f64 in f64.
+        let accumulate = match q.kind() {
+            Kind::Double => Kind::Double,
+            _ => Kind::Float,
+        };
+        return scores
+            .softmax(-1, accumulate)
+            .to_kind(kv.values.kind())
+            .matmul(&kv.values);
+    }
+    Tensor::scaled_dot_product_attention(q, &kv.keys, &kv.values, mask, 0.0, false, None, false)
 }
 
 fn linear_tensors(l: &nn::Linear) -> Vec<&Tensor> {
@@ -534,7 +556,7 @@ impl Predictor {
             candidates.size()[1],
             history_latents.size()[1],
         );
-        let (n, d) = (self.cfg.tokens_per_state as i64, self.cfg.latent_dim as i64);
+        let n = self.cfg.tokens_per_state as i64;
         let keep = (self.cfg.history as i64 - 1) * (n + 1);
         let rotary_all = self.rotary_steps(h + k);
         // The histories as run (one, or one per group) and how many
@@ -616,20 +638,19 @@ impl Predictor {
             .map(|(latents, _, count)| (latents.select(1, h - 1), *count))
             .collect();
         let mut z = spread(last);
-        if groups.is_some_and(|g| g.len() > 1) {
-            // Concatenated, the last states are contiguous; laid out as a
-            // lone history's expanded view is (not contiguous), the first
-            // step's input projection takes the same matmul-then-bias path
-            // in libtorch (a contiguous input takes a fused addmm, which
-            // rounds differently).
-            let padded = Tensor::zeros([b, n, d + 1], (z.kind(), z.device()));
-            let mut view = padded.narrow(2, 0, d);
-            view.copy_(&z);
-            z = view;
-        }
+        // The first step's visual tokens are each history's last state's:
+        // projected once per history, then spread to its candidates.
+        let mut visual = spread(
+            histories
+                .iter()
+                .map(|(latents, _, count)| {
+                    (self.embed_visual(&latents.narrow(1, h - 1, 1)), *count)
+                })
+                .collect(),
+        );
         let mut predictions = Vec::with_capacity(k as usize);
         for step in 0..k {
-            let mut x = self.embed(&z.unsqueeze(1), &candidates.narrow(1, step, 1));
+            let mut x = join_tokens(&visual, &self.embed_actions(&candidates.narrow(1, step, 1)));
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
             let last = self.blocks.len() - 1;
             for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
@@ -651,6 +672,9 @@ impl Predictor {
             }
             z = self.readout(&x, &z);
             predictions.push(z.shallow_clone());
+            if step + 1 < k {
+                visual = self.embed_visual(&z.unsqueeze(1));
+            }
         }
         Tensor::stack(&predictions, 1)
     }
@@ -747,13 +771,23 @@ impl Predictor {
                 && la[2] == a,
             "predictor: latents {lz:?} and actions {la:?} are not [B, T, {n}, {d}] and [B, T, {a}]"
         );
-        let half = self.half.as_ref();
-        // A bf16 projection plus the f32 encoding is f32: the residual stream.
-        let visual = linear(latents, &self.visual_in, half.map(|h| &h.visual_in)) + &self.spatial;
-        let action = linear(actions, &self.action_in, half.map(|h| &h.action_in))
+        join_tokens(&self.embed_visual(latents), &self.embed_actions(actions))
+    }
+
+    /// The visual tokens of latents `[B, T, N, D]`: projected to the width
+    /// plus the spatial encoding, `[B, T, N, W]` (f32, the residual stream).
+    fn embed_visual(&self, latents: &Tensor) -> Tensor {
+        let half = self.half.as_ref().map(|h| &h.visual_in);
+        // A bf16 projection plus the f32 encoding is f32.
+        linear(latents, &self.visual_in, half) + &self.spatial
+    }
+
+    /// The action tokens of blocks `[B, T, A]`, `[B, T, 1, W]` (f32).
+    fn embed_actions(&self, actions: &Tensor) -> Tensor {
+        let half = self.half.as_ref().map(|h| &h.action_in);
+        linear(actions, &self.action_in, half)
             .to_kind(Kind::Float)
-            .unsqueeze(2);
-        Tensor::cat(&[visual, action], 2).reshape([lz[0], lz[1] * (n + 1), -1])
+            .unsqueeze(2)
     }
 
     /// Runs the blocks over a whole trajectory; returns the hidden states
@@ -829,6 +863,14 @@ impl Predictor {
             })
             .shallow_clone()
     }
+}
+
+/// The token sequence `[B, T * (N + 1), W]` of visual tokens `[B, T, N, W]`
+/// and action tokens `[B, T, 1, W]`: per step the N visual tokens, then the
+/// action token.
+fn join_tokens(visual: &Tensor, actions: &Tensor) -> Tensor {
+    let b = visual.size()[0];
+    Tensor::cat(&[visual, actions], 2).reshape([b, -1, visual.size()[3]])
 }
 
 /// Keeps the last `keep` tokens of a cache entry.
