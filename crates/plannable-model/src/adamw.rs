@@ -107,19 +107,34 @@ impl AdamW {
         let step_size = lr / (1.0 - beta1.powi(t));
         let correction2_sqrt = (1.0 - beta2.powi(t)).sqrt();
         tch::no_grad(|| {
+            // One scratch buffer of the largest variable's size serves every
+            // update: no temporaries, fewer passes over memory than the
+            // textbook order (the update is the same to float rounding).
+            let largest = self.slots.values().map(|s| s.param.numel()).max();
+            let Some(largest) = largest else { return };
+            let first = self.slots.values().next().expect("a variable");
+            let buffer =
+                Tensor::empty([largest as i64], (first.param.kind(), first.param.device()));
             for slot in self.slots.values_mut() {
                 let grad = slot.param.grad();
                 if !grad.defined() {
                     continue;
                 }
+                let mut scratch = buffer
+                    .narrow(0, 0, slot.param.numel() as i64)
+                    .view(slot.param.size().as_slice());
                 let _ = slot.param.g_mul_scalar_(1.0 - lr * weight_decay);
                 let _ = slot.exp_avg.lerp_(&grad, 1.0 - beta1);
-                let _ = slot
-                    .exp_avg_sq
-                    .g_mul_scalar_(beta2)
-                    .addcmul_(&(&grad * (1.0 - beta2)), &grad);
-                let denom = slot.exp_avg_sq.sqrt() / correction2_sqrt + eps;
-                let _ = slot.param.addcdiv_(&(&slot.exp_avg * -step_size), &denom);
+                // v <- b2 v + (1 - b2) g^2.
+                let _ = grad.mul_out(&scratch, &grad);
+                let _ = slot.exp_avg_sq.lerp_(&scratch, 1.0 - beta2);
+                // p <- p - step_size m / (sqrt(v) / c2 + eps), written as
+                // p + m / ((sqrt(v) + eps c2) / (-step_size c2)).
+                let _ = slot.exp_avg_sq.sqrt_out(&scratch);
+                let _ = scratch
+                    .g_add_scalar_(eps * correction2_sqrt)
+                    .g_div_scalar_(-step_size * correction2_sqrt);
+                let _ = slot.param.addcdiv_(&slot.exp_avg, &scratch);
             }
         });
     }
