@@ -159,28 +159,24 @@ struct KeyValues {
     values: Tensor,
 }
 
-/// Cosines and sines of the rotary angles, `[tokens or 1, head_dim / 2]`.
+/// The rotary tables, `[tokens or 1, head_dim]`: the cosines of the angles
+/// and the signed sines (`-sin` for the first half, `sin` for the second),
+/// each angle twice, so that a rotation is two products and a sum.
 #[derive(Debug)]
 struct Rotary {
     cos: Tensor,
-    sin: Tensor,
+    signed_sin: Tensor,
 }
 
 impl Rotary {
     /// Rotates the last dimension of `x` (its two halves as the real and
-    /// imaginary parts), the tables broadcast over the leading dimensions.
+    /// imaginary parts: `(x1 cos - x2 sin, x2 cos + x1 sin)`), the tables
+    /// broadcast over the leading dimensions: `x cos + (x2, x1) signed_sin`.
     fn rotate(&self, x: &Tensor) -> Tensor {
         let last = x.dim() as i64 - 1;
         let half = x.size()[last as usize] / 2;
-        let x1 = x.narrow(last, 0, half);
-        let x2 = x.narrow(last, half, half);
-        Tensor::cat(
-            &[
-                &x1 * &self.cos - &x2 * &self.sin,
-                &x1 * &self.sin + &x2 * &self.cos,
-            ],
-            last,
-        )
+        let swapped = Tensor::cat(&[x.narrow(last, half, half), x.narrow(last, 0, half)], last);
+        (x * &self.cos).addcmul_(&swapped, &self.signed_sin)
     }
 }
 
@@ -819,18 +815,19 @@ impl Predictor {
         z + linear(&visual.apply(&self.final_norm), &self.head, head)
     }
 
-    /// Rotary angles per time step `0..steps`: cos and sin `[steps, head_dim / 2]`.
+    /// Rotary tables per time step `0..steps`, `[steps, head_dim]`.
     fn rotary_steps(&self, steps: i64) -> Rotary {
         let positions = Tensor::arange(steps, (Kind::Float, self.device));
         let angles = positions.unsqueeze(1) * self.inv_freq.unsqueeze(0);
+        let (cos, sin) = (angles.cos(), angles.sin());
         Rotary {
-            cos: angles.cos(),
-            sin: angles.sin(),
+            cos: Tensor::cat(&[&cos, &cos], 1),
+            signed_sin: Tensor::cat(&[-&sin, sin], 1),
         }
     }
 
     /// The per-token rotary tables of steps `first..first + steps`, each step
-    /// repeated for its `N + 1` tokens (`[1, head_dim / 2]` when one step).
+    /// repeated for its `N + 1` tokens (`[1, head_dim]` when one step).
     fn rotary_tokens(&self, table: &Rotary, first: i64, steps: i64) -> Rotary {
         let per_step = self.cfg.tokens_per_step() as i64;
         let pick = |t: &Tensor| {
@@ -843,7 +840,7 @@ impl Predictor {
         };
         Rotary {
             cos: pick(&table.cos),
-            sin: pick(&table.sin),
+            signed_sin: pick(&table.signed_sin),
         }
     }
 
