@@ -115,6 +115,59 @@ struct HalfWeights {
     head: HalfLinear,
 }
 
+/// `W_in W_head` `[W, W]` and `W_in b_head` `[W]` (in the predictor's
+/// matmul precision), and the weights they were computed from: each
+/// matrix's data address and version counter (libtorch bumps it on every
+/// in-place change: an optimiser step, a load), and the precision.
+#[derive(Debug)]
+struct FoldedReadout {
+    key: (Vec<(usize, i64)>, Precision),
+    matrix: Tensor,
+    bias: Tensor,
+}
+
+impl FoldedReadout {
+    fn key(
+        visual_in: &nn::Linear,
+        head: &nn::Linear,
+        precision: Precision,
+    ) -> (Vec<(usize, i64)>, Precision) {
+        let tensors = linear_tensors(visual_in)
+            .into_iter()
+            .chain(linear_tensors(head));
+        let key = tensors
+            .map(|t| (t.data_ptr() as usize, t.internal_version()))
+            .collect();
+        (key, precision)
+    }
+
+    fn new(
+        visual_in: &nn::Linear,
+        head: &nn::Linear,
+        key: (Vec<(usize, i64)>, Precision),
+    ) -> FoldedReadout {
+        tch::no_grad(|| {
+            let matrix = visual_in.ws.matmul(&head.ws);
+            let bias = match &head.bs {
+                Some(b) => visual_in.ws.matmul(b),
+                None => Tensor::zeros(
+                    [visual_in.ws.size()[0]],
+                    (Kind::Float, visual_in.ws.device()),
+                ),
+            };
+            let kind = match key.1 {
+                Precision::Fp32 => matrix.kind(),
+                Precision::Bf16 => Kind::BFloat16,
+            };
+            FoldedReadout {
+                matrix: matrix.to_kind(kind),
+                bias: bias.to_kind(kind),
+                key,
+            }
+        })
+    }
+}
+
 /// Base of the geometric frequency ladders of the spatial and rotary encodings.
 const ENCODING_BASE: f64 = 10_000.0;
 
@@ -335,6 +388,9 @@ pub struct Predictor {
     inv_freq: Tensor,
     /// Attention masks by number of time steps, built once per shape.
     masks: Mutex<HashMap<usize, Tensor>>,
+    /// The readout folded into the next step's input projection, for
+    /// rollouts without gradients ([`Predictor::next_visual`]).
+    folded_readout: Mutex<Option<FoldedReadout>>,
     device: Device,
     /// The bf16 copies of the matrices under [`Precision::Bf16`].
     half: Option<HalfWeights>,
@@ -369,6 +425,7 @@ impl Predictor {
             spatial: sinusoidal(cfg.tokens_per_state as i64, w, device),
             inv_freq,
             masks: Mutex::new(HashMap::new()),
+            folded_readout: Mutex::new(None),
             device,
             half: None,
             cfg,
@@ -666,10 +723,12 @@ impl Predictor {
                     *cache = Some(trim(kv, keep));
                 }
             }
-            z = self.readout(&x, &z);
+            let normed = self.final_norm_visual(&x);
+            let previous = z;
+            z = self.readout_normed(&normed, &previous);
             predictions.push(z.shallow_clone());
             if step + 1 < k {
-                visual = self.embed_visual(&z.unsqueeze(1));
+                visual = self.next_visual(&visual, &normed, &z);
             }
         }
         Tensor::stack(&predictions, 1)
@@ -809,10 +868,46 @@ impl Predictor {
     /// The residual readout: `z + head(norm(h))` over the visual tokens,
     /// `hidden` `[.., N + 1 or N, W]`, `z` `[.., N, D]`.
     fn readout(&self, hidden: &Tensor, z: &Tensor) -> Tensor {
+        self.readout_normed(&self.final_norm_visual(hidden), z)
+    }
+
+    /// `norm(h)` of the visual tokens of `hidden` `[.., N + 1 or N, W]`.
+    fn final_norm_visual(&self, hidden: &Tensor) -> Tensor {
         let dims = hidden.dim() as i64;
-        let visual = hidden.narrow(dims - 2, 0, self.cfg.tokens_per_state as i64);
+        hidden
+            .narrow(dims - 2, 0, self.cfg.tokens_per_state as i64)
+            .apply(&self.final_norm)
+    }
+
+    /// `z + head(normed)`.
+    fn readout_normed(&self, normed: &Tensor, z: &Tensor) -> Tensor {
         let head = self.half.as_ref().map(|h| &h.head);
-        z + linear(&visual.apply(&self.final_norm), &self.head, head)
+        z + linear(normed, &self.head, head)
+    }
+
+    /// The visual tokens `[B, 1, N, W]` of the next imagined state `z`
+    /// (`[B, N, D]`, read out from `normed`), given this step's `visual`.
+    /// With gradients, `embed_visual(z)`. Without, the readout folded into
+    /// the input projection: `visual_in(z + head(n)) = visual_in(z) +
+    /// n (W_in W_head)^T + W_in b_head`, a `W x W` product instead of the
+    /// `D x W` one (a quarter of it at D = 1024, W = 256), the same to float
+    /// rounding; the folded matrix is computed once per version of the
+    /// weights.
+    fn next_visual(&self, visual: &Tensor, normed: &Tensor, z: &Tensor) -> Tensor {
+        if normed.requires_grad() {
+            return self.embed_visual(&z.unsqueeze(1));
+        }
+        let mut folded = self.folded_readout.lock().expect("folded readout poisoned");
+        let key = FoldedReadout::key(&self.visual_in, &self.head, self.precision());
+        if folded.as_ref().is_none_or(|f| f.key != key) {
+            *folded = Some(FoldedReadout::new(&self.visual_in, &self.head, key));
+        }
+        let f = folded.as_ref().expect("just set");
+        let update = normed
+            .to_kind(f.matrix.kind())
+            .linear(&f.matrix, Some(&f.bias))
+            .to_kind(visual.kind());
+        visual + update.unsqueeze(1)
     }
 
     /// Rotary tables per time step `0..steps`, `[steps, head_dim]`.
