@@ -88,6 +88,43 @@ fn cached_rollout_equals_naive_recomputation() {
     );
 }
 
+/// The rollout without gradients folds the readout into the next input
+/// projection from a cached matrix: a change of the weights in place (as an
+/// optimiser step or a load makes) must be seen by the next rollout, which
+/// still equals the naive recomputation (which folds nothing).
+#[test]
+fn a_rollout_after_the_weights_change_in_place_uses_the_new_weights() {
+    let ckpt = Checkpoint::random_init(small(24, 1), 7, Device::Cpu).unwrap();
+    let p = &ckpt.predictor;
+    let history = randn(&[1, 4, 1, 24]);
+    let history_actions = randn(&[1, 3, 8]);
+    let candidates = randn(&[3, 6, 8]);
+    let run = || {
+        tch::no_grad(|| {
+            (
+                p.rollout(&history, &history_actions, &candidates),
+                p.rollout_naive(&history, &history_actions, &candidates),
+            )
+        })
+    };
+    let (before, naive_before) = run();
+    assert!(max_abs_diff(&before, &naive_before) < 1e-4);
+    let vars = ckpt.vs.variables();
+    for name in ["head.weight", "visual_in.weight", "head.bias"] {
+        let mut t = vars[name].shallow_clone();
+        tch::no_grad(|| {
+            let _ = t.g_add_scalar_(0.05);
+        });
+    }
+    let (after, naive_after) = run();
+    assert!(
+        max_abs_diff(&naive_after, &naive_before) > 1e-2,
+        "the change moved nothing"
+    );
+    let gap = max_abs_diff(&after, &naive_after);
+    assert!(gap < 1e-4, "the cached rollout kept the old weights: {gap}");
+}
+
 #[test]
 fn rollout_with_a_per_candidate_history_matches_shared_history() {
     let ckpt = Checkpoint::random_init(small(16, 4), 3, Device::Cpu).unwrap();
