@@ -212,6 +212,23 @@ struct KeyValues {
     values: Tensor,
 }
 
+/// What a block's new tokens attend to besides each other.
+#[derive(Clone, Copy)]
+enum Past<'a> {
+    /// Nothing.
+    None,
+    /// These keys and values, before the new tokens' (the block returns
+    /// the concatenation).
+    Before(&'a KeyValues),
+    /// A window of `history` step slots, `[B, heads, history * (N + 1),
+    /// head_dim]`, holding the last `history - 1` steps' keys and values:
+    /// the new step's overwrite slot `.1` (the oldest step's), and
+    /// attention spans the whole window in slot order (softmax attention
+    /// does not depend on the keys' order; their rotary encoding carries
+    /// their times). No copy of the past, unlike [`Past::Before`].
+    Window(&'a KeyValues, i64),
+}
+
 /// The rotary tables, `[tokens or 1, head_dim]`: the cosines of the angles
 /// and the signed sines (`-sin` for the first half, `sin` for the second),
 /// each angle twice, so that a rotation is two products and a sum.
@@ -281,7 +298,8 @@ impl Block {
     }
 
     /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
-    /// (already within the window) and, under `mask`, to each other.
+    /// (already within the window; see [`Past`]) and, under `mask`, to
+    /// each other.
     /// Returns the outputs of the first `outputs` tokens (all `S` when
     /// `None`; the others' outputs are never computed, their keys and
     /// values are) and the keys and values attended to: `past`'s, then the
@@ -290,7 +308,7 @@ impl Block {
         &self,
         x: &Tensor,
         rotary: &Rotary,
-        past: Option<&KeyValues>,
+        past: Past<'_>,
         mask: Option<&Tensor>,
         half: Option<&HalfBlock>,
         outputs: Option<i64>,
@@ -305,11 +323,23 @@ impl Block {
             s = n;
         }
         let kv = match past {
-            Some(past) => KeyValues {
+            Past::None => kv,
+            Past::Before(past) => KeyValues {
                 keys: Tensor::cat(&[&past.keys, &kv.keys], 2),
                 values: Tensor::cat(&[&past.values, &kv.values], 2),
             },
-            None => kv,
+            Past::Window(window, slot) => {
+                let tokens = kv.keys.size()[2];
+                window.keys.narrow(2, slot * tokens, tokens).copy_(&kv.keys);
+                window
+                    .values
+                    .narrow(2, slot * tokens, tokens)
+                    .copy_(&kv.values);
+                KeyValues {
+                    keys: window.keys.shallow_clone(),
+                    values: window.values.shallow_clone(),
+                }
+            }
         };
         let attended = attention(&q, &kv, mask.as_ref());
         let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
@@ -668,7 +698,8 @@ impl Predictor {
                     let kv = if i == last {
                         block.keys_values(&x, &rotary, half)
                     } else {
-                        let (out, kv) = block.forward(&x, &rotary, None, Some(&mask), half, None);
+                        let (out, kv) =
+                            block.forward(&x, &rotary, Past::None, Some(&mask), half, None);
                         x = out;
                         kv
                     };
@@ -702,24 +733,36 @@ impl Predictor {
                 .collect(),
         );
         let mut predictions = Vec::with_capacity(k as usize);
+        // Without gradients and with a full history, each block's cache
+        // becomes a window of step slots written in place (no copy of the
+        // past at every step); with gradients the cache grows by
+        // concatenation, which autograd follows.
+        let history = self.cfg.history as i64;
+        let windows: Option<Vec<KeyValues>> = (keep > 0 && h >= history && !visual.requires_grad())
+            .then(|| {
+                caches
+                    .iter()
+                    .flatten()
+                    .map(|c| step_window(c, b, n + 1, history))
+                    .collect()
+            });
         for step in 0..k {
             let mut x = join_tokens(&visual, &self.embed_actions(&candidates.narrow(1, step, 1)));
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
             let last = self.blocks.len() - 1;
+            let slot = (history - 1 + step) % history;
             for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
                 // The readout reads the visual tokens of the last block
                 // only: its action token's output is never computed.
                 let outputs = (i == last).then_some(n);
-                let (out, kv) = block.forward(
-                    &x,
-                    &rotary,
-                    cache.as_ref(),
-                    None,
-                    self.half_block(i),
-                    outputs,
-                );
+                let past = match (&windows, cache.as_ref()) {
+                    (Some(windows), _) => Past::Window(&windows[i], slot),
+                    (None, Some(cache)) => Past::Before(cache),
+                    (None, None) => Past::None,
+                };
+                let (out, kv) = block.forward(&x, &rotary, past, None, self.half_block(i), outputs);
                 x = out;
-                if keep > 0 {
+                if keep > 0 && windows.is_none() {
                     *cache = Some(trim(kv, keep));
                 }
             }
@@ -854,7 +897,14 @@ impl Predictor {
         let mask = self.mask(steps as usize);
         for (i, block) in self.blocks.iter().enumerate() {
             x = block
-                .forward(&x, &rotary, None, Some(&mask), self.half_block(i), None)
+                .forward(
+                    &x,
+                    &rotary,
+                    Past::None,
+                    Some(&mask),
+                    self.half_block(i),
+                    None,
+                )
                 .0;
         }
         x.reshape([
@@ -963,6 +1013,25 @@ impl Predictor {
 fn join_tokens(visual: &Tensor, actions: &Tensor) -> Tensor {
     let b = visual.size()[0];
     Tensor::cat(&[visual, actions], 2).reshape([b, -1, visual.size()[3]])
+}
+
+/// A window of `history` slots of `tokens` tokens for `rows` rows, its first
+/// `history - 1` slots holding `cache` (`[1 or rows, heads, (history - 1) *
+/// tokens, head_dim]`), the last one free.
+fn step_window(cache: &KeyValues, rows: i64, tokens: i64, history: i64) -> KeyValues {
+    let window = |past: &Tensor| {
+        let size = past.size();
+        let out = Tensor::empty(
+            [rows, size[1], history * tokens, size[3]],
+            (past.kind(), past.device()),
+        );
+        out.narrow(2, 0, size[2]).copy_(past);
+        out
+    };
+    KeyValues {
+        keys: window(&cache.keys),
+        values: window(&cache.values),
+    }
 }
 
 /// Keeps the last `keep` tokens of a cache entry.
