@@ -222,7 +222,8 @@ enum Past<'a> {
     Before(&'a KeyValues),
     /// A window of `history` step slots, `[B, heads, history * (N + 1),
     /// head_dim]`, holding the last `history - 1` steps' keys and values:
-    /// the new step's overwrite slot `.1` (the oldest step's), and
+    /// the new step's keys and values overwrite slot `.1` (the oldest
+    /// step's), and
     /// attention spans the whole window in slot order (softmax attention
     /// does not depend on the keys' order; their rotary encoding carries
     /// their times). No copy of the past, unlike [`Past::Before`].
@@ -303,7 +304,7 @@ impl Block {
     /// Returns the outputs of the first `outputs` tokens (all `S` when
     /// `None`; the others' outputs are never computed, their keys and
     /// values are) and the keys and values attended to: `past`'s, then the
-    /// new tokens'.
+    /// new tokens' (for [`Past::Window`], the window).
     fn forward(
         &self,
         x: &Tensor,
