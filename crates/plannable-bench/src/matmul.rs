@@ -17,8 +17,8 @@ pub const SIDE: i64 = 2048;
 pub struct MatmulPeak {
     /// The matrices' side.
     pub side: i64,
-    /// The side of the one-thread bf16 matrices: `side`, or less where bf16
-    /// runs too slowly to time at `side` (emulated).
+    /// The side of the bf16 matrices (both thread counts): `side`, or less
+    /// where bf16 runs too slowly on one thread to time at `side` (emulated).
     pub bf16_side: i64,
     /// libtorch's intra-op threads of the "all threads" columns.
     pub threads: i64,

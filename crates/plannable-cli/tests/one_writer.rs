@@ -114,8 +114,9 @@ fn a_writer_killed_with_sigkill_leaves_no_lock_and_the_rerun_resumes() {
     assert_eq!(records.len(), 4, "each episode once");
 }
 
-/// Sends the signal `name` (`STOP`, `KILL`, ...) to `pid` through the shell's `kill` builtin (the test
-/// crate has no libc binding, and a shell is always there).
+/// Sends the signal `name` (`STOP`, `KILL`, ...) to `pid` through the
+/// shell's `kill` builtin (the test crate has no libc binding, and a shell
+/// is always there).
 fn signal(pid: u32, name: &str) {
     let sent = std::process::Command::new("sh")
         .arg("-c")

@@ -110,11 +110,14 @@ impl AdamW {
             // One scratch buffer of the largest variable's size serves every
             // update: no temporaries, fewer passes over memory than the
             // textbook order (the update is the same to float rounding).
+            let Some(first) = self.slots.values().next() else {
+                return;
+            };
             let largest = self.slots.values().map(|s| s.param.numel()).max();
-            let Some(largest) = largest else { return };
-            let first = self.slots.values().next().expect("a variable");
-            let buffer =
-                Tensor::empty([largest as i64], (first.param.kind(), first.param.device()));
+            let buffer = Tensor::empty(
+                [largest.unwrap_or(0) as i64],
+                (first.param.kind(), first.param.device()),
+            );
             for slot in self.slots.values_mut() {
                 let grad = slot.param.grad();
                 if !grad.defined() {

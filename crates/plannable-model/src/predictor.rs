@@ -123,7 +123,7 @@ struct HalfWeights {
 struct FoldedReadout {
     key: (Vec<(usize, i64)>, Precision),
     matrix: Tensor,
-    bias: Tensor,
+    bias: Option<Tensor>,
 }
 
 impl FoldedReadout {
@@ -147,21 +147,16 @@ impl FoldedReadout {
         key: (Vec<(usize, i64)>, Precision),
     ) -> FoldedReadout {
         tch::no_grad(|| {
-            let matrix = visual_in.ws.matmul(&head.ws);
-            let bias = match &head.bs {
-                Some(b) => visual_in.ws.matmul(b),
-                None => Tensor::zeros(
-                    [visual_in.ws.size()[0]],
-                    (Kind::Float, visual_in.ws.device()),
-                ),
-            };
             let kind = match key.1 {
-                Precision::Fp32 => matrix.kind(),
+                Precision::Fp32 => visual_in.ws.kind(),
                 Precision::Bf16 => Kind::BFloat16,
             };
             FoldedReadout {
-                matrix: matrix.to_kind(kind),
-                bias: bias.to_kind(kind),
+                matrix: visual_in.ws.matmul(&head.ws).to_kind(kind),
+                bias: head
+                    .bs
+                    .as_ref()
+                    .map(|b| visual_in.ws.matmul(b).to_kind(kind)),
                 key,
             }
         })
@@ -420,7 +415,7 @@ pub struct Predictor {
     /// Attention masks by number of time steps, built once per shape.
     masks: Mutex<HashMap<usize, Tensor>>,
     /// The readout folded into the next step's input projection, for
-    /// rollouts without gradients ([`Predictor::next_visual`]).
+    /// rollouts without gradients ([`Predictor::folded_readout`]).
     folded_readout: Mutex<Option<FoldedReadout>>,
     device: Device,
     /// The bf16 copies of the matrices under [`Precision::Bf16`].
@@ -683,6 +678,7 @@ impl Predictor {
                 Tensor::cat(&expanded, 0)
             }
         };
+        let last_block = self.blocks.len() - 1;
         let mut caches: Vec<Option<KeyValues>> = (0..self.blocks.len()).map(|_| None).collect();
         if h > 1 && keep > 0 {
             let rotary = self.rotary_tokens(&rotary_all, 0, h - 1);
@@ -691,12 +687,11 @@ impl Predictor {
                 (0..self.blocks.len()).map(|_| Vec::new()).collect();
             for (latents, actions, count) in &histories {
                 let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions);
-                let last = self.blocks.len() - 1;
                 for (i, block) in self.blocks.iter().enumerate() {
                     let half = self.half_block(i);
                     // Only the keys and values of the history are kept: the
                     // last block's outputs would feed nothing.
-                    let kv = if i == last {
+                    let kv = if i == last_block {
                         block.keys_values(&x, &rotary, half)
                     } else {
                         let (out, kv) =
@@ -734,28 +729,30 @@ impl Predictor {
                 .collect(),
         );
         let mut predictions = Vec::with_capacity(k as usize);
-        // Without gradients and with a full history, each block's cache
-        // becomes a window of step slots written in place (no copy of the
-        // past at every step); with gradients the cache grows by
-        // concatenation, which autograd follows.
+        // Without gradients, each block's cache becomes (with a full
+        // history) a window of step slots written in place, no copy of the
+        // past at every step, and the readout is folded into the next
+        // step's input projection ([`Predictor::folded_readout`]); with
+        // gradients the cache grows by concatenation and each state is
+        // projected anew, which autograd follows.
+        let inference = !visual.requires_grad();
+        let folded = inference.then(|| self.folded_readout());
         let history = self.cfg.history as i64;
-        let windows: Option<Vec<KeyValues>> = (keep > 0 && h >= history && !visual.requires_grad())
-            .then(|| {
-                caches
-                    .iter()
-                    .flatten()
-                    .map(|c| step_window(c, b, n + 1, history))
-                    .collect()
-            });
+        let windows: Option<Vec<KeyValues>> = (inference && keep > 0 && h >= history).then(|| {
+            caches
+                .iter()
+                .flatten()
+                .map(|c| step_window(c, b, n + 1, history))
+                .collect()
+        });
         for step in 0..k {
             let mut x = join_tokens(&visual, &self.embed_actions(&candidates.narrow(1, step, 1)));
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
-            let last = self.blocks.len() - 1;
             let slot = (history - 1 + step) % history;
             for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
                 // The readout reads the visual tokens of the last block
                 // only: its action token's output is never computed.
-                let outputs = (i == last).then_some(n);
+                let outputs = (i == last_block).then_some(n);
                 let past = match (&windows, cache.as_ref()) {
                     (Some(windows), _) => Past::Window(&windows[i], slot),
                     (None, Some(cache)) => Past::Before(cache),
@@ -768,11 +765,19 @@ impl Predictor {
                 }
             }
             let normed = self.final_norm_visual(&x);
-            let previous = z;
-            z = self.readout_normed(&normed, &previous);
+            z = self.readout_normed(&normed, &z);
             predictions.push(z.shallow_clone());
             if step + 1 < k {
-                visual = self.next_visual(&visual, &normed, &z);
+                visual = match &folded {
+                    Some((matrix, bias)) => {
+                        let update = normed
+                            .to_kind(matrix.kind())
+                            .linear(matrix, bias.as_ref())
+                            .to_kind(visual.kind());
+                        visual + update.unsqueeze(1)
+                    }
+                    None => self.embed_visual(&z.unsqueeze(1)),
+                };
             }
         }
         Tensor::stack(&predictions, 1)
@@ -936,29 +941,24 @@ impl Predictor {
         z + linear(normed, &self.head, head)
     }
 
-    /// The visual tokens `[B, 1, N, W]` of the next imagined state `z`
-    /// (`[B, N, D]`, read out from `normed`), given this step's `visual`.
-    /// With gradients, `embed_visual(z)`. Without, the readout folded into
-    /// the input projection: `visual_in(z + head(n)) = visual_in(z) +
-    /// n (W_in W_head)^T + W_in b_head`, a `W x W` product instead of the
-    /// `D x W` one (a quarter of it at D = 1024, W = 256), the same to float
-    /// rounding; the folded matrix is computed once per version of the
-    /// weights.
-    fn next_visual(&self, visual: &Tensor, normed: &Tensor, z: &Tensor) -> Tensor {
-        if normed.requires_grad() {
-            return self.embed_visual(&z.unsqueeze(1));
-        }
+    /// The readout folded into the input projection, for imagined steps
+    /// without gradients: `visual_in(z + head(n)) = visual_in(z) +
+    /// n (W_in W_head)^T + W_in b_head`, so the next step's visual tokens
+    /// are this step's plus a `W x W` product of the normed hidden state
+    /// instead of the `D x W` projection of the new state (a quarter of it
+    /// at D = 1024, W = 256), the same to float rounding. Returns the
+    /// matrix and bias, computed once per version of the weights.
+    fn folded_readout(&self) -> (Tensor, Option<Tensor>) {
         let mut folded = self.folded_readout.lock().expect("folded readout poisoned");
         let key = FoldedReadout::key(&self.visual_in, &self.head, self.precision());
         if folded.as_ref().is_none_or(|f| f.key != key) {
             *folded = Some(FoldedReadout::new(&self.visual_in, &self.head, key));
         }
         let f = folded.as_ref().expect("just set");
-        let update = normed
-            .to_kind(f.matrix.kind())
-            .linear(&f.matrix, Some(&f.bias))
-            .to_kind(visual.kind());
-        visual + update.unsqueeze(1)
+        (
+            f.matrix.shallow_clone(),
+            f.bias.as_ref().map(|b| b.shallow_clone()),
+        )
     }
 
     /// Rotary tables per time step `0..steps`, `[steps, head_dim]`.
