@@ -150,18 +150,16 @@ pub struct Checkpoint {
 impl Checkpoint {
     /// A randomly initialised (untrained) predictor: the `random-init`
     /// control, and the start of training. The same `seed` gives the same
-    /// weights, whatever runs beside it: initialisation draws from
-    /// libtorch's global generator, so one initialisation runs at a time.
+    /// weights, whatever runs beside it ([`Predictor::initialise`] draws
+    /// from plannable's own streams, not libtorch's global generator).
     pub fn random_init(
         cfg: PredictorConfig,
         seed: i64,
         device: Device,
     ) -> Result<Checkpoint, ConfigError> {
-        static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        let _guard = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        tch::manual_seed(seed);
         let vs = nn::VarStore::new(device);
         let predictor = Predictor::new(&vs.root(), cfg)?;
+        predictor.initialise(seed as u64);
         Ok(Checkpoint { vs, predictor })
     }
 

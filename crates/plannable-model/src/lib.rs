@@ -17,6 +17,7 @@ pub mod adamw;
 pub mod checkpoint;
 pub mod config;
 pub mod device;
+mod init;
 pub mod predictor;
 pub mod resume;
 pub mod score;

@@ -55,6 +55,7 @@ use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::config::{ConfigError, PredictorConfig};
+use crate::init::{draw_linear, zeroed_linear, LinearInit};
 
 /// The arithmetic of the predictor's inference ([`Predictor::set_precision`]).
 ///
@@ -166,24 +167,11 @@ impl FoldedReadout {
 /// Base of the geometric frequency ladders of the spatial and rotary encodings.
 const ENCODING_BASE: f64 = 10_000.0;
 
-/// The residual head starts small (a tenth of the default uniform bound,
-/// zero bias), so an untrained predictor moves the state a little per step
-/// instead of jumping by whole standard deviations: training starts near
-/// the no-motion baseline, and the untrained control still depends on the
-/// actions.
-fn head_init(width: i64) -> nn::LinearConfig {
-    let bound = HEAD_INIT_SCALE / (width as f64).sqrt();
-    nn::LinearConfig {
-        ws_init: nn::Init::Uniform {
-            lo: -bound,
-            up: bound,
-        },
-        bs_init: Some(nn::Init::Const(0.0)),
-        bias: true,
-    }
-}
-
-/// Scale of the residual head's initial weights relative to the default bound.
+/// The residual head starts small (weights uniform within a tenth of
+/// `1 / sqrt(width)`, zero bias), so an untrained predictor moves the state
+/// a little per step instead of jumping by whole standard deviations:
+/// training starts near the no-motion baseline, and the untrained control
+/// still depends on the actions.
 const HEAD_INIT_SCALE: f64 = 0.1;
 
 /// One pre-norm transformer block: LayerNorm, multi-head self-attention,
@@ -251,11 +239,11 @@ impl Block {
         let (w, hidden) = (cfg.width as i64, (cfg.mlp_ratio * cfg.width) as i64);
         Block {
             norm1: nn::layer_norm(p / "norm1", vec![w], Default::default()),
-            qkv: nn::linear(p / "qkv", w, 3 * w, Default::default()),
-            proj: nn::linear(p / "proj", w, w, Default::default()),
+            qkv: zeroed_linear(p / "qkv", w, 3 * w),
+            proj: zeroed_linear(p / "proj", w, w),
             norm2: nn::layer_norm(p / "norm2", vec![w], Default::default()),
-            fc1: nn::linear(p / "fc1", w, hidden, Default::default()),
-            fc2: nn::linear(p / "fc2", hidden, w, Default::default()),
+            fc1: zeroed_linear(p / "fc1", w, hidden),
+            fc2: zeroed_linear(p / "fc2", hidden, w),
             heads: cfg.heads as i64,
         }
     }
@@ -423,9 +411,9 @@ pub struct Predictor {
 }
 
 impl Predictor {
-    /// Creates the predictor's variables under `vs` (default tch
-    /// initialisation; seed with `tch::manual_seed` first for reproducible
-    /// weights).
+    /// Creates the predictor's variables under `vs`: layer norms at one and
+    /// zero, every linear layer zero until [`Predictor::initialise`] draws
+    /// it or a checkpoint's weights are loaded into it.
     pub fn new(vs: &nn::Path, cfg: PredictorConfig) -> Result<Predictor, ConfigError> {
         cfg.validate()?;
         let (w, d, a) = (
@@ -443,11 +431,11 @@ impl Predictor {
             * ENCODING_BASE.ln())
         .exp();
         Ok(Predictor {
-            visual_in: nn::linear(vs / "visual_in", d, w, Default::default()),
-            action_in: nn::linear(vs / "action_in", a, w, Default::default()),
+            visual_in: zeroed_linear(vs / "visual_in", d, w),
+            action_in: zeroed_linear(vs / "action_in", a, w),
             blocks,
             final_norm: nn::layer_norm(vs / "final_norm", vec![w], Default::default()),
-            head: nn::linear(vs / "head", w, d, head_init(w)),
+            head: zeroed_linear(vs / "head", w, d),
             spatial: sinusoidal(cfg.tokens_per_state as i64, w, device),
             inv_freq,
             masks: Mutex::new(HashMap::new()),
@@ -456,6 +444,37 @@ impl Predictor {
             half: None,
             cfg,
         })
+    }
+
+    /// Draws every linear layer's initial values from the streams of
+    /// `seed` (each layer its own, named by its path): the default uniform
+    /// initialisation, and the residual head within [`HEAD_INIT_SCALE`]`
+    /// / sqrt(width)` with a zero bias, so that an untrained predictor stays
+    /// near the identity. Layer norms keep one and zero.
+    pub fn initialise(&self, seed: u64) {
+        draw_linear(&self.visual_in, LinearInit::Default, seed, "visual_in");
+        draw_linear(&self.action_in, LinearInit::Default, seed, "action_in");
+        for (i, block) in self.blocks.iter().enumerate() {
+            for (name, linear) in [
+                ("qkv", &block.qkv),
+                ("proj", &block.proj),
+                ("fc1", &block.fc1),
+                ("fc2", &block.fc2),
+            ] {
+                draw_linear(
+                    linear,
+                    LinearInit::Default,
+                    seed,
+                    &format!("blocks.{i}.{name}"),
+                );
+            }
+        }
+        draw_linear(
+            &self.head,
+            LinearInit::Scaled(HEAD_INIT_SCALE),
+            seed,
+            "head",
+        );
     }
 
     /// Sets the arithmetic of every later forward pass (see [`Precision`]).

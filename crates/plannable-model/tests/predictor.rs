@@ -207,6 +207,17 @@ fn attention_window_spans_history_steps() {
 
 #[test]
 fn the_same_seed_gives_the_same_weights() {
+    // Another thread draws from libtorch's global generator throughout:
+    // the initialisation must not read it.
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let drawing = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let _ = randn(&[64]);
+            }
+        })
+    };
     let variables = |seed| {
         let ckpt = Checkpoint::random_init(small(16, 1), seed, Device::Cpu).unwrap();
         let mut vars: Vec<(String, Tensor)> = ckpt.vs.variables().into_iter().collect();
@@ -214,6 +225,8 @@ fn the_same_seed_gives_the_same_weights() {
         vars
     };
     let (a, b, c) = (variables(0), variables(0), variables(1));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    drawing.join().unwrap();
     assert_eq!(a.len(), b.len());
     for ((na, ta), (nb, tb)) in a.iter().zip(&b) {
         assert_eq!(na, nb);

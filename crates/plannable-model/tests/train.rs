@@ -321,8 +321,11 @@ fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
 fn an_interrupted_run_resumes_to_the_same_bytes() {
     let s = Scratch::new();
     let cache = &s.cache;
+    // Patience over the whole run: every epoch runs, so the stops below
+    // fall before the end whatever the losses.
     let cfg = TrainConfig {
         threads: Some(1),
+        patience: 6,
         ..tiny(6)
     };
     let whole = s.path("whole");
