@@ -1,29 +1,37 @@
 //! Lockstep batching (`plannable plan model --lockstep M`): the CEM
-//! candidates of several episodes go through one predictor call.
+//! candidates of several episodes go through one predictor call, and their
+//! observations through one encoder call.
 //!
 //! The `M` episodes of a [`LockstepGroup`] run on their own worker threads
 //! (each with its simulator, encoder and predictor copy, as without
 //! lockstep); each episode joins the group as a [`Member`] once its planner
-//! starts and leaves it when the episode ends. A [`ModelCritic`] of a member
-//! does not roll out on its own: it hands its request (history, candidates,
-//! target) to the group and waits. When every member of the group has a
-//! request pending, the thread whose request completed the set (or any
-//! waiting one) runs them all as one [`Predictor::rollout_grouped`] — each
-//! history once, then all `sum N_i` candidates together at every imagined
-//! step — scores each episode's rows against its own target exactly as
-//! [`ModelCritic`] alone does, and hands every member its scores.
+//! starts and leaves it when the episode ends. A member does not roll out
+//! or encode on its own: it hands its request (candidates to score, or an
+//! observation history to encode) to the group and waits. When every member
+//! of the group has a request pending, the pending requests of one kind
+//! (encodings if there are any, else scores) are run together by one of
+//! the threads that asked for that kind, with its own copy of the model:
+//! scoring as one
+//! [`Predictor::rollout_grouped`] — each history once, then all `sum N_i`
+//! candidates together at every imagined step — each episode's rows scored
+//! against its own target exactly as [`ModelCritic`] alone does; encoding as
+//! one [`LiveEncoder::encode`] of all the histories. Every member gets its
+//! own rows back. Encodings go first because an episode that encodes is
+//! about to score: the scores then wait for it and run in one call.
 //!
 //! Results are those of planning each episode alone: the rows of a batched
-//! rollout are the rows of the rollout alone (libtorch's fp32 CPU kernels
-//! compute a row independently of the others; the test
-//! `batched_scores_are_bit_identical_to_one_episode_at_a_time` checks it
-//! bit for bit), and the score of an episode runs on its own slice.
-//! Only the predictor's rollouts of CEM candidates are batched: the encoder
-//! and the one-candidate imagined steps between observations stay per
-//! episode.
+//! rollout or encoding are the rows of the call alone (libtorch's fp32 CPU
+//! kernels compute a row independently of the others with one thread; the
+//! tests `batched_scores_are_bit_identical_to_one_episode_at_a_time` and
+//! `batched_encodings_are_bit_identical_to_one_episode_at_a_time` check it
+//! bit for bit), and the score of an episode runs on its own slice. The
+//! one-candidate imagined steps between observations and the encodings of
+//! demonstrations at an episode's start stay per episode.
 //!
 //! [`ModelCritic`]: crate::model_critic::ModelCritic
 
+use crate::live_encoder::LiveEncoder;
+use plannable_encoders::EncodeError;
 use plannable_model::{score, Distance, Predictor};
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -31,8 +39,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use tch::{Device, Kind, TchError, Tensor};
 
 /// One episode's scoring request.
-struct Request {
-    ticket: u64,
+struct ScoreRequest {
     /// `[1, H, N, D]`.
     latents: Tensor,
     /// `[1, H - 1, A]`.
@@ -44,18 +51,60 @@ struct Request {
     distance: Distance,
 }
 
+/// What a member asks its group for.
+enum Work {
+    /// The scores of CEM candidates.
+    Score(ScoreRequest),
+    /// The latent states of `uint8 [B, 16, 256, 256, 3]` observation
+    /// histories.
+    Encode(Tensor),
+}
+
+/// The kinds of [`Work`]: requests of one kind run in one call.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum WorkKind {
+    Score,
+    Encode,
+}
+
+impl Work {
+    fn kind(&self) -> WorkKind {
+        match self {
+            Work::Score(_) => WorkKind::Score,
+            Work::Encode(_) => WorkKind::Encode,
+        }
+    }
+}
+
+/// What a batch hands back for one request.
+enum Product {
+    Scores(Vec<f32>),
+    Latents(Tensor),
+}
+
+/// A request waiting in its group.
+struct Request {
+    ticket: u64,
+    work: Work,
+}
+
+/// Every request's result, by ticket (or the failure of its call).
+type Results = Vec<(u64, Result<Product, String>)>;
+
+/// A batch's results and the number of model calls it took.
+type Ran = (Results, u64);
+
 #[derive(Default)]
 struct GroupState {
     /// Episodes in the group now.
     members: usize,
+    /// In the order asked.
     pending: Vec<Request>,
-    done: HashMap<u64, Result<Vec<f32>, String>>,
+    done: HashMap<u64, Result<Product, String>>,
     next_ticket: u64,
     /// A batch is being computed (its requests left `pending`).
     running: bool,
-    /// Predictor calls made and requests they served.
-    calls: u64,
-    requests: u64,
+    stats: LockstepStats,
 }
 
 /// Episodes whose candidates are scored together (see the module docs).
@@ -72,6 +121,10 @@ pub struct LockstepStats {
     pub calls: u64,
     /// Scoring requests they served (one per episode per CEM iteration).
     pub requests: u64,
+    /// Encoder calls (batches) run.
+    pub encoder_calls: u64,
+    /// Encoding requests they served (one per episode per observation).
+    pub encodings: u64,
 }
 
 impl LockstepGroup {
@@ -95,11 +148,7 @@ impl LockstepGroup {
 
     /// Batches run so far and the requests they served.
     pub fn stats(&self) -> LockstepStats {
-        let s = self.lock();
-        LockstepStats {
-            calls: s.calls,
-            requests: s.requests,
-        }
+        self.lock().stats
     }
 }
 
@@ -132,31 +181,81 @@ impl Member {
         target: &Tensor,
         distance: Distance,
     ) -> Result<Vec<f32>, TchError> {
-        let group = &self.group;
-        let mut s = group.lock();
-        let ticket = s.next_ticket;
-        s.next_ticket += 1;
-        s.pending.push(Request {
-            ticket,
+        let work = Work::Score(ScoreRequest {
             latents: latents.shallow_clone(),
             actions: actions.shallow_clone(),
             candidates: candidates.shallow_clone(),
             target: target.shallow_clone(),
             distance,
         });
+        match self.submit(work, |batch| run_scores(predictor, batch)) {
+            Ok(Product::Scores(scores)) => Ok(scores),
+            Ok(Product::Latents(_)) => unreachable!("a scoring request gets scores"),
+            Err(e) => Err(TchError::Torch(e)),
+        }
+    }
+
+    /// The standardised latent states of `histories` (`uint8 [B, 16, 256,
+    /// 256, 3]`), as [`LiveEncoder::encode`] gives them, computed in one
+    /// encoder call with the other members' pending histories; `encoder`
+    /// must be a copy of theirs (it runs the batch if this thread is the one
+    /// to run it).
+    pub fn encode(&self, encoder: &LiveEncoder, histories: &Tensor) -> Result<Tensor, EncodeError> {
+        let work = Work::Encode(histories.shallow_clone());
+        match self.submit(work, |batch| run_encodings(encoder, batch)) {
+            Ok(Product::Latents(latents)) => Ok(latents),
+            Ok(Product::Scores(_)) => unreachable!("an encoding request gets latents"),
+            Err(e) => Err(EncodeError::Torch(TchError::Torch(e))),
+        }
+    }
+
+    /// Queues `work` and waits for its product; when every member is
+    /// waiting and `work`'s kind is the one to run next (encodings before
+    /// scores), takes every pending request of that kind and runs them with
+    /// `run`.
+    fn submit(&self, work: Work, run: impl FnOnce(Vec<Request>) -> Ran) -> Result<Product, String> {
+        let group = &self.group;
+        let kind = work.kind();
+        let mut run = Some(run);
+        let mut s = group.lock();
+        let ticket = s.next_ticket;
+        s.next_ticket += 1;
+        s.pending.push(Request { ticket, work });
         loop {
             if let Some(result) = s.done.remove(&ticket) {
-                return result.map_err(TchError::Torch);
+                return result;
             }
-            if !s.running && !s.pending.is_empty() && s.pending.len() >= s.members {
-                let batch = std::mem::take(&mut s.pending);
+            // Encodings first: an episode waiting to encode is about to
+            // score, so its scores then join the others' in one call.
+            let encoding = s.pending.iter().any(|r| r.work.kind() == WorkKind::Encode);
+            let next = if encoding {
+                WorkKind::Encode
+            } else {
+                WorkKind::Score
+            };
+            if !s.running && s.pending.len() >= s.members && kind == next {
+                let (batch, rest): (Vec<Request>, Vec<Request>) = std::mem::take(&mut s.pending)
+                    .into_iter()
+                    .partition(|r| r.work.kind() == kind);
+                s.pending = rest;
                 s.running = true;
                 drop(s);
-                let results = run_batch(predictor, batch);
+                let served = batch.len() as u64;
+                let run = run.take().expect("a thread runs its own request once");
+                let (results, calls) = run(batch);
                 s = group.lock();
                 s.running = false;
-                s.calls += 1;
-                s.requests += results.len() as u64;
+                let stats = &mut s.stats;
+                match kind {
+                    WorkKind::Score => {
+                        stats.calls += calls;
+                        stats.requests += served;
+                    }
+                    WorkKind::Encode => {
+                        stats.encoder_calls += calls;
+                        stats.encodings += served;
+                    }
+                }
                 s.done.extend(results);
                 group.wake.notify_all();
                 continue;
@@ -166,43 +265,75 @@ impl Member {
     }
 }
 
-/// Runs `batch` (grouped by horizon and distance, one predictor call each);
-/// every request's scores, or the failure for all of a call's requests.
-fn run_batch(predictor: &Predictor, batch: Vec<Request>) -> Vec<(u64, Result<Vec<f32>, String>)> {
-    let mut calls: Vec<Vec<Request>> = Vec::new();
+/// Runs `batch`'s scoring requests (grouped by horizon and distance, one
+/// predictor call each).
+fn run_scores(predictor: &Predictor, batch: Vec<Request>) -> Ran {
+    let mut calls: Vec<Vec<(u64, ScoreRequest)>> = Vec::new();
     for request in batch {
-        let key = |r: &Request| (r.candidates.size()[1], r.distance);
-        match calls.iter_mut().find(|c| key(&c[0]) == key(&request)) {
-            Some(call) => call.push(request),
-            None => calls.push(vec![request]),
+        let Work::Score(r) = request.work else {
+            unreachable!("a scoring batch holds scoring requests")
+        };
+        let key = |r: &ScoreRequest| (r.candidates.size()[1], r.distance);
+        match calls.iter_mut().find(|c| key(&c[0].1) == key(&r)) {
+            Some(call) => call.push((request.ticket, r)),
+            None => calls.push(vec![(request.ticket, r)]),
         }
     }
+    let count = calls.len() as u64;
     let mut out = Vec::new();
     for call in calls {
-        let tickets: Vec<u64> = call.iter().map(|r| r.ticket).collect();
-        match catch_unwind(AssertUnwindSafe(|| score_together(predictor, &call))) {
-            Ok(Ok(scores)) => out.extend(tickets.into_iter().zip(scores.into_iter().map(Ok))),
-            Ok(Err(e)) => {
-                let e = e.to_string();
-                out.extend(tickets.into_iter().map(|t| (t, Err(e.clone()))));
-            }
-            Err(panic) => {
-                let e = panic
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_else(|| "the batched rollout panicked".into());
-                out.extend(tickets.into_iter().map(|t| (t, Err(e.clone()))));
-            }
-        }
+        let (tickets, requests): (Vec<u64>, Vec<ScoreRequest>) = call.into_iter().unzip();
+        let scores = guarded(|| score_together(predictor, &requests).map_err(|e| e.to_string()));
+        out.extend(each(tickets, scores, Product::Scores));
     }
-    out
+    (out, count)
+}
+
+/// Runs `batch`'s encoding requests as one encoder call.
+fn run_encodings(encoder: &LiveEncoder, batch: Vec<Request>) -> Ran {
+    let (tickets, histories): (Vec<u64>, Vec<Tensor>) = batch
+        .into_iter()
+        .map(|r| match r.work {
+            Work::Encode(h) => (r.ticket, h),
+            Work::Score(_) => unreachable!("an encoding batch holds encoding requests"),
+        })
+        .unzip();
+    let latents = guarded(|| encode_together(encoder, &histories).map_err(|e| e.to_string()));
+    (each(tickets, latents, Product::Latents), 1)
+}
+
+/// Each ticket with its part of a call's outputs, or the call's failure.
+fn each<T>(
+    tickets: Vec<u64>,
+    outputs: Result<Vec<T>, String>,
+    product: fn(T) -> Product,
+) -> Results {
+    match outputs {
+        Ok(parts) => tickets
+            .into_iter()
+            .zip(parts.into_iter().map(|p| Ok(product(p))))
+            .collect(),
+        Err(e) => tickets.into_iter().map(|t| (t, Err(e.clone()))).collect(),
+    }
+}
+
+/// `f()`, with a panic turned into its message (the batch's waiting
+/// members get the failure instead of waiting forever).
+fn guarded<T>(f: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|panic| {
+        Err(panic
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "the batched call panicked".into()))
+    })
 }
 
 /// One grouped rollout of `call`'s requests; each request's rows scored on
 /// their own against its target.
-fn score_together(predictor: &Predictor, call: &[Request]) -> Result<Vec<Vec<f32>>, TchError> {
-    let cat = |f: fn(&Request) -> &Tensor| Tensor::cat(&call.iter().map(f).collect::<Vec<_>>(), 0);
+fn score_together(predictor: &Predictor, call: &[ScoreRequest]) -> Result<Vec<Vec<f32>>, TchError> {
+    let cat =
+        |f: fn(&ScoreRequest) -> &Tensor| Tensor::cat(&call.iter().map(f).collect::<Vec<_>>(), 0);
     let groups: Vec<i64> = call.iter().map(|r| r.candidates.size()[0]).collect();
     let imagined = tch::no_grad(|| {
         predictor.rollout_grouped(
@@ -225,6 +356,23 @@ fn score_together(predictor: &Predictor, call: &[Request]) -> Result<Vec<Vec<f32
     Ok(scores)
 }
 
+/// One encoder call of all `histories`; each request's rows.
+fn encode_together(
+    encoder: &LiveEncoder,
+    histories: &[Tensor],
+) -> Result<Vec<Tensor>, EncodeError> {
+    let latents = encoder.encode(&Tensor::cat(histories, 0))?;
+    let mut start = 0;
+    Ok(histories
+        .iter()
+        .map(|h| {
+            let n = h.size()[0];
+            start += n;
+            latents.narrow(0, start - n, n)
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -232,7 +380,9 @@ mod tests {
     use crate::latent_history::LatentHistory;
     use crate::model_critic::{candidate_tensor, ModelCritic};
     use plannable_core::protocol::BLOCK_DIM;
-    use plannable_model::{Checkpoint, PredictorConfig};
+    use plannable_data::latents::LatentDtype;
+    use plannable_encoders::{zoo, TokenSpec, HISTORY_FRAMES};
+    use plannable_model::{Checkpoint, PredictorConfig, Standardiser};
     use rand::SeedableRng;
 
     fn tiny() -> PredictorConfig {
@@ -283,10 +433,9 @@ mod tests {
         Vec::try_from(j).unwrap()
     }
 
-    fn request(ticket: u64, (h, c, t): &(LatentHistory, Tensor, Tensor), d: Distance) -> Request {
+    fn request((h, c, t): &(LatentHistory, Tensor, Tensor), d: Distance) -> ScoreRequest {
         let (z, a) = h.tensors();
-        Request {
-            ticket,
+        ScoreRequest {
             latents: z.shallow_clone(),
             actions: a.shallow_clone(),
             candidates: c.shallow_clone(),
@@ -312,10 +461,8 @@ mod tests {
                 let eps: Vec<_> = (0..4).map(|e| episode(&cfg, e, n, k)).collect();
                 let solo: Vec<Vec<f32>> = eps.iter().map(|ep| alone(p, ep, d)).collect();
                 for members in [vec![0, 1, 2, 3], vec![2, 0], vec![3]] {
-                    let call: Vec<Request> = members
-                        .iter()
-                        .map(|&e| request(e as u64, &eps[e], d))
-                        .collect();
+                    let call: Vec<ScoreRequest> =
+                        members.iter().map(|&e| request(&eps[e], d)).collect();
                     let got = score_together(p, &call).unwrap();
                     for (&e, scores) in members.iter().zip(&got) {
                         assert_eq!(scores, &solo[e], "{cfg:?} {d:?} episode {e} in {members:?}");
@@ -335,7 +482,7 @@ mod tests {
         let one: Vec<f32> = eps.iter().flat_map(|ep| alone(p, ep, d)).collect();
         tch::set_num_threads(2);
         let two: Vec<f32> = eps.iter().flat_map(|ep| alone(p, ep, d)).collect();
-        let call: Vec<Request> = (0..4).map(|e| request(e as u64, &eps[e], d)).collect();
+        let call: Vec<ScoreRequest> = (0..4).map(|e| request(&eps[e], d)).collect();
         let batched: Vec<f32> = score_together(p, &call).unwrap().concat();
         tch::set_num_threads(1);
         let worst = |a: &[f32], b: &[f32]| {
@@ -349,15 +496,77 @@ mod tests {
         assert!(lockstep < 1e-5 && threads < 1e-5, "{lockstep} {threads}");
     }
 
-    /// `decisions[e]` CEM decisions of episode `e`, each pushing the
-    /// decided block and a fixed latent onto its history, alone or in lockstep.
+    /// The live encoder of `name` (weight-free, or the encoder crate's
+    /// tiny random-weight fixture) with `tokens`, unit statistics.
+    fn live_encoder(name: &str, fixture: Option<&str>, tokens: TokenSpec) -> LiveEncoder {
+        let weights = fixture.map(|f| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../plannable-encoders/tests/fixtures")
+                .join(f)
+        });
+        let loaded = zoo::load(name, weights.as_deref(), Device::Cpu).unwrap();
+        let (grid, dim) = loaded.encoder.output_shape();
+        tokens.check(grid).unwrap();
+        LiveEncoder::new(
+            loaded.encoder,
+            tokens,
+            LatentDtype::F32,
+            Standardiser::identity(tokens.tokens(), dim),
+            Device::Cpu,
+            1,
+        )
+    }
+
+    /// Observation history `e` (deterministic frames, distinct per `e`).
+    fn observation_history(e: usize) -> Tensor {
+        let count = (HISTORY_FRAMES * 256 * 256 * 3) as i64;
+        (Tensor::arange(count, (Kind::Int64, Device::Cpu)) * (7 + 2 * e as i64) + 31 * e as i64)
+            .remainder(251)
+            .to_kind(Kind::Uint8)
+            .view([1, HISTORY_FRAMES as i64, 256, 256, 3])
+    }
+
+    /// One encoder call of several episodes' histories gives each episode
+    /// the latents its history gets alone, bit for bit, for the built-in
+    /// encoders and the random-weight DINOv2 and V-JEPA 2 fixtures.
+    #[test]
+    fn batched_encodings_are_bit_identical_to_one_episode_at_a_time() {
+        tch::set_num_threads(1);
+        for (name, fixture) in [
+            ("pixels", None),
+            ("thumbnail", None),
+            ("dinov2", Some("dinov2")),
+            ("vjepa2", Some("vjepa2")),
+        ] {
+            let encoder = live_encoder(name, fixture, TokenSpec::Pooled);
+            let histories: Vec<Tensor> = (0..3).map(observation_history).collect();
+            let solo: Vec<Tensor> = histories
+                .iter()
+                .map(|h| encoder.encode(h).unwrap())
+                .collect();
+            let together = encode_together(&encoder, &histories).unwrap();
+            for (e, (alone, batched)) in solo.iter().zip(&together).enumerate() {
+                assert_eq!(batched.size(), alone.size(), "{name}");
+                assert!(
+                    batched.equal(alone),
+                    "{name}: episode {e} differs in the batch"
+                );
+            }
+        }
+    }
+
+    /// `decisions` CEM decisions of episode `e`, each pushing the decided
+    /// block and a fixed latent onto its history, alone or in lockstep;
+    /// before decision `d` with `d % (e + 1) == 0` the episode encodes its
+    /// observation history (the latents returned beside).
     fn plan(
         member: Option<&Member>,
         p: &Predictor,
-        cfg: &PredictorConfig,
+        encoder: &LiveEncoder,
         e: usize,
         decisions: usize,
-    ) -> Vec<Decision> {
+    ) -> (Vec<Decision>, Vec<Tensor>) {
+        let cfg = p.config();
         let (mut history, _, target) = episode(cfg, e, 1, 1);
         let next = Tensor::full(
             [cfg.tokens_per_state as i64, cfg.latent_dim as i64],
@@ -372,31 +581,44 @@ mod tests {
             ..CemConfig::default()
         });
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e as u64);
-        (0..decisions)
-            .map(|_| {
+        let mut encodings = Vec::new();
+        let decided = (0..decisions)
+            .map(|d| {
+                if d % (e + 1) == 0 {
+                    let observed = observation_history(10 * e + d);
+                    encodings.push(match member {
+                        Some(member) => member.encode(encoder, &observed).unwrap(),
+                        None => encoder.encode(&observed).unwrap(),
+                    });
+                }
                 let mut critic =
                     ModelCritic::new(p, &history, &target, Distance::Cosine).in_lockstep(member);
                 let decision = cem.decide(&mut critic, &mut rng).unwrap();
                 history.push(&decision.block, &next);
                 decision
             })
-            .collect()
+            .collect();
+        (decided, encodings)
     }
 
     /// Episodes planned in lockstep on their own threads (each with its own
-    /// copy of the predictor; one leaves early) decide exactly what each
-    /// decides alone, with one predictor call per CEM iteration of the group.
+    /// copy of the predictor and encoder; one leaves early; each encodes on
+    /// its own schedule) decide and encode exactly what each does alone,
+    /// with one predictor call per CEM iteration of the group and one
+    /// encoder call per control step at which any episode encodes.
     #[test]
     fn lockstep_episodes_decide_as_they_do_alone() {
         let cfg = tiny();
         let decisions = [3usize, 1, 3];
         let model = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
-        let solo: Vec<Vec<Decision>> = (0..3)
-            .map(|e| plan(None, &model.predictor, &cfg, e, decisions[e]))
+        let thumbnail = || live_encoder("thumbnail", None, TokenSpec::Pooled);
+        let encoder = thumbnail();
+        let solo: Vec<(Vec<Decision>, Vec<Tensor>)> = (0..3)
+            .map(|e| plan(None, &model.predictor, &encoder, e, decisions[e]))
             .collect();
         let group = LockstepGroup::new();
         let members: Vec<Member> = (0..3).map(|_| group.join()).collect();
-        let together: Vec<Vec<Decision>> = std::thread::scope(|scope| {
+        let together: Vec<(Vec<Decision>, Vec<Tensor>)> = std::thread::scope(|scope| {
             let handles: Vec<_> = members
                 .into_iter()
                 .enumerate()
@@ -405,7 +627,8 @@ mod tests {
                     let n = decisions[e];
                     scope.spawn(move || {
                         let model = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
-                        let out = plan(Some(&member), &model.predictor, cfg, e, n);
+                        let encoder = thumbnail();
+                        let out = plan(Some(&member), &model.predictor, &encoder, e, n);
                         drop(member);
                         out
                     })
@@ -413,14 +636,25 @@ mod tests {
                 .collect();
             handles.into_iter().map(|h| h.join().unwrap()).collect()
         });
-        assert_eq!(together, solo);
+        for (e, ((decided, encoded), (alone, alone_encoded))) in
+            together.iter().zip(&solo).enumerate()
+        {
+            assert_eq!(decided, alone, "episode {e}'s decisions");
+            assert_eq!(encoded.len(), alone_encoded.len());
+            for (a, b) in encoded.iter().zip(alone_encoded) {
+                assert!(a.equal(b), "episode {e}'s encodings");
+            }
+        }
         // 2 iterations x 3 decisions: the first 2 calls serve 3 episodes,
-        // the other 4 the two that stay.
+        // the other 4 the two that stay. Encodings: all three episodes at
+        // the first decision, episode 0 alone at the second and third.
         assert_eq!(
             group.stats(),
             LockstepStats {
                 calls: 6,
-                requests: 2 * 3 + 4 * 2
+                requests: 2 * 3 + 4 * 2,
+                encoder_calls: 3,
+                encodings: 3 + 1 + 1,
             }
         );
     }

@@ -229,7 +229,8 @@ pub struct ModelPlanner<'m> {
     history: Option<LatentHistory>,
     control_step: usize,
     timers: Timers,
-    /// The lockstep group its candidates are scored with, if any.
+    /// The lockstep group its candidates are scored and its observations
+    /// encoded with, if any.
     lockstep: Option<Member>,
 }
 
@@ -266,17 +267,18 @@ impl<'m> ModelPlanner<'m> {
         })
     }
 
-    /// Scores the candidates of every decision in lockstep with the other
-    /// members of `member`'s group (the same decisions, see
-    /// [`crate::lockstep`]); the episode leaves the group when the planner
-    /// is dropped.
+    /// Scores the candidates of every decision and encodes the real
+    /// observations in lockstep with the other members of `member`'s group
+    /// (the same decisions, see [`crate::lockstep`]); the episode leaves the
+    /// group when the planner is dropped.
     pub fn in_lockstep(mut self, member: Option<Member>) -> Self {
         self.lockstep = member;
         self
     }
 
     /// Encodes the real observation of the current control step (its frame
-    /// history, or the observation itself for privileged-state latents).
+    /// history, or the observation itself for privileged-state latents); in
+    /// lockstep, a frame history in one encoder call with the group's.
     fn encode_current(&mut self) -> Result<Tensor, ModelPlanError> {
         let start = Instant::now();
         let encoder = &self.model.encoder;
@@ -284,7 +286,11 @@ impl<'m> ModelPlanner<'m> {
             let history = self
                 .frames
                 .history(self.control_step * ENV_STEPS_PER_BLOCK)?;
-            encoder.encode(&history)?.get(0)
+            match &self.lockstep {
+                Some(member) => member.encode(encoder, &history)?,
+                None => encoder.encode(&history)?,
+            }
+            .get(0)
         } else {
             let obs = self.observation.expect(NOT_STARTED);
             encoder.encode_observations(&[obs]).get(0)

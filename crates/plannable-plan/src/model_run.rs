@@ -9,8 +9,8 @@
 //!
 //! With `lockstep` `M > 1` the workers form groups of `M` (in the order
 //! they start): the episodes a group's workers run at the same time score
-//! their CEM candidates in one predictor call ([`crate::lockstep`]; the
-//! same decisions). Like `jobs`, `lockstep` is not part of the condition.
+//! their CEM candidates in one predictor call and encode their observations
+//! in one encoder call ([`crate::lockstep`]; the same decisions). Like `jobs`, `lockstep` is not part of the condition.
 
 use crate::closed_loop::PlanEpisode;
 use crate::lockstep::LockstepGroup;

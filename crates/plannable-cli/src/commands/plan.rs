@@ -431,7 +431,8 @@ struct ModelArgs {
     #[arg(long, value_name = "fp32|bf16", default_value_t = plannable_model::Precision::Fp32)]
     precision: plannable_model::Precision,
     /// Lockstep batching: M episodes at a time score their CEM candidates in
-    /// one predictor call (M x candidates rows), deciding as they do alone
+    /// one predictor call (M x candidates rows) and encode their observations
+    /// in one encoder call, deciding as they do alone
     /// (bit for bit with one libtorch thread per job, as by default with
     /// --jobs >= cores); --jobs then defaults to M and must be a multiple of
     /// it. Not part of the condition, like --jobs.
