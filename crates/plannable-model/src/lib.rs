@@ -30,7 +30,7 @@ pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
 pub use config::{size_preset, ConfigError, PredictorConfig, SIZE_PRESETS};
 pub use device::{parse_device, TorchInfo};
 pub use predictor::{Precision, Predictor};
-pub use score::{score, step_distances, Distance};
+pub use score::{score, step_distances, Distance, RunningScore};
 pub use standardise::{Standardiser, StatsError};
 pub use train::{
     train, EpochRecord, RunMode, StepProgress, TrainConfig, TrainError, TrainMonitor, TrainSummary,

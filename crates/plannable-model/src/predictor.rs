@@ -56,6 +56,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::config::{ConfigError, PredictorConfig};
 use crate::init::{draw_linear, zeroed_linear, LinearInit};
+use crate::score::{Distance, RunningScore};
 
 /// The arithmetic of the predictor's inference ([`Predictor::set_precision`]).
 ///
@@ -596,37 +597,75 @@ impl Predictor {
         candidates: &Tensor,
     ) -> Tensor {
         self.check_rollout(history_latents, history_actions, candidates);
-        self.rollout_groups(history_latents, history_actions, candidates, None)
+        let mut states = Vec::new();
+        self.rollout_steps(
+            history_latents,
+            history_actions,
+            candidates,
+            None,
+            &mut |z| states.push(z.shallow_clone()),
+        );
+        Tensor::stack(&states, 1)
     }
 
-    /// [`Predictor::rollout`] of several histories at once (lockstep
+    /// The scores `J` (`[B]`, [`crate::score`]) of [`Predictor::rollout`]'s
+    /// imagined states against `target`, taken step by step as the rollout
+    /// makes them: the same values without holding and stacking the `K`
+    /// states (see [`RunningScore`]).
+    ///
+    /// # Panics
+    /// As [`Predictor::rollout`].
+    pub fn rollout_scores(
+        &self,
+        (history_latents, history_actions): (&Tensor, &Tensor),
+        candidates: &Tensor,
+        target: &Tensor,
+        distance: Distance,
+    ) -> Tensor {
+        self.check_rollout(history_latents, history_actions, candidates);
+        let mut j = RunningScore::new(target, distance);
+        self.rollout_steps(
+            history_latents,
+            history_actions,
+            candidates,
+            None,
+            &mut |z| j.push(z),
+        );
+        j.finish()
+    }
+
+    /// [`Predictor::rollout_scores`] of several histories at once (lockstep
     /// batching of several episodes): `history_latents` `[G, H, N, D]` and
     /// `history_actions` `[G, H - 1, action_dim]` are `G` histories;
     /// `candidates` `[B, K, action_dim]` are theirs in order, `groups[g]` of
-    /// history `g` (`B` = their sum). Each history runs on its own (at batch
-    /// 1, as in `rollout`), its cache and last state are repeated
-    /// `groups[g]` times, and every imagined step runs all `B` candidates at
-    /// once. Row for row bit-identical to [`Predictor::rollout`] of each
-    /// history alone with its candidates, where libtorch computes a row of a
-    /// matrix product independently of the others (its fp32 CPU kernels do:
-    /// tested in `plannable-plan`'s lockstep module).
+    /// history `g` (`B` = their sum), scored against `targets[g]`. Each
+    /// history runs on its own (at batch 1, as in `rollout`), its cache and
+    /// last state are repeated `groups[g]` times, and every imagined step
+    /// runs all `B` candidates at once; each group's rows are scored on their
+    /// own. Bit-identical to [`Predictor::rollout_scores`] of each history
+    /// alone with its candidates, where libtorch computes a row of a matrix
+    /// product independently of the others (its fp32 CPU kernels do with one
+    /// thread: tested in `plannable-plan`'s lockstep module).
     ///
     /// # Panics
-    /// If the shapes disagree with each other, `groups` or the configuration.
-    pub fn rollout_grouped(
+    /// If the shapes disagree with each other, `groups`, `targets` or the
+    /// configuration.
+    pub fn rollout_grouped_scores(
         &self,
-        history_latents: &Tensor,
-        history_actions: &Tensor,
+        (history_latents, history_actions): (&Tensor, &Tensor),
         candidates: &Tensor,
         groups: &[i64],
-    ) -> Tensor {
+        (targets, distance): (&[&Tensor], Distance),
+    ) -> Vec<Tensor> {
         let g = history_latents.size().first().copied().unwrap_or(0);
         let b = candidates.size().first().copied().unwrap_or(0);
         assert!(
             g == groups.len() as i64
+                && targets.len() == groups.len()
                 && groups.iter().all(|&n| n >= 1)
                 && groups.iter().sum::<i64>() == b,
-            "rollout_grouped: {g} histories and {b} candidates do not match the groups {groups:?}"
+            "rollout_grouped_scores: {g} histories, {} targets and {b} candidates do not match the groups {groups:?}",
+            targets.len()
         );
         for (i, &n) in groups.iter().enumerate() {
             let start = groups[..i].iter().sum::<i64>();
@@ -636,19 +675,39 @@ impl Predictor {
                 &candidates.narrow(0, start, n),
             );
         }
-        self.rollout_groups(history_latents, history_actions, candidates, Some(groups))
+        let mut scores: Vec<RunningScore> = targets
+            .iter()
+            .map(|t| RunningScore::new(t, distance))
+            .collect();
+        let visit = &mut |z: &Tensor| {
+            let mut start = 0;
+            for (j, &n) in scores.iter_mut().zip(groups) {
+                j.push(&z.narrow(0, start, n));
+                start += n;
+            }
+        };
+        self.rollout_steps(
+            history_latents,
+            history_actions,
+            candidates,
+            Some(groups),
+            visit,
+        );
+        scores.into_iter().map(RunningScore::finish).collect()
     }
 
     /// The KV-cached rollout: with `groups`, of one history per group (each
     /// run alone, then repeated over its candidates), else of the history
-    /// (batch 1 or `B`) expanded over the candidates.
-    fn rollout_groups(
+    /// (batch 1 or `B`) expanded over the candidates; hands each imagined
+    /// step's states `[B, N, D]` to `visit`, in order.
+    fn rollout_steps(
         &self,
         history_latents: &Tensor,
         history_actions: &Tensor,
         candidates: &Tensor,
         groups: Option<&[i64]>,
-    ) -> Tensor {
+        visit: &mut dyn FnMut(&Tensor),
+    ) {
         let (b, k, h) = (
             candidates.size()[0],
             candidates.size()[1],
@@ -747,7 +806,6 @@ impl Predictor {
                 })
                 .collect(),
         );
-        let mut predictions = Vec::with_capacity(k as usize);
         // Without gradients, each block's cache becomes (with a full
         // history) a window of step slots written in place, no copy of the
         // past at every step, and the readout is folded into the next
@@ -785,7 +843,7 @@ impl Predictor {
             }
             let normed = self.final_norm_visual(&x);
             z = self.readout_normed(&normed, &z);
-            predictions.push(z.shallow_clone());
+            visit(&z);
             if step + 1 < k {
                 visual = match &folded {
                     Some((matrix, bias)) => {
@@ -799,7 +857,6 @@ impl Predictor {
                 };
             }
         }
-        Tensor::stack(&predictions, 1)
     }
 
     /// The uncached reference of [`Predictor::rollout`]: at every imagined

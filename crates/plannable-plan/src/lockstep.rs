@@ -12,7 +12,7 @@
 //! (encodings if there are any, else scores) are run together by one of
 //! the threads that asked for that kind, with its own copy of the model:
 //! scoring as one
-//! [`Predictor::rollout_grouped`] — each history once, then all `sum N_i`
+//! [`Predictor::rollout_grouped_scores`] — each history once, then all `sum N_i`
 //! candidates together at every imagined step — each episode's rows scored
 //! against its own target exactly as [`ModelCritic`] alone does; encoding as
 //! one [`LiveEncoder::encode`] of all the histories. Every member gets its
@@ -32,7 +32,7 @@
 
 use crate::live_encoder::LiveEncoder;
 use plannable_encoders::EncodeError;
-use plannable_model::{score, Distance, Predictor};
+use plannable_model::{Distance, Predictor};
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -335,25 +335,20 @@ fn score_together(predictor: &Predictor, call: &[ScoreRequest]) -> Result<Vec<Ve
     let cat =
         |f: fn(&ScoreRequest) -> &Tensor| Tensor::cat(&call.iter().map(f).collect::<Vec<_>>(), 0);
     let groups: Vec<i64> = call.iter().map(|r| r.candidates.size()[0]).collect();
-    let imagined = tch::no_grad(|| {
-        predictor.rollout_grouped(
-            &cat(|r| &r.latents),
-            &cat(|r| &r.actions),
+    let targets: Vec<&Tensor> = call.iter().map(|r| &r.target).collect();
+    let distance = call[0].distance;
+    let scores = tch::no_grad(|| {
+        predictor.rollout_grouped_scores(
+            (&cat(|r| &r.latents), &cat(|r| &r.actions)),
             &cat(|r| &r.candidates),
             &groups,
+            (&targets, distance),
         )
     });
-    let mut start = 0;
-    let mut scores = Vec::with_capacity(call.len());
-    for (r, &n) in call.iter().zip(&groups) {
-        let rows = imagined.narrow(0, start, n);
-        start += n;
-        let j = tch::no_grad(|| score(&rows, &r.target, r.distance));
-        scores.push(Vec::<f32>::try_from(
-            j.to_device(Device::Cpu).to_kind(Kind::Float),
-        )?);
-    }
-    Ok(scores)
+    scores
+        .into_iter()
+        .map(|j| Vec::<f32>::try_from(j.to_device(Device::Cpu).to_kind(Kind::Float)))
+        .collect()
 }
 
 /// One encoder call of all `histories`; each request's rows.
@@ -429,7 +424,7 @@ mod tests {
 
     fn alone(p: &Predictor, (h, c, t): &(LatentHistory, Tensor, Tensor), d: Distance) -> Vec<f32> {
         let (z, a) = h.tensors();
-        let j = tch::no_grad(|| score(&p.rollout(z, a, c), t, d));
+        let j = tch::no_grad(|| p.rollout_scores((z, a), c, t, d));
         Vec::try_from(j).unwrap()
     }
 

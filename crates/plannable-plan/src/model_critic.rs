@@ -7,7 +7,7 @@ use crate::cem::Critic;
 use crate::latent_history::LatentHistory;
 use crate::lockstep::Member;
 use plannable_core::protocol::BLOCK_DIM;
-use plannable_model::{score, Distance, Predictor};
+use plannable_model::{Distance, Predictor};
 use std::time::{Duration, Instant};
 use tch::{Device, Kind, Tensor};
 
@@ -77,8 +77,8 @@ impl Critic for ModelCritic<'_> {
             return Ok(scores.into_iter().map(f64::from).collect());
         }
         let j = tch::no_grad(|| {
-            let imagined = self.predictor.rollout(latents, actions, &blocks);
-            score(&imagined, self.target, self.distance)
+            self.predictor
+                .rollout_scores((latents, actions), &blocks, self.target, self.distance)
         });
         let scores = Vec::<f32>::try_from(j.to_device(Device::Cpu).to_kind(Kind::Float))?;
         self.elapsed += start.elapsed();
@@ -90,7 +90,7 @@ impl Critic for ModelCritic<'_> {
 mod tests {
     use super::*;
     use crate::cem::{Cem, CemConfig};
-    use plannable_model::{Checkpoint, PredictorConfig};
+    use plannable_model::{score, Checkpoint, PredictorConfig};
     use rand::SeedableRng;
 
     fn tiny() -> Checkpoint {
