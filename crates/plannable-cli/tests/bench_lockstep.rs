@@ -1,6 +1,7 @@
 //! `plannable bench lockstep` on a small model at the protocol's 100
 //! candidates (one iteration): a row per group size, each deciding what one
-//! episode decides alone, and a usage error for an unknown size preset.
+//! episode decides alone (with and without an encoder in the loop), and
+//! usage errors for an unknown size preset and an encoder without weights.
 //! (With 8 candidates per episode the batched rows are not bit-identical on
 //! the development CPU: docs/plan.md.)
 
@@ -42,8 +43,43 @@ fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
     assert_eq!(rows[1]["rows_per_call"], 300, "{}", rows[1]);
 }
 
+/// With an encoder, every decision's observation of the group's episodes
+/// goes through one encoder call, and episode 0 still decides and encodes
+/// as alone.
+#[test]
+fn with_an_encoder_the_group_encodes_in_one_call_per_decision() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("lockstep.json");
+    let search = ["--candidates", "10", "--iterations", "1", "--horizon", "2"];
+    ok(plannable()
+        .args([
+            "bench",
+            "lockstep",
+            "--lockstep",
+            "1,3",
+            "--latent-dim",
+            "16",
+        ])
+        .args(["--encoder", "thumbnail"])
+        .args(search)
+        .args(["--decisions", "2", "--out"])
+        .arg(&json));
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for r in &rows {
+        assert_eq!(r["same_decisions"], true, "{r}");
+        assert_eq!(r["encoder_calls_per_decision"], 1.0, "{r}");
+    }
+}
+
 #[test]
 fn an_unknown_size_is_a_usage_error() {
     let line = refused(plannable().args(["bench", "lockstep", "--size", "7m"]));
     assert!(line.contains("--size 7m"), "{line}");
+    // An encoder that needs weights, without them.
+    let line = refused(plannable().args(["bench", "lockstep", "--encoder", "dinov2"]));
+    assert!(
+        line.contains("dinov2") && line.contains("weights"),
+        "{line}"
+    );
 }

@@ -22,9 +22,9 @@ pub(crate) fn zeroed_linear(p: nn::Path, inputs: i64, outputs: i64) -> nn::Linea
 /// How a linear layer's initial values are drawn.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum LinearInit {
-    /// PyTorch's and tch's default: weights uniform within
-    /// `sqrt(6 / fan_in)` (Kaiming, ReLU gain), bias within
-    /// `1 / sqrt(fan_in)`.
+    /// tch's default: weights uniform within `sqrt(6 / fan_in)`
+    /// (Kaiming-uniform with the ReLU gain; PyTorch's `nn.Linear` uses
+    /// `1 / sqrt(fan_in)`), bias within `1 / sqrt(fan_in)`.
     Default,
     /// Weights uniform within `scale / sqrt(fan_in)`, bias zero.
     Scaled(f64),

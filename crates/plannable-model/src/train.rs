@@ -18,7 +18,8 @@
 //! - **Selection**: validation loss after every epoch; the lowest one's
 //!   checkpoint is written to the output folder; training stops after
 //!   `patience` epochs without improvement.
-//! - **Determinism**: weights from `tch::manual_seed(seed)`, the window order
+//! - **Determinism**: initial weights from `seed`'s own streams
+//!   ([`crate::Checkpoint::random_init`]), the window order
 //!   of every epoch from a ChaCha8 RNG seeded with `seed`; on the CPU a run
 //!   repeats bit for bit for the same number of libtorch threads (reductions
 //!   split across threads can round differently for another count; pin it with

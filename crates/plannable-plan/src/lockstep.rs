@@ -114,7 +114,8 @@ pub struct LockstepGroup {
     wake: Condvar,
 }
 
-/// Counts of a group's batching.
+/// Counts of a group's batching (failed calls and their requests
+/// included).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct LockstepStats {
     /// Predictor calls (batches) run.
@@ -221,6 +222,9 @@ impl Member {
         let ticket = s.next_ticket;
         s.next_ticket += 1;
         s.pending.push(Request { ticket, work });
+        // This request may complete the set for a waiting thread of the
+        // other kind (which alone may run it).
+        group.wake.notify_all();
         loop {
             if let Some(result) = s.done.remove(&ticket) {
                 return result;
@@ -240,9 +244,10 @@ impl Member {
                 s.pending = rest;
                 s.running = true;
                 drop(s);
-                let served = batch.len() as u64;
+                let tickets: Vec<u64> = batch.iter().map(|r| r.ticket).collect();
                 let run = run.take().expect("a thread runs its own request once");
-                let (results, calls) = run(batch);
+                let (results, calls) = settled(&tickets, || run(batch));
+                let served = tickets.len() as u64;
                 s = group.lock();
                 s.running = false;
                 let stats = &mut s.stats;
@@ -283,7 +288,7 @@ fn run_scores(predictor: &Predictor, batch: Vec<Request>) -> Ran {
     let mut out = Vec::new();
     for call in calls {
         let (tickets, requests): (Vec<u64>, Vec<ScoreRequest>) = call.into_iter().unzip();
-        let scores = guarded(|| score_together(predictor, &requests).map_err(|e| e.to_string()));
+        let scores = score_together(predictor, &requests).map_err(|e| e.to_string());
         out.extend(each(tickets, scores, Product::Scores));
     }
     (out, count)
@@ -298,7 +303,7 @@ fn run_encodings(encoder: &LiveEncoder, batch: Vec<Request>) -> Ran {
             Work::Score(_) => unreachable!("an encoding batch holds encoding requests"),
         })
         .unzip();
-    let latents = guarded(|| encode_together(encoder, &histories).map_err(|e| e.to_string()));
+    let latents = encode_together(encoder, &histories).map_err(|e| e.to_string());
     (each(tickets, latents, Product::Latents), 1)
 }
 
@@ -317,16 +322,28 @@ fn each<T>(
     }
 }
 
-/// `f()`, with a panic turned into its message (the batch's waiting
-/// members get the failure instead of waiting forever).
-fn guarded<T>(f: impl FnOnce() -> Result<T, String>) -> Result<T, String> {
-    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|panic| {
-        Err(panic
+/// `run()`'s results with one for every ticket of the batch, so that no
+/// member waits forever: a panic becomes every ticket's failure (its
+/// message), and a ticket `run` left out gets a failure of its own.
+fn settled(tickets: &[u64], run: impl FnOnce() -> Ran) -> Ran {
+    let (mut results, calls) = catch_unwind(AssertUnwindSafe(run)).unwrap_or_else(|panic| {
+        let message = panic
             .downcast_ref::<String>()
             .cloned()
             .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
-            .unwrap_or_else(|| "the batched call panicked".into()))
-    })
+            .unwrap_or_else(|| "the batched call panicked".into());
+        let failed = tickets.iter().map(|&t| (t, Err(message.clone())));
+        (failed.collect(), 0)
+    });
+    for &t in tickets {
+        if !results.iter().any(|(r, _)| *r == t) {
+            results.push((
+                t,
+                Err("the batched call gave no result for this request".into()),
+            ));
+        }
+    }
+    (results, calls)
 }
 
 /// One grouped rollout of `call`'s requests; each request's rows scored on
@@ -594,6 +611,98 @@ mod tests {
             })
             .collect();
         (decided, encodings)
+    }
+
+    /// Runs each of `bodies` on its own thread as a member of one group;
+    /// fails (instead of hanging) if they do not all finish within a
+    /// minute, and with a body's panic if one panics.
+    fn within_a_minute(bodies: Vec<Box<dyn FnOnce(Member) + Send>>) {
+        let group = LockstepGroup::new();
+        let count = bodies.len();
+        let (done, finished) = std::sync::mpsc::channel();
+        for body in bodies {
+            let (member, done) = (group.join(), done.clone());
+            std::thread::spawn(move || {
+                let outcome = catch_unwind(AssertUnwindSafe(|| body(member)));
+                done.send(outcome.is_ok()).unwrap();
+            });
+        }
+        for _ in 0..count {
+            let outcome = finished.recv_timeout(std::time::Duration::from_secs(60));
+            assert_eq!(
+                outcome,
+                Ok(true),
+                "a member panicked or was still waiting after a minute"
+            );
+        }
+    }
+
+    /// An encoding asked for first and a score last: the score completes
+    /// the set, but only the encoding's thread may run next, so the score's
+    /// arrival must wake it (it once did not: both waited forever).
+    #[test]
+    fn a_request_that_completes_the_set_for_the_other_kind_wakes_it() {
+        let cfg = tiny();
+        let (history, candidates, target) = episode(&cfg, 0, 3, 2);
+        let scorer: Box<dyn FnOnce(Member) + Send> = Box::new(move |member| {
+            // Arrive after the encoding is waiting.
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
+            let scores = member
+                .score(
+                    &model.predictor,
+                    history.tensors(),
+                    &candidates,
+                    &target,
+                    Distance::Cosine,
+                )
+                .unwrap();
+            assert_eq!(scores.len(), 3);
+        });
+        let (history, candidates, target) = episode(&cfg, 1, 3, 2);
+        let encoder_first: Box<dyn FnOnce(Member) + Send> = Box::new(move |member| {
+            let encoder = live_encoder("thumbnail", None, TokenSpec::Pooled);
+            let latents = member.encode(&encoder, &observation_history(0)).unwrap();
+            assert_eq!(latents.size()[0], 1);
+            let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
+            member
+                .score(
+                    &model.predictor,
+                    history.tensors(),
+                    &candidates,
+                    &target,
+                    Distance::Cosine,
+                )
+                .unwrap();
+        });
+        within_a_minute(vec![scorer, encoder_first]);
+    }
+
+    /// A batch whose call panics gives every member of it the failure
+    /// instead of leaving them waiting.
+    #[test]
+    fn a_panicking_batch_fails_every_request_in_it() {
+        let cfg = tiny();
+        let bodies: Vec<Box<dyn FnOnce(Member) + Send>> = (0..2)
+            .map(|e| {
+                let (history, candidates, target) = episode(&cfg, e, 3, 2);
+                // A target of the wrong width: the score inside the batch
+                // panics (libtorch refuses the shapes).
+                let wrong = target.narrow(1, 0, 2);
+                Box::new(move |member: Member| {
+                    let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
+                    let result = member.score(
+                        &model.predictor,
+                        history.tensors(),
+                        &candidates,
+                        &wrong,
+                        Distance::Cosine,
+                    );
+                    assert!(result.is_err(), "a failed batch is an error");
+                }) as Box<dyn FnOnce(Member) + Send>
+            })
+            .collect();
+        within_a_minute(bodies);
     }
 
     /// Episodes planned in lockstep on their own threads (each with its own

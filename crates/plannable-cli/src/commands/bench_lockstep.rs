@@ -2,7 +2,7 @@
 //! `M` episodes' candidates in one predictor call.
 
 use crate::args::{at_least_one, CemArgs};
-use crate::exit::{CliResult, UsageError, WithContext};
+use crate::exit::{CliResult, UsageError};
 use clap::Args;
 use plannable_bench::lockstep::{bench_lockstep, LockstepBenchConfig};
 use plannable_model::{size_preset, PredictorConfig};
@@ -39,6 +39,14 @@ pub struct LockstepArgs {
     /// to one episode at a time).
     #[arg(long, value_name = "N", default_value_t = 1, value_parser = at_least_one::<usize>)]
     threads: usize,
+    /// Also encode an observation history (pooled) before every decision
+    /// with this encoder (zoo name), through the group like the candidates;
+    /// by default the encoder is left out.
+    #[arg(long, value_name = "ENCODER")]
+    encoder: Option<String>,
+    /// The encoder's weights folder, if it has weights.
+    #[arg(long, value_name = "DIR", requires = "encoder")]
+    encoder_weights: Option<PathBuf>,
     /// Also write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
@@ -59,17 +67,25 @@ pub fn run(args: LockstepArgs) -> CliResult {
         lockstep: args.lockstep,
         decisions: args.decisions,
         threads: args.threads,
+        encoder: args
+            .encoder
+            .clone()
+            .map(|name| (name, args.encoder_weights.clone())),
     };
     let cpu = plannable_core::cpu::detect().line();
     let load_before = plannable_core::cpu::load_average();
-    let rows = bench_lockstep(&cfg).context("the predictor")?;
+    let rows = bench_lockstep(&cfg)?;
     println!(
-        "CEM decisions of the learned critic, {} predictor (untrained), {}x{} latents, CEM {}, {} libtorch thread(s)",
+        "CEM decisions of the learned critic, {} predictor (untrained), {}x{} latents, CEM {}, {} libtorch thread(s), {}",
         args.size,
         args.tokens_per_state,
         args.latent_dim,
         cfg.cem.budget(),
-        cfg.threads
+        cfg.threads,
+        match &args.encoder {
+            Some(name) => format!("an observation encoded with {name} (pooled) before every decision"),
+            None => "no encoder".into(),
+        }
     );
     println!("{cpu}");
     println!(
@@ -77,8 +93,14 @@ pub fn run(args: LockstepArgs) -> CliResult {
         plannable_core::cpu::load_average()
     );
     println!(
-        "{:>8} {:>13} {:>10} {:>11} {:>14} {:>15}",
-        "lockstep", "rows per call", "decisions", "decisions/s", "x lockstep 1", "same decisions"
+        "{:>8} {:>13} {:>10} {:>11} {:>14} {:>15} {:>17}",
+        "lockstep",
+        "rows per call",
+        "decisions",
+        "decisions/s",
+        "x lockstep 1",
+        "same decisions",
+        "encoder calls/dec"
     );
     let base = rows
         .iter()
@@ -86,13 +108,14 @@ pub fn run(args: LockstepArgs) -> CliResult {
         .map(|r| r.decisions_per_s);
     for r in &rows {
         println!(
-            "{:>8} {:>13} {:>10} {:>11.2} {:>14} {:>15}",
+            "{:>8} {:>13} {:>10} {:>11.2} {:>14} {:>15} {:>17.2}",
             r.lockstep,
             r.rows_per_call,
             r.decisions,
             r.decisions_per_s,
             base.map_or("-".into(), |b| format!("{:.2}", r.decisions_per_s / b)),
-            if r.same_decisions { "yes" } else { "NO" }
+            if r.same_decisions { "yes" } else { "NO" },
+            r.encoder_calls_per_decision
         );
     }
     super::bench::write_json(args.out.as_deref(), &rows)
