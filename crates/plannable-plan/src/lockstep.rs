@@ -397,6 +397,15 @@ mod tests {
     use plannable_model::{Checkpoint, PredictorConfig, Standardiser};
     use rand::SeedableRng;
 
+    /// The tests that compare results bit for bit or change libtorch's
+    /// thread count run one at a time: the count is partly process-wide
+    /// (MKL's), so a test switching to two threads could change another's
+    /// rounding mid-comparison.
+    fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+        static THREAD_COUNT: Mutex<()> = Mutex::new(());
+        THREAD_COUNT.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     fn tiny() -> PredictorConfig {
         PredictorConfig {
             width: 16,
@@ -461,6 +470,7 @@ mod tests {
     /// protocol's 100 candidates x 5 steps, whatever else is in the batch.
     #[test]
     fn batched_scores_are_bit_identical_to_one_episode_at_a_time() {
+        let _serial = one_at_a_time();
         tch::set_num_threads(1);
         for (cfg, n, k) in [(tiny(), 7, 3), (PredictorConfig::baseline(1024, 1), 100, 5)] {
             let model = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
@@ -543,6 +553,7 @@ mod tests {
     /// encoders and the random-weight DINOv2 and V-JEPA 2 fixtures.
     #[test]
     fn batched_encodings_are_bit_identical_to_one_episode_at_a_time() {
+        let _serial = one_at_a_time();
         tch::set_num_threads(1);
         for (name, fixture) in [
             ("pixels", None),
@@ -712,6 +723,7 @@ mod tests {
     /// encoder call per control step at which any episode encodes.
     #[test]
     fn lockstep_episodes_decide_as_they_do_alone() {
+        let _serial = one_at_a_time();
         let cfg = tiny();
         let decisions = [3usize, 1, 3];
         let model = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
