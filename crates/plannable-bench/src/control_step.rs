@@ -8,10 +8,9 @@
 //! predictor size; nothing is rendered for a state critic).
 
 use crate::predictor::rollout_flops;
-use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, TokenSpecError};
-use plannable_model::{Checkpoint, Distance, PredictorChoice, PredictorConfig, Standardiser};
+use plannable_model::{Checkpoint, Distance, PredictorChoice, PredictorConfig};
 use plannable_plan::cem::{Cem, CemConfig};
 use plannable_plan::closed_loop::{
     record_demonstration, run_closed_loop, Demonstrations, LoopConfig, PlanEpisode,
@@ -24,7 +23,7 @@ use plannable_plan::world_model::{LiveWorldModel, WorldModelError, WorldModelSpe
 use plannable_sim::{MetaWorld, PythonEnv, RenderSettings, SimError, Task};
 use serde::Serialize;
 use std::path::PathBuf;
-use tch::{Device, Kind, Tensor};
+use tch::Device;
 
 /// What to measure.
 #[derive(Clone, Debug)]
@@ -101,9 +100,6 @@ pub enum ControlStepBenchError {
     /// A checkpoint could not be loaded.
     #[error(transparent)]
     Model(#[from] WorldModelError),
-    /// The unit statistics could not be written and read back.
-    #[error("cannot make the benchmark's unit statistics: {0}")]
-    Stats(String),
 }
 
 impl plannable_core::Classify for ControlStepBenchError {
@@ -114,22 +110,8 @@ impl plannable_core::Classify for ControlStepBenchError {
             ControlStepBenchError::Tokens(_) => true,
             ControlStepBenchError::Plan(e) => e.is_input_error(),
             ControlStepBenchError::Model(e) => e.is_input_error(),
-            ControlStepBenchError::Stats(_) => false,
         }
     }
-}
-
-/// Unit statistics (mean 0, std 1) for `tokens x dim` latents. `Standardiser`
-/// is built from a file, so they pass through a temporary one.
-fn unit_standardiser(tokens: usize, dim: usize) -> Result<Standardiser, ControlStepBenchError> {
-    let stats = |e: &dyn std::fmt::Display| ControlStepBenchError::Stats(e.to_string());
-    let dir = tempfile::tempdir().map_err(|e| stats(&e))?;
-    let path = dir.path().join("stats.safetensors");
-    let n = (tokens * dim) as i64;
-    let mean = Tensor::zeros([n], (Kind::Float, Device::Cpu));
-    let std = Tensor::ones([n], (Kind::Float, Device::Cpu));
-    Tensor::write_safetensors(&[("mean", &mean), ("std", &std)], &path).map_err(|e| stats(&e))?;
-    Standardiser::load(&path, tokens, dim).map_err(|e| stats(&e))
 }
 
 /// The untrained baseline world model on `cfg`'s encoder with `tokens`.
@@ -143,15 +125,7 @@ fn baseline_model(
     let predictor = PredictorConfig::baseline(dim, tokens.tokens());
     let checkpoint = Checkpoint::random_init(predictor, 0, cfg.device)
         .expect("the baseline configuration is valid");
-    let standardiser = unit_standardiser(tokens.tokens(), dim)?;
-    let encoder = LiveEncoder::new(
-        loaded.encoder,
-        tokens,
-        LatentDtype::F32,
-        standardiser,
-        cfg.device,
-        ENCODE_BATCH,
-    );
+    let encoder = LiveEncoder::unstandardised(loaded.encoder, tokens, cfg.device, ENCODE_BATCH);
     Ok(LiveWorldModel {
         encoder,
         checkpoint,

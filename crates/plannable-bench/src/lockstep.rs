@@ -15,10 +15,9 @@
 //! encoded) exactly what it does alone.
 
 use plannable_core::protocol::BLOCK_DIM;
-use plannable_data::latents::LatentDtype;
 use plannable_encoders::zoo::{self, ZooError};
 use plannable_encoders::{TokenSpec, HISTORY_FRAMES};
-use plannable_model::{Checkpoint, ConfigError, Distance, PredictorConfig, Standardiser};
+use plannable_model::{Checkpoint, ConfigError, Distance, PredictorConfig};
 use plannable_plan::cem::{Cem, CemConfig, Decision};
 use plannable_plan::latent_history::LatentHistory;
 use plannable_plan::live_encoder::LiveEncoder;
@@ -93,16 +92,12 @@ pub struct LockstepRow {
     pub encoder_calls_per_decision: f64,
 }
 
-/// The pooled live encoder `choice` names, with unit statistics.
+/// The pooled, unstandardised live encoder `choice` names.
 fn live_encoder((name, weights): &(String, Option<PathBuf>)) -> Result<LiveEncoder, ZooError> {
     let loaded = zoo::load(name, weights.as_deref(), Device::Cpu)?;
-    let (_, dim) = loaded.encoder.output_shape();
-    let pooled = TokenSpec::Pooled;
-    Ok(LiveEncoder::new(
+    Ok(LiveEncoder::unstandardised(
         loaded.encoder,
-        pooled,
-        LatentDtype::F32,
-        Standardiser::identity(pooled.tokens(), dim),
+        TokenSpec::Pooled,
         Device::Cpu,
         1,
     ))

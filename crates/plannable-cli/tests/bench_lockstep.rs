@@ -9,11 +9,11 @@ mod common;
 
 use common::{ok, plannable, refused};
 
-#[test]
-fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
+/// `plannable bench lockstep` for M = 1 and 3 on 16-wide latents with
+/// `args`: its stdout and its JSON rows.
+fn bench_rows(args: &[&str]) -> (String, Vec<serde_json::Value>) {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("lockstep.json");
-    let search = ["--candidates", "100", "--iterations", "1", "--horizon", "2"];
     let out = ok(plannable()
         .args([
             "bench",
@@ -23,13 +23,26 @@ fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
             "--latent-dim",
             "16",
         ])
-        .args(search)
-        .args(["--decisions", "1", "--out"])
+        .args(args)
+        .arg("--out")
         .arg(&json));
-    let text = String::from_utf8_lossy(&out.stdout);
+    let rows = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    (String::from_utf8_lossy(&out.stdout).into_owned(), rows)
+}
+
+#[test]
+fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
+    let (text, rows) = bench_rows(&[
+        "--candidates",
+        "100",
+        "--iterations",
+        "1",
+        "--horizon",
+        "2",
+        "--decisions",
+        "1",
+    ]);
     assert!(text.contains("load average"), "{text}");
-    let rows: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let sizes: Vec<u64> = rows
         .iter()
         .map(|r| r["lockstep"].as_u64().unwrap())
@@ -48,24 +61,19 @@ fn every_group_size_gets_a_row_that_decides_as_one_episode_alone() {
 /// as alone.
 #[test]
 fn with_an_encoder_the_group_encodes_in_one_call_per_decision() {
-    let dir = tempfile::tempdir().unwrap();
-    let json = dir.path().join("lockstep.json");
-    let search = ["--candidates", "10", "--iterations", "1", "--horizon", "2"];
-    ok(plannable()
-        .args([
-            "bench",
-            "lockstep",
-            "--lockstep",
-            "1,3",
-            "--latent-dim",
-            "16",
-        ])
-        .args(["--encoder", "thumbnail"])
-        .args(search)
-        .args(["--decisions", "2", "--out"])
-        .arg(&json));
-    let rows: Vec<serde_json::Value> =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, rows) = bench_rows(&[
+        "--encoder",
+        "thumbnail",
+        "--candidates",
+        "10",
+        "--iterations",
+        "1",
+        "--horizon",
+        "2",
+        "--decisions",
+        "2",
+    ]);
+    assert_eq!(rows.len(), 2);
     for r in &rows {
         assert_eq!(r["same_decisions"], true, "{r}");
         assert_eq!(r["encoder_calls_per_decision"], 1.0, "{r}");

@@ -54,6 +54,28 @@ impl LiveEncoder {
         }
     }
 
+    /// `encoder`'s latents with `tokens` as they come, in f32 and without
+    /// standardisation (mean 0, std 1): for benchmarks and tests of an
+    /// untrained predictor, which has no training statistics. `tokens` must
+    /// fit its grid, as for [`LiveEncoder::new`].
+    pub fn unstandardised(
+        encoder: Box<dyn Encoder>,
+        tokens: TokenSpec,
+        device: Device,
+        batch: usize,
+    ) -> LiveEncoder {
+        let (_, dim) = encoder.output_shape();
+        let standardiser = Standardiser::identity(tokens.tokens(), dim);
+        LiveEncoder::new(
+            encoder,
+            tokens,
+            LatentDtype::F32,
+            standardiser,
+            device,
+            batch,
+        )
+    }
+
     /// Privileged-state latents (one token of the state's values) with the
     /// cache's precision and statistics.
     pub fn state(

@@ -392,9 +392,8 @@ mod tests {
     use crate::latent_history::LatentHistory;
     use crate::model_critic::{candidate_tensor, ModelCritic};
     use plannable_core::protocol::BLOCK_DIM;
-    use plannable_data::latents::LatentDtype;
     use plannable_encoders::{zoo, TokenSpec, HISTORY_FRAMES};
-    use plannable_model::{Checkpoint, PredictorConfig, Standardiser};
+    use plannable_model::{Checkpoint, PredictorConfig};
     use rand::SeedableRng;
 
     /// The tests that compare results bit for bit or change libtorch's
@@ -519,7 +518,7 @@ mod tests {
     }
 
     /// The live encoder of `name` (weight-free, or the encoder crate's
-    /// tiny random-weight fixture) with `tokens`, unit statistics.
+    /// tiny random-weight fixture) with `tokens`, unstandardised.
     fn live_encoder(name: &str, fixture: Option<&str>, tokens: TokenSpec) -> LiveEncoder {
         let weights = fixture.map(|f| {
             std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -527,16 +526,8 @@ mod tests {
                 .join(f)
         });
         let loaded = zoo::load(name, weights.as_deref(), Device::Cpu).unwrap();
-        let (grid, dim) = loaded.encoder.output_shape();
-        tokens.check(grid).unwrap();
-        LiveEncoder::new(
-            loaded.encoder,
-            tokens,
-            LatentDtype::F32,
-            Standardiser::identity(tokens.tokens(), dim),
-            Device::Cpu,
-            1,
-        )
+        tokens.check(loaded.encoder.output_shape().0).unwrap();
+        LiveEncoder::unstandardised(loaded.encoder, tokens, Device::Cpu, 1)
     }
 
     /// Observation history `e` (deterministic frames, distinct per `e`).
@@ -648,43 +639,40 @@ mod tests {
         }
     }
 
+    /// `member`'s scores of an episode's candidates (`episode`'s triple),
+    /// with its own copy of the tiny predictor.
+    fn score_in(
+        member: &Member,
+        (history, candidates, target): &(LatentHistory, Tensor, Tensor),
+    ) -> Result<Vec<f32>, TchError> {
+        let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
+        member.score(
+            &model.predictor,
+            history.tensors(),
+            candidates,
+            target,
+            Distance::Cosine,
+        )
+    }
+
     /// An encoding asked for first and a score last: the score completes
     /// the set, but only the encoding's thread may run next, so the score's
     /// arrival must wake it (it once did not: both waited forever).
     #[test]
     fn a_request_that_completes_the_set_for_the_other_kind_wakes_it() {
         let cfg = tiny();
-        let (history, candidates, target) = episode(&cfg, 0, 3, 2);
+        let first = episode(&cfg, 0, 3, 2);
         let scorer: Box<dyn FnOnce(Member) + Send> = Box::new(move |member| {
             // Arrive after the encoding is waiting.
             std::thread::sleep(std::time::Duration::from_millis(300));
-            let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
-            let scores = member
-                .score(
-                    &model.predictor,
-                    history.tensors(),
-                    &candidates,
-                    &target,
-                    Distance::Cosine,
-                )
-                .unwrap();
-            assert_eq!(scores.len(), 3);
+            assert_eq!(score_in(&member, &first).unwrap().len(), 3);
         });
-        let (history, candidates, target) = episode(&cfg, 1, 3, 2);
+        let second = episode(&cfg, 1, 3, 2);
         let encoder_first: Box<dyn FnOnce(Member) + Send> = Box::new(move |member| {
             let encoder = live_encoder("thumbnail", None, TokenSpec::Pooled);
             let latents = member.encode(&encoder, &observation_history(0)).unwrap();
             assert_eq!(latents.size()[0], 1);
-            let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
-            member
-                .score(
-                    &model.predictor,
-                    history.tensors(),
-                    &candidates,
-                    &target,
-                    Distance::Cosine,
-                )
-                .unwrap();
+            score_in(&member, &second).unwrap();
         });
         within_a_minute(vec![scorer, encoder_first]);
     }
@@ -699,16 +687,9 @@ mod tests {
                 let (history, candidates, target) = episode(&cfg, e, 3, 2);
                 // A target of the wrong width: the score inside the batch
                 // panics (libtorch refuses the shapes).
-                let wrong = target.narrow(1, 0, 2);
+                let wrong = (history, candidates, target.narrow(1, 0, 2));
                 Box::new(move |member: Member| {
-                    let model = Checkpoint::random_init(tiny(), 0, Device::Cpu).unwrap();
-                    let result = member.score(
-                        &model.predictor,
-                        history.tensors(),
-                        &candidates,
-                        &wrong,
-                        Distance::Cosine,
-                    );
+                    let result = score_in(&member, &wrong);
                     assert!(result.is_err(), "a failed batch is an error");
                 }) as Box<dyn FnOnce(Member) + Send>
             })
