@@ -251,12 +251,12 @@ impl<'a> TrainStepCase<'a> {
     pub fn step(&mut self) {
         let b = &self.batch;
         self.opt.zero_grad();
-        let predicted = self.checkpoint.predictor.rollout(
+        let (predicted, tape) = self.checkpoint.predictor.rollout_for_training(
             &b.history_latents,
             &b.history_actions,
             &b.future_actions,
         );
-        window_losses(&predicted, &b.targets).mean(None).backward();
+        tape.backward(&window_losses(&predicted, &b.targets).mean(None));
         self.opt.step(self.lr);
         synchronise(self.checkpoint.predictor.device());
     }

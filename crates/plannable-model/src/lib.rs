@@ -22,6 +22,7 @@ pub mod predictor;
 pub mod resume;
 pub mod score;
 pub mod standardise;
+mod tape;
 pub mod train;
 pub mod trained;
 pub mod windows;
@@ -29,7 +30,7 @@ pub mod windows;
 pub use checkpoint::{Checkpoint, CheckpointError, CONFIG_FILE, WEIGHTS_FILE};
 pub use config::{size_preset, ConfigError, PredictorConfig, SIZE_PRESETS};
 pub use device::{parse_device, TorchInfo};
-pub use predictor::{Precision, Predictor};
+pub use predictor::{Precision, Predictor, WeightTape};
 pub use score::{score, step_distances, Distance, RunningScore};
 pub use standardise::{Standardiser, StatsError};
 pub use train::{

@@ -57,6 +57,7 @@ use tch::{Device, Kind, Tensor};
 use crate::config::{ConfigError, PredictorConfig};
 use crate::init::{draw_linear, zeroed_linear, LinearInit};
 use crate::score::{Distance, RunningScore};
+pub use crate::tape::WeightTape;
 
 /// The arithmetic of the predictor's inference ([`Predictor::set_precision`]).
 ///
@@ -89,12 +90,51 @@ impl HalfLinear {
     }
 }
 
-/// A linear layer in the predictor's precision: its own f32 weights, or
-/// their bf16 copy.
-fn linear(x: &Tensor, l: &nn::Linear, half: Option<&HalfLinear>) -> Tensor {
-    match half {
-        Some(h) => h.apply(x),
-        None => x.apply(l),
+/// How a forward pass runs the linear layers of a part of the predictor,
+/// `H` being that part's bf16 copies ([`HalfWeights`], a block's
+/// [`HalfBlock`], one [`HalfLinear`]).
+#[derive(Debug)]
+enum Mode<'a, H> {
+    /// Their f32 weights.
+    Fp32,
+    /// Their bf16 copies (inference under [`Precision::Bf16`]).
+    Bf16(&'a H),
+    /// Their f32 weights, each use recorded on the tape for
+    /// [`WeightTape::backward`] (training).
+    Taped(&'a WeightTape<'a>),
+}
+
+impl<H> Clone for Mode<'_, H> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<H> Copy for Mode<'_, H> {}
+
+impl<'a, H> Mode<'a, H> {
+    /// The same mode for a part of this part (`pick` chooses its bf16
+    /// copies).
+    fn part<G>(self, pick: impl FnOnce(&'a H) -> &'a G) -> Mode<'a, G> {
+        match self {
+            Mode::Fp32 => Mode::Fp32,
+            Mode::Bf16(h) => Mode::Bf16(pick(h)),
+            Mode::Taped(tape) => Mode::Taped(tape),
+        }
+    }
+
+    fn is_bf16(self) -> bool {
+        matches!(self, Mode::Bf16(_))
+    }
+}
+
+/// A linear layer in the pass's mode: its own f32 weights, their bf16 copy,
+/// or its f32 weights with the use taped.
+fn linear(x: &Tensor, l: &nn::Linear, mode: Mode<'_, HalfLinear>) -> Tensor {
+    match mode {
+        Mode::Fp32 => x.apply(l),
+        Mode::Bf16(h) => h.apply(x),
+        Mode::Taped(tape) => tape.linear(x, l),
     }
 }
 
@@ -256,16 +296,16 @@ impl Block {
         &self,
         x: &Tensor,
         rotary: &Rotary,
-        half: Option<&HalfBlock>,
+        mode: Mode<'_, HalfBlock>,
     ) -> (Tensor, KeyValues) {
         let (b, s, w) = x.size3().expect("block input is [B, S, W]");
         let head_dim = w / self.heads;
-        let qkv = linear(&x.apply(&self.norm1), &self.qkv, half.map(|h| &h.qkv))
+        let qkv = linear(&x.apply(&self.norm1), &self.qkv, mode.part(|h| &h.qkv))
             .reshape([b, s, 3, self.heads, head_dim])
             .permute([2, 0, 3, 1, 4]);
         // Queries and keys rotated together: one pass over both.
         let mut rotated = rotary.rotate(&qkv.narrow(0, 0, 2));
-        if half.is_some() {
+        if mode.is_bf16() {
             // The rotation ran in f32 (the tables are f32); attention in bf16.
             rotated = rotated.to_kind(Kind::BFloat16);
         }
@@ -278,8 +318,8 @@ impl Block {
 
     /// The block's keys and values of `x` `[B, S, W]` alone: what a token
     /// whose output nobody reads still gives the tokens after it.
-    fn keys_values(&self, x: &Tensor, rotary: &Rotary, half: Option<&HalfBlock>) -> KeyValues {
-        self.project(x, rotary, half).1
+    fn keys_values(&self, x: &Tensor, rotary: &Rotary, mode: Mode<'_, HalfBlock>) -> KeyValues {
+        self.project(x, rotary, mode).1
     }
 
     /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
@@ -295,11 +335,11 @@ impl Block {
         rotary: &Rotary,
         past: Past<'_>,
         mask: Option<&Tensor>,
-        half: Option<&HalfBlock>,
+        mode: Mode<'_, HalfBlock>,
         outputs: Option<i64>,
     ) -> (Tensor, KeyValues) {
         let (b, s, w) = x.size3().expect("block input is [B, S, W]");
-        let (mut q, kv) = self.project(x, rotary, half);
+        let (mut q, kv) = self.project(x, rotary, mode);
         let (mut x, mut mask, mut s) = (x.shallow_clone(), mask.map(|m| m.shallow_clone()), s);
         if let Some(n) = outputs.filter(|&n| n < s) {
             q = q.narrow(2, 0, n);
@@ -329,20 +369,18 @@ impl Block {
         let attended = attention(&q, &kv, mask.as_ref());
         let attended = attended.permute([0, 2, 1, 3]).reshape([b, s, w]);
         // Adding a bf16 update to the f32 residual stream keeps it f32.
-        let x = x + linear(&attended, &self.proj, half.map(|h| &h.proj));
-        let hidden = linear(&x.apply(&self.norm2), &self.fc1, half.map(|h| &h.fc1)).gelu("none");
-        let mlp = linear(&hidden, &self.fc2, half.map(|h| &h.fc2));
+        let x = x + linear(&attended, &self.proj, mode.part(|h| &h.proj));
+        let hidden = linear(&x.apply(&self.norm2), &self.fc1, mode.part(|h| &h.fc1)).gelu("none");
+        let mlp = linear(&hidden, &self.fc2, mode.part(|h| &h.fc2));
         (x + mlp, kv)
     }
 
-    fn tensors(&self) -> Vec<&Tensor> {
-        let mut out = layer_norm_tensors(&self.norm1);
-        out.extend(linear_tensors(&self.qkv));
-        out.extend(linear_tensors(&self.proj));
-        out.extend(layer_norm_tensors(&self.norm2));
-        out.extend(linear_tensors(&self.fc1));
-        out.extend(linear_tensors(&self.fc2));
-        out
+    fn linears(&self) -> [&nn::Linear; 4] {
+        [&self.qkv, &self.proj, &self.fc1, &self.fc2]
+    }
+
+    fn layer_norms(&self) -> [&nn::LayerNorm; 2] {
+        [&self.norm1, &self.norm2]
     }
 }
 
@@ -381,7 +419,8 @@ fn linear_tensors(l: &nn::Linear) -> Vec<&Tensor> {
     std::iter::once(&l.ws).chain(l.bs.as_ref()).collect()
 }
 
-fn layer_norm_tensors(l: &nn::LayerNorm) -> Vec<&Tensor> {
+/// A layer norm's variables (its scale and shift).
+pub(crate) fn layer_norm_tensors(l: &nn::LayerNorm) -> Vec<&Tensor> {
     l.ws.iter().chain(l.bs.as_ref()).collect()
 }
 
@@ -513,9 +552,18 @@ impl Predictor {
         }
     }
 
-    /// The bf16 copies of block `i`, under [`Precision::Bf16`].
-    fn half_block(&self, i: usize) -> Option<&HalfBlock> {
-        self.half.as_ref().map(|h| &h.blocks[i])
+    /// The mode of a forward pass: taped when `tape` is given (training
+    /// runs in fp32), else the predictor's precision.
+    ///
+    /// # Panics
+    /// If taped under [`Precision::Bf16`].
+    fn mode<'a>(&'a self, tape: Option<&'a WeightTape<'a>>) -> Mode<'a, HalfWeights> {
+        match (tape, self.half.as_ref()) {
+            (Some(_), Some(_)) => panic!("training runs in fp32: set_precision(Fp32) first"),
+            (Some(tape), None) => Mode::Taped(tape),
+            (None, Some(half)) => Mode::Bf16(half),
+            (None, None) => Mode::Fp32,
+        }
     }
 
     /// The configuration this predictor was built from.
@@ -531,14 +579,25 @@ impl Predictor {
     /// The number of learned parameters (equals
     /// [`PredictorConfig::parameter_count`]).
     pub fn parameter_count(&self) -> usize {
-        let mut tensors = linear_tensors(&self.visual_in);
-        tensors.extend(linear_tensors(&self.action_in));
-        for block in &self.blocks {
-            tensors.extend(block.tensors());
-        }
-        tensors.extend(layer_norm_tensors(&self.final_norm));
-        tensors.extend(linear_tensors(&self.head));
-        tensors.iter().map(|t| t.numel()).sum()
+        let linears = self.linears().into_iter().flat_map(linear_tensors);
+        let norms = self.layer_norms().into_iter().flat_map(layer_norm_tensors);
+        linears.chain(norms).map(|t| t.numel()).sum()
+    }
+
+    /// Every linear layer: the input projections, each block's (QKV,
+    /// output, MLP), the readout head.
+    pub(crate) fn linears(&self) -> Vec<&nn::Linear> {
+        let mut out = vec![&self.visual_in, &self.action_in];
+        out.extend(self.blocks.iter().flat_map(Block::linears));
+        out.push(&self.head);
+        out
+    }
+
+    /// Every layer norm: each block's two, the final one.
+    pub(crate) fn layer_norms(&self) -> Vec<&nn::LayerNorm> {
+        let mut out: Vec<_> = self.blocks.iter().flat_map(Block::layer_norms).collect();
+        out.push(&self.final_norm);
+        out
     }
 
     /// Predicts the next latent state from one window of at most `history`
@@ -558,7 +617,11 @@ impl Predictor {
             latents.size()
         );
         let hidden = self.trunk(latents, actions);
-        self.readout(&hidden.select(1, steps - 1), &latents.select(1, steps - 1))
+        self.readout(
+            &hidden.select(1, steps - 1),
+            &latents.select(1, steps - 1),
+            self.mode(None),
+        )
     }
 
     /// Predicts the next latent state at every step of a trajectory of any
@@ -571,7 +634,7 @@ impl Predictor {
     /// If the shapes disagree with the configuration.
     pub fn forward_sequence(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
         let hidden = self.trunk(latents, actions);
-        self.readout(&hidden, latents)
+        self.readout(&hidden, latents, self.mode(None))
     }
 
     /// Imagines `K` steps for each of `B` candidates, autoregressively, with
@@ -603,9 +666,37 @@ impl Predictor {
             history_actions,
             candidates,
             None,
+            None,
             &mut |z| states.push(z.shallow_clone()),
         );
         Tensor::stack(&states, 1)
+    }
+
+    /// [`Predictor::rollout`] for training: the imagined states (with
+    /// gradients) and the tape of the weight matrices' uses, through which a
+    /// loss of them is backpropagated ([`WeightTape::backward`]; a plain
+    /// `backward()` would leave the linear layers without gradients).
+    ///
+    /// # Panics
+    /// As [`Predictor::rollout`], and under [`Precision::Bf16`].
+    pub fn rollout_for_training(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+    ) -> (Tensor, WeightTape<'_>) {
+        self.check_rollout(history_latents, history_actions, candidates);
+        let tape = WeightTape::new(self);
+        let mut states = Vec::new();
+        self.rollout_steps(
+            history_latents,
+            history_actions,
+            candidates,
+            None,
+            Some(&tape),
+            &mut |z| states.push(z.shallow_clone()),
+        );
+        (Tensor::stack(&states, 1), tape)
     }
 
     /// The scores `J` (`[B]`, [`crate::score`]) of [`Predictor::rollout`]'s
@@ -628,6 +719,7 @@ impl Predictor {
             history_latents,
             history_actions,
             candidates,
+            None,
             None,
             &mut |z| j.push(z),
         );
@@ -691,6 +783,7 @@ impl Predictor {
             history_actions,
             candidates,
             Some(groups),
+            None,
             visit,
         );
         scores.into_iter().map(RunningScore::finish).collect()
@@ -699,15 +792,18 @@ impl Predictor {
     /// The KV-cached rollout: with `groups`, of one history per group (each
     /// run alone, then repeated over its candidates), else of the history
     /// (batch 1 or `B`) expanded over the candidates; hands each imagined
-    /// step's states `[B, N, D]` to `visit`, in order.
+    /// step's states `[B, N, D]` to `visit`, in order. Taped on `tape`
+    /// when given ([`Predictor::rollout_for_training`]).
     fn rollout_steps(
         &self,
         history_latents: &Tensor,
         history_actions: &Tensor,
         candidates: &Tensor,
         groups: Option<&[i64]>,
+        tape: Option<&WeightTape<'_>>,
         visit: &mut dyn FnMut(&Tensor),
     ) {
+        let mode = self.mode(tape);
         let (b, k, h) = (
             candidates.size()[0],
             candidates.size()[1],
@@ -764,9 +860,9 @@ impl Predictor {
             let mut per_history: Vec<Vec<(KeyValues, i64)>> =
                 (0..self.blocks.len()).map(|_| Vec::new()).collect();
             for (latents, actions, count) in &histories {
-                let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions);
+                let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions, mode);
                 for (i, block) in self.blocks.iter().enumerate() {
-                    let half = self.half_block(i);
+                    let half = mode.part(|h| &h.blocks[i]);
                     // Only the keys and values of the history are kept: the
                     // last block's outputs would feed nothing.
                     let kv = if i == last_block {
@@ -802,7 +898,10 @@ impl Predictor {
             histories
                 .iter()
                 .map(|(latents, _, count)| {
-                    (self.embed_visual(&latents.narrow(1, h - 1, 1)), *count)
+                    (
+                        self.embed_visual(&latents.narrow(1, h - 1, 1), mode),
+                        *count,
+                    )
                 })
                 .collect(),
         );
@@ -823,7 +922,8 @@ impl Predictor {
                 .collect()
         });
         for step in 0..k {
-            let mut x = join_tokens(&visual, &self.embed_actions(&candidates.narrow(1, step, 1)));
+            let actions = self.embed_actions(&candidates.narrow(1, step, 1), mode);
+            let mut x = join_tokens(&visual, &actions);
             let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
             let slot = (history - 1 + step) % history;
             for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
@@ -835,14 +935,15 @@ impl Predictor {
                     (None, Some(cache)) => Past::Before(cache),
                     (None, None) => Past::None,
                 };
-                let (out, kv) = block.forward(&x, &rotary, past, None, self.half_block(i), outputs);
+                let block_mode = mode.part(|h| &h.blocks[i]);
+                let (out, kv) = block.forward(&x, &rotary, past, None, block_mode, outputs);
                 x = out;
                 if keep > 0 && windows.is_none() {
                     *cache = Some(trim(kv, keep));
                 }
             }
             let normed = self.final_norm_visual(&x);
-            z = self.readout_normed(&normed, &z);
+            z = self.readout_normed(&normed, &z, mode);
             visit(&z);
             if step + 1 < k {
                 visual = match &folded {
@@ -853,7 +954,7 @@ impl Predictor {
                             .to_kind(visual.kind());
                         visual + update.unsqueeze(1)
                     }
-                    None => self.embed_visual(&z.unsqueeze(1)),
+                    None => self.embed_visual(&z.unsqueeze(1), mode),
                 };
             }
         }
@@ -934,7 +1035,7 @@ impl Predictor {
     /// Projects a trajectory `[B, T, N, D]`, `[B, T, A]` into its token
     /// sequence `[B, T * (N + 1), W]` (per step: N visual tokens, then the
     /// action token).
-    fn embed(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
+    fn embed(&self, latents: &Tensor, actions: &Tensor, mode: Mode<'_, HalfWeights>) -> Tensor {
         let (n, d, a) = (
             self.cfg.tokens_per_state as i64,
             self.cfg.latent_dim as i64,
@@ -951,21 +1052,22 @@ impl Predictor {
                 && la[2] == a,
             "predictor: latents {lz:?} and actions {la:?} are not [B, T, {n}, {d}] and [B, T, {a}]"
         );
-        join_tokens(&self.embed_visual(latents), &self.embed_actions(actions))
+        join_tokens(
+            &self.embed_visual(latents, mode),
+            &self.embed_actions(actions, mode),
+        )
     }
 
     /// The visual tokens of latents `[B, T, N, D]`: projected to the width
     /// plus the spatial encoding, `[B, T, N, W]` (f32, the residual stream).
-    fn embed_visual(&self, latents: &Tensor) -> Tensor {
-        let half = self.half.as_ref().map(|h| &h.visual_in);
+    fn embed_visual(&self, latents: &Tensor, mode: Mode<'_, HalfWeights>) -> Tensor {
         // A bf16 projection plus the f32 encoding is f32.
-        linear(latents, &self.visual_in, half) + &self.spatial
+        linear(latents, &self.visual_in, mode.part(|h| &h.visual_in)) + &self.spatial
     }
 
     /// The action tokens of blocks `[B, T, A]`, `[B, T, 1, W]` (f32).
-    fn embed_actions(&self, actions: &Tensor) -> Tensor {
-        let half = self.half.as_ref().map(|h| &h.action_in);
-        linear(actions, &self.action_in, half)
+    fn embed_actions(&self, actions: &Tensor, mode: Mode<'_, HalfWeights>) -> Tensor {
+        linear(actions, &self.action_in, mode.part(|h| &h.action_in))
             .to_kind(Kind::Float)
             .unsqueeze(2)
     }
@@ -973,7 +1075,8 @@ impl Predictor {
     /// Runs the blocks over a whole trajectory; returns the hidden states
     /// `[B, T, N + 1, W]`.
     fn trunk(&self, latents: &Tensor, actions: &Tensor) -> Tensor {
-        let mut x = self.embed(latents, actions);
+        let mode = self.mode(None);
+        let mut x = self.embed(latents, actions, mode);
         let steps = latents.size()[1];
         let rotary = self.rotary_tokens(&self.rotary_steps(steps), 0, steps);
         let mask = self.mask(steps as usize);
@@ -984,7 +1087,7 @@ impl Predictor {
                     &rotary,
                     Past::None,
                     Some(&mask),
-                    self.half_block(i),
+                    mode.part(|h| &h.blocks[i]),
                     None,
                 )
                 .0;
@@ -999,8 +1102,8 @@ impl Predictor {
 
     /// The residual readout: `z + head(norm(h))` over the visual tokens,
     /// `hidden` `[.., N + 1 or N, W]`, `z` `[.., N, D]`.
-    fn readout(&self, hidden: &Tensor, z: &Tensor) -> Tensor {
-        self.readout_normed(&self.final_norm_visual(hidden), z)
+    fn readout(&self, hidden: &Tensor, z: &Tensor, mode: Mode<'_, HalfWeights>) -> Tensor {
+        self.readout_normed(&self.final_norm_visual(hidden), z, mode)
     }
 
     /// `norm(h)` of the visual tokens of `hidden` `[.., N + 1 or N, W]`.
@@ -1012,9 +1115,8 @@ impl Predictor {
     }
 
     /// `z + head(normed)`.
-    fn readout_normed(&self, normed: &Tensor, z: &Tensor) -> Tensor {
-        let head = self.half.as_ref().map(|h| &h.head);
-        z + linear(normed, &self.head, head)
+    fn readout_normed(&self, normed: &Tensor, z: &Tensor, mode: Mode<'_, HalfWeights>) -> Tensor {
+        z + linear(normed, &self.head, mode.part(|h| &h.head))
     }
 
     /// The readout folded into the input projection, for imagined steps

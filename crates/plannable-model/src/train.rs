@@ -571,8 +571,12 @@ impl Run<'_> {
             let mut batch_sum = 0.0;
             for micro in batch.chunks(self.cfg.micro_batch) {
                 let b = self.train.batch(micro, self.device);
-                let loss =
-                    window_losses(&rollout(&self.checkpoint.predictor, &b), &b.targets).mean(None);
+                let (predicted, tape) = self.checkpoint.predictor.rollout_for_training(
+                    &b.history_latents,
+                    &b.history_actions,
+                    &b.future_actions,
+                );
+                let loss = window_losses(&predicted, &b.targets).mean(None);
                 let value = loss.double_value(&[]);
                 if !value.is_finite() {
                     return Err(TrainError::NonFinite {
@@ -585,7 +589,7 @@ impl Run<'_> {
                 }
                 self.progress.last_finite = Some(value);
                 batch_sum += value * micro.len() as f64;
-                (loss * (micro.len() as f64 / batch.len() as f64)).backward();
+                tape.backward(&(loss * (micro.len() as f64 / batch.len() as f64)));
             }
             self.opt.step(lr);
             sum += batch_sum;

@@ -370,6 +370,74 @@ fn rollout_is_differentiable() {
     }
 }
 
+/// Every variable's gradient (a copy), by name.
+fn gradients(ckpt: &Checkpoint) -> Vec<(String, Tensor)> {
+    let mut out: Vec<(String, Tensor)> = ckpt
+        .vs
+        .variables()
+        .into_iter()
+        .map(|(name, var)| (name, var.grad().copy()))
+        .collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    out
+}
+
+fn zero_gradients(ckpt: &Checkpoint) {
+    for (_, mut var) in ckpt.vs.variables() {
+        var.zero_grad();
+    }
+}
+
+#[test]
+fn taped_training_gradients_equal_autograd_ones() {
+    // The tape computes each linear layer's gradients as one product over
+    // its uses; autograd sums one product per use. In f64 the two agree to
+    // rounding; over two micro-batches both accumulate. Pooled and 4-token
+    // latents; histories of 1 (no cache), 4 and 6 (beyond the window) states.
+    for (tokens, h) in [(1usize, 4i64), (4, 4), (1, 1), (4, 6)] {
+        let mut ckpt = Checkpoint::random_init(small(16, tokens), 3, Device::Cpu).unwrap();
+        ckpt.vs.set_kind(Kind::Double);
+        let n = tokens as i64;
+        let batches: Vec<[Tensor; 4]> = (0..2)
+            .map(|_| {
+                [
+                    randn(&[3, h, n, 16]),
+                    randn(&[3, h - 1, 8]),
+                    randn(&[3, 5, 8]),
+                    randn(&[3, 5, n, 16]),
+                ]
+                .map(|t| t.to_kind(Kind::Double))
+            })
+            .collect();
+        let loss_of = |predicted: &Tensor, target: &Tensor| {
+            plannable_model::train::window_losses(predicted, target).mean(None)
+        };
+        for [history, actions, candidates, target] in &batches {
+            let predicted = ckpt.predictor.rollout(history, actions, candidates);
+            loss_of(&predicted, target).backward();
+        }
+        let autograd = gradients(&ckpt);
+        zero_gradients(&ckpt);
+        for [history, actions, candidates, target] in &batches {
+            let (predicted, tape) = ckpt
+                .predictor
+                .rollout_for_training(history, actions, candidates);
+            tape.backward(&loss_of(&predicted, target));
+        }
+        let taped = gradients(&ckpt);
+        assert_eq!(autograd.len(), taped.len());
+        for ((name, expected), (_, got)) in autograd.iter().zip(&taped) {
+            assert!(got.defined(), "{name}: no taped gradient");
+            let scale = expected.abs().max().double_value(&[]);
+            let diff = max_abs_diff(expected, got);
+            assert!(
+                scale > 0.0 && diff <= 1e-12 * scale.max(1.0),
+                "tokens {tokens}, history {h}: {name} differs by {diff:e} (largest {scale:e})"
+            );
+        }
+    }
+}
+
 /// A small predictor whose steps move the state visibly: the residual head
 /// scaled up from its small initialisation, so bf16 rounding is measured on
 /// real motion, not on a near-identity map.
