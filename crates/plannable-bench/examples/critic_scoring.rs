@@ -9,6 +9,7 @@
 //!
 //! `cargo run --release -p plannable-bench --example critic_scoring`
 
+use plannable_bench::predictor::medians_taking_turns;
 use plannable_model::{Checkpoint, Distance, PredictorConfig};
 use std::time::Instant;
 use tch::{Device, Kind, Tensor};
@@ -19,11 +20,6 @@ const REPEATS: usize = 3;
 /// CEM iterations of a decision, and candidates per iteration.
 const ITERATIONS: usize = 3;
 const CANDIDATES: i64 = 100;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 fn main() {
     tch::set_num_threads(1);
@@ -60,12 +56,8 @@ fn main() {
                     }
                     start.elapsed().as_secs_f64() * 1e3
                 };
-                let (mut old, mut new) = (Vec::new(), Vec::new());
-                for _ in 0..REPEATS {
-                    old.push(time(&stacked));
-                    new.push(time(&streamed));
-                }
-                let (old, new) = (median(old), median(new));
+                let (old, new) =
+                    medians_taking_turns(REPEATS, || time(&stacked), || time(&streamed));
                 println!(
                     "| {} | {k} | {old:.1} | {new:.1} | {:.3} | {difference:.1e} |",
                     if tokens == 1 { "pooled" } else { "2x4x4" },

@@ -11,6 +11,7 @@
 //!
 //! `cargo run --release -p plannable-bench --example training_gradients`
 
+use plannable_bench::predictor::medians_taking_turns;
 use plannable_model::train::window_losses;
 use plannable_model::{Checkpoint, PredictorConfig};
 use std::time::Instant;
@@ -21,11 +22,6 @@ use tch::{Device, Kind, Tensor};
 const MICRO_BATCH: i64 = 16;
 const HISTORY: i64 = 4;
 const H_TRAIN: i64 = 5;
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 /// Every variable's gradient (a copy), then zeroed.
 fn take_gradients(model: &Checkpoint) -> Vec<Tensor> {
@@ -83,12 +79,7 @@ fn main() {
                 (e - g).abs().max().double_value(&[]) / scale
             })
             .fold(0.0, f64::max);
-        let (mut old, mut new) = (Vec::new(), Vec::new());
-        for _ in 0..repeats {
-            old.push(time(&autograd));
-            new.push(time(&taped));
-        }
-        let (old, new) = (median(old), median(new));
+        let (old, new) = medians_taking_turns(repeats, || time(&autograd), || time(&taped));
         println!(
             "| {} | {repeats} | {old:.1} | {new:.1} | {:.3} | {difference:.1e} |",
             if tokens == 1 { "pooled" } else { "2x4x4" },

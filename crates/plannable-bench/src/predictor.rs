@@ -86,6 +86,22 @@ pub fn median(mut times: Vec<f64>) -> f64 {
     times.get(times.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
+/// The medians of `repeats` timings of `a` and of `b` (each returns its
+/// own time), taken in turn (`a`, `b`, `a`, ...) so that a change of the
+/// machine's speed falls on both alike.
+pub fn medians_taking_turns(
+    repeats: usize,
+    mut a: impl FnMut() -> f64,
+    mut b: impl FnMut() -> f64,
+) -> (f64, f64) {
+    let (mut first, mut second) = (Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        first.push(a());
+        second.push(b());
+    }
+    (median(first), median(second))
+}
+
 /// Wall seconds of one call of `f`.
 fn seconds_of(f: impl FnOnce()) -> f64 {
     let start = Instant::now();

@@ -10,7 +10,8 @@
 //!   untrained `random-init` control of the same shape), opened by every
 //!   diagnostic and planner; [`ModelSpec`] is how a user names one;
 //! - [`train`] trains a predictor recursively over `H_train` steps on a latent
-//!   cache, resumably; [`Standardiser`] applies the training split's
+//!   cache, resumably, taking each linear layer's gradients over all its
+//!   uses at once ([`WeightTape`]); [`Standardiser`] applies the training split's
 //!   statistics; [`parse_device`] picks the device.
 
 pub mod adamw;

@@ -659,17 +659,7 @@ impl Predictor {
         history_actions: &Tensor,
         candidates: &Tensor,
     ) -> Tensor {
-        self.check_rollout(history_latents, history_actions, candidates);
-        let mut states = Vec::new();
-        self.rollout_steps(
-            history_latents,
-            history_actions,
-            candidates,
-            None,
-            None,
-            &mut |z| states.push(z.shallow_clone()),
-        );
-        Tensor::stack(&states, 1)
+        self.stacked_rollout(history_latents, history_actions, candidates, None)
     }
 
     /// [`Predictor::rollout`] for training: the imagined states (with
@@ -685,18 +675,32 @@ impl Predictor {
         history_actions: &Tensor,
         candidates: &Tensor,
     ) -> (Tensor, WeightTape<'_>) {
-        self.check_rollout(history_latents, history_actions, candidates);
         let tape = WeightTape::new(self);
+        let states =
+            self.stacked_rollout(history_latents, history_actions, candidates, Some(&tape));
+        (states, tape)
+    }
+
+    /// The rollout's imagined states stacked, `[B, K, N, D]` (taped on
+    /// `tape` when given).
+    fn stacked_rollout(
+        &self,
+        history_latents: &Tensor,
+        history_actions: &Tensor,
+        candidates: &Tensor,
+        tape: Option<&WeightTape<'_>>,
+    ) -> Tensor {
+        self.check_rollout(history_latents, history_actions, candidates);
         let mut states = Vec::new();
         self.rollout_steps(
             history_latents,
             history_actions,
             candidates,
             None,
-            Some(&tape),
+            tape,
             &mut |z| states.push(z.shallow_clone()),
         );
-        (Tensor::stack(&states, 1), tape)
+        Tensor::stack(&states, 1)
     }
 
     /// The scores `J` (`[B]`, [`crate::score`]) of [`Predictor::rollout`]'s
