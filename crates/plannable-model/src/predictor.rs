@@ -325,10 +325,10 @@ impl Block {
     /// Runs the block on `x` `[B, S, W]`; the new tokens attend to `past`
     /// (already within the window; see [`Past`]) and, under `mask`, to
     /// each other.
-    /// Returns the outputs of the first `outputs` tokens (all `S` when
-    /// `None`; the others' outputs are never computed, their keys and
-    /// values are) and the keys and values attended to: `past`'s, then the
-    /// new tokens' (for [`Past::Window`], the window).
+    /// Returns the outputs of the `outputs.1` tokens from `outputs.0` on
+    /// (all `S` when `None`; the others' outputs are never computed, their
+    /// keys and values are) and the keys and values attended to: `past`'s,
+    /// then the new tokens' (for [`Past::Window`], the window).
     fn forward(
         &self,
         x: &Tensor,
@@ -336,15 +336,15 @@ impl Block {
         past: Past<'_>,
         mask: Option<&Tensor>,
         mode: Mode<'_, HalfBlock>,
-        outputs: Option<i64>,
+        outputs: Option<(i64, i64)>,
     ) -> (Tensor, KeyValues) {
         let (b, s, w) = x.size3().expect("block input is [B, S, W]");
         let (mut q, kv) = self.project(x, rotary, mode);
         let (mut x, mut mask, mut s) = (x.shallow_clone(), mask.map(|m| m.shallow_clone()), s);
-        if let Some(n) = outputs.filter(|&n| n < s) {
-            q = q.narrow(2, 0, n);
-            x = x.narrow(1, 0, n);
-            mask = mask.map(|m| m.narrow(0, 0, n));
+        if let Some((first, n)) = outputs.filter(|&(_, n)| n < s) {
+            q = q.narrow(2, first, n);
+            x = x.narrow(1, first, n);
+            mask = mask.map(|m| m.narrow(0, first, n));
             s = n;
         }
         let kv = match past {
@@ -649,7 +649,10 @@ impl Predictor {
     /// into a key/value cache per block; each imagined step then runs only its
     /// own `N + 1` tokens against the cache and appends its keys and values,
     /// the oldest step leaving the cache once it holds `history - 1` steps.
-    /// Equal (to float rounding) to [`Predictor::rollout_naive`].
+    /// With a history of its own for each of several candidates (training
+    /// windows), the first imagined step runs within the history's pass
+    /// instead (its state is known). Equal (to float rounding) to
+    /// [`Predictor::rollout_naive`].
     ///
     /// # Panics
     /// If the shapes disagree with each other or the configuration.
@@ -857,30 +860,62 @@ impl Predictor {
             }
         };
         let last_block = self.blocks.len() - 1;
+        // With a history of its own for each of several candidates (training
+        // and validation windows), the first imagined step joins the
+        // history's pass: its state is known, so one pass over the H steps
+        // (the candidate's first block as the last step's action) replaces
+        // a pass over H - 1 steps and a step, the same arithmetic in fewer
+        // and larger calls. A batch-1 history (the planner's, shared by the
+        // candidates, and each history of a lockstep group) is not joined,
+        // so that a group decides bit for bit as its episodes alone.
+        let joined = groups.is_none() && history_latents.size()[0] == b && b > 1;
+        let passed = if joined { h } else { h - 1 };
+        // The joined pass's last block outputs of the last step's visual
+        // tokens, `[B, N, W]`, and its projection of `z_t`.
+        let (mut first_outputs, mut joined_visual) = (None, None);
         let mut caches: Vec<Option<KeyValues>> = (0..self.blocks.len()).map(|_| None).collect();
-        if h > 1 && keep > 0 {
-            let rotary = self.rotary_tokens(&rotary_all, 0, h - 1);
-            let mask = self.mask(h as usize - 1);
+        if passed > 0 && (keep > 0 || joined) {
+            let rotary = self.rotary_tokens(&rotary_all, 0, passed);
+            let mask = self.mask(passed as usize);
             let mut per_history: Vec<Vec<(KeyValues, i64)>> =
                 (0..self.blocks.len()).map(|_| Vec::new()).collect();
             for (latents, actions, count) in &histories {
-                let mut x = self.embed(&latents.narrow(1, 0, h - 1), actions, mode);
+                let actions = if joined {
+                    Tensor::cat(&[actions, &candidates.narrow(1, 0, 1)], 1)
+                } else {
+                    actions.shallow_clone()
+                };
+                let visual = self.embed_visual(&latents.narrow(1, 0, passed), mode);
+                let mut x = join_tokens(&visual, &self.embed_actions(&actions, mode));
+                if joined {
+                    joined_visual = Some(visual.narrow(1, h - 1, 1));
+                }
                 for (i, block) in self.blocks.iter().enumerate() {
                     let half = mode.part(|h| &h.blocks[i]);
-                    // Only the keys and values of the history are kept: the
-                    // last block's outputs would feed nothing.
-                    let kv = if i == last_block {
+                    // The last block's outputs feed nothing but the first
+                    // imagined step's readout: of a joined pass, the last
+                    // step's visual tokens'; else only keys and values.
+                    let kv = if i == last_block && !joined {
                         block.keys_values(&x, &rotary, half)
                     } else {
+                        let outputs = (i == last_block).then_some(((passed - 1) * (n + 1), n));
                         let (out, kv) =
-                            block.forward(&x, &rotary, Past::None, Some(&mask), half, None);
+                            block.forward(&x, &rotary, Past::None, Some(&mask), half, outputs);
                         x = out;
                         kv
                     };
-                    per_history[i].push((trim(kv, keep), *count));
+                    if keep > 0 {
+                        per_history[i].push((trim(kv, keep), *count));
+                    }
+                }
+                if joined {
+                    first_outputs = Some(x);
                 }
             }
             for (cache, parts) in caches.iter_mut().zip(per_history) {
+                if parts.is_empty() {
+                    continue;
+                }
                 let (keys, values): (Vec<_>, Vec<_>) = parts
                     .into_iter()
                     .map(|(kv, count)| ((kv.keys, count), (kv.values, count)))
@@ -898,17 +933,19 @@ impl Predictor {
         let mut z = spread(last);
         // The first step's visual tokens are each history's last state's:
         // projected once per history, then spread to its candidates.
-        let mut visual = spread(
-            histories
-                .iter()
-                .map(|(latents, _, count)| {
-                    (
-                        self.embed_visual(&latents.narrow(1, h - 1, 1), mode),
-                        *count,
-                    )
-                })
-                .collect(),
-        );
+        let mut visual = joined_visual.unwrap_or_else(|| {
+            spread(
+                histories
+                    .iter()
+                    .map(|(latents, _, count)| {
+                        (
+                            self.embed_visual(&latents.narrow(1, h - 1, 1), mode),
+                            *count,
+                        )
+                    })
+                    .collect(),
+            )
+        });
         // Without gradients, each block's cache becomes (with a full
         // history) a window of step slots written in place, no copy of the
         // past at every step, and the readout is folded into the next
@@ -918,34 +955,45 @@ impl Predictor {
         let inference = !visual.requires_grad();
         let folded = inference.then(|| self.folded_readout());
         let history = self.cfg.history as i64;
-        let windows: Option<Vec<KeyValues>> = (inference && keep > 0 && h >= history).then(|| {
-            caches
-                .iter()
-                .flatten()
-                .map(|c| step_window(c, b, n + 1, history))
-                .collect()
-        });
+        let windows: Option<Vec<KeyValues>> = (inference && keep > 0 && passed >= history - 1)
+            .then(|| {
+                caches
+                    .iter()
+                    .flatten()
+                    .map(|c| step_window(c, b, n + 1, history))
+                    .collect()
+            });
         for step in 0..k {
-            let actions = self.embed_actions(&candidates.narrow(1, step, 1), mode);
-            let mut x = join_tokens(&visual, &actions);
-            let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
-            let slot = (history - 1 + step) % history;
-            for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate() {
-                // The readout reads the visual tokens of the last block
-                // only: its action token's output is never computed.
-                let outputs = (i == last_block).then_some(n);
-                let past = match (&windows, cache.as_ref()) {
-                    (Some(windows), _) => Past::Window(&windows[i], slot),
-                    (None, Some(cache)) => Past::Before(cache),
-                    (None, None) => Past::None,
-                };
-                let block_mode = mode.part(|h| &h.blocks[i]);
-                let (out, kv) = block.forward(&x, &rotary, past, None, block_mode, outputs);
-                x = out;
-                if keep > 0 && windows.is_none() {
-                    *cache = Some(trim(kv, keep));
+            // The window slot of this step's keys and values: the first
+            // step run here takes the free one, the last of the window.
+            let slot = (history - 1 + step - joined as i64) % history;
+            let x = match first_outputs.take() {
+                Some(outputs) => outputs,
+                None => {
+                    let actions = self.embed_actions(&candidates.narrow(1, step, 1), mode);
+                    let mut x = join_tokens(&visual, &actions);
+                    let rotary = self.rotary_tokens(&rotary_all, h - 1 + step, 1);
+                    for (i, (block, cache)) in self.blocks.iter().zip(caches.iter_mut()).enumerate()
+                    {
+                        // The readout reads the visual tokens of the last
+                        // block only: its action token's output is never
+                        // computed.
+                        let outputs = (i == last_block).then_some((0, n));
+                        let past = match (&windows, cache.as_ref()) {
+                            (Some(windows), _) => Past::Window(&windows[i], slot),
+                            (None, Some(cache)) => Past::Before(cache),
+                            (None, None) => Past::None,
+                        };
+                        let block_mode = mode.part(|h| &h.blocks[i]);
+                        let (out, kv) = block.forward(&x, &rotary, past, None, block_mode, outputs);
+                        x = out;
+                        if keep > 0 && windows.is_none() {
+                            *cache = Some(trim(kv, keep));
+                        }
+                    }
+                    x
                 }
-            }
+            };
             let normed = self.final_norm_visual(&x);
             z = self.readout_normed(&normed, &z, mode);
             visit(&z);

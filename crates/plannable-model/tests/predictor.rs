@@ -35,9 +35,10 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> f64 {
 }
 
 /// Runs the cached and the naive rollout for pooled and 32-token latents,
-/// histories of 1 and 4 states, K = 1, 5, 10 (beyond the history); returns
-/// the largest difference relative to the largest latent magnitude, and the
-/// largest absolute difference.
+/// histories of 1, 2, 4 and 6 states, shared by the candidates and one per
+/// candidate (whose first imagined step joins the history's pass), K = 1,
+/// 5, 10 (beyond the history); returns the largest difference relative to
+/// the largest latent magnitude, and the largest absolute difference.
 fn cached_against_naive(kind: Kind) -> (f64, f64) {
     let (mut relative, mut absolute) = (0.0f64, 0.0f64);
     for tokens in [1usize, 32] {
@@ -45,9 +46,12 @@ fn cached_against_naive(kind: Kind) -> (f64, f64) {
         ckpt.vs.set_kind(kind);
         let p = &ckpt.predictor;
         let n = tokens as i64;
-        for h in [1i64, 4] {
-            let history = randn(&[1, h, n, 24]).to_kind(kind);
-            let history_actions = randn(&[1, h - 1, 8]).to_kind(kind);
+        for (h, rows) in [1i64, 2, 4, 6]
+            .into_iter()
+            .flat_map(|h| [(h, 1i64), (h, 3)])
+        {
+            let history = randn(&[rows, h, n, 24]).to_kind(kind);
+            let history_actions = randn(&[rows, h - 1, 8]).to_kind(kind);
             for k in [1i64, 5, 10] {
                 let candidates = randn(&[3, k, 8]).to_kind(kind);
                 let (cached, naive) = tch::no_grad(|| {
@@ -61,7 +65,7 @@ fn cached_against_naive(kind: Kind) -> (f64, f64) {
                 let diff = max_abs_diff(&cached, &naive);
                 let scale = naive.abs().max().double_value(&[]);
                 println!(
-                    "{kind:?} tokens {tokens}, H {h}, K {k}: max |z| {scale:.1}, diff {diff:e}"
+                    "{kind:?} tokens {tokens}, H {h} ({rows} rows), K {k}: max |z| {scale:.1}, diff {diff:e}"
                 );
                 relative = relative.max(diff / scale);
                 absolute = absolute.max(diff);
