@@ -384,6 +384,14 @@ impl Block {
     }
 }
 
+/// The longest history pass, in tokens, that the first imagined step joins
+/// (`Predictor::rollout_steps`, per-candidate histories only): the joined
+/// pass saves one call of every layer for attention over the whole pass
+/// under a mask, which pays for short passes (pooled latents, 4 steps of 2
+/// tokens: 8% of a training step) and not for long ones (2x4x4, 4 steps of
+/// 33 tokens: 6% slower; both measured on an AMD EPYC, docs/bench.md).
+const JOINED_PASS_TOKENS: i64 = 16;
+
 /// The most query-key pairs per row and head for which [`attention`]
 /// computes the product explicitly.
 const EXPLICIT_ATTENTION_PAIRS: i64 = 64;
@@ -861,14 +869,17 @@ impl Predictor {
         };
         let last_block = self.blocks.len() - 1;
         // With a history of its own for each of several candidates (training
-        // and validation windows), the first imagined step joins the
-        // history's pass: its state is known, so one pass over the H steps
-        // (the candidate's first block as the last step's action) replaces
-        // a pass over H - 1 steps and a step, the same arithmetic in fewer
-        // and larger calls. A batch-1 history (the planner's, shared by the
-        // candidates, and each history of a lockstep group) is not joined,
-        // so that a group decides bit for bit as its episodes alone.
-        let joined = groups.is_none() && history_latents.size()[0] == b && b > 1;
+        // and validation windows) and a short pass, the first imagined step
+        // joins the history's pass: its state is known, so one pass over the
+        // H steps (the candidate's first block as the last step's action)
+        // replaces a pass over H - 1 steps and a step (see
+        // [`JOINED_PASS_TOKENS`]). A batch-1 history (the planner's, shared
+        // by the candidates, and each history of a lockstep group) is not
+        // joined, so that a group decides bit for bit as its episodes alone.
+        let joined = groups.is_none()
+            && history_latents.size()[0] == b
+            && b > 1
+            && h * (n + 1) <= JOINED_PASS_TOKENS;
         let passed = if joined { h } else { h - 1 };
         // The joined pass's last block outputs of the last step's visual
         // tokens, `[B, N, W]`, and its projection of `z_t`.
