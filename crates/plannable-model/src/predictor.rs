@@ -392,6 +392,15 @@ impl Block {
 /// 33 tokens: 6% slower; both measured on an AMD EPYC, docs/bench.md).
 const JOINED_PASS_TOKENS: i64 = 16;
 
+/// The most token rows (candidates x `N + 1`) one imagined step of an
+/// inference rollout runs at once on a CPU ([`Predictor::candidate_chunks`]):
+/// beyond a few thousand rows the step's activations (the MLP's hidden
+/// layer is 4 KiB per row) fall out of the caches and every elementwise
+/// pass goes to memory, so a lockstep group of 16 episodes' 2x4x4 rollouts
+/// (52,800 rows) ran at 0.62x the decisions/s of one episode at a time
+/// (docs/bench.md, "Lockstep batching").
+const CPU_STEP_ROWS: i64 = 2048;
+
 /// The most query-key pairs per row and head for which [`attention`]
 /// computes the product explicitly.
 const EXPLICIT_ATTENTION_PAIRS: i64 = 64;
@@ -659,7 +668,9 @@ impl Predictor {
     /// the oldest step leaving the cache once it holds `history - 1` steps.
     /// With a history of its own for each of several candidates (training
     /// windows), the first imagined step runs within the history's pass
-    /// instead (its state is known). Equal (to float rounding) to
+    /// instead (its state is known). On a CPU, more candidates than fit
+    /// [`CPU_STEP_ROWS`] rows per step run as chunks, one after the other
+    /// ([`Predictor::candidate_chunks`]). Equal (to float rounding) to
     /// [`Predictor::rollout_naive`].
     ///
     /// # Panics
@@ -670,7 +681,12 @@ impl Predictor {
         history_actions: &Tensor,
         candidates: &Tensor,
     ) -> Tensor {
-        self.stacked_rollout(history_latents, history_actions, candidates, None)
+        self.check_rollout(history_latents, history_actions, candidates);
+        self.in_chunks(
+            (history_latents, history_actions),
+            candidates,
+            |(latents, actions), chunk| self.stacked_rollout(latents, actions, chunk, None),
+        )
     }
 
     /// [`Predictor::rollout`] for training: the imagined states (with
@@ -729,16 +745,66 @@ impl Predictor {
         distance: Distance,
     ) -> Tensor {
         self.check_rollout(history_latents, history_actions, candidates);
-        let mut j = RunningScore::new(target, distance);
-        self.rollout_steps(
-            history_latents,
-            history_actions,
+        self.in_chunks(
+            (history_latents, history_actions),
             candidates,
-            None,
-            None,
-            &mut |z| j.push(z),
-        );
-        j.finish()
+            |(latents, actions), chunk| {
+                let mut j = RunningScore::new(target, distance);
+                self.rollout_steps(latents, actions, chunk, None, None, &mut |z| j.push(z));
+                j.finish()
+            },
+        )
+    }
+
+    /// `rollout` of `candidates` in [`Predictor::candidate_chunks`], the
+    /// results concatenated: `rollout` gets each chunk's candidates and
+    /// histories (the shared one, or the chunk's own).
+    fn in_chunks(
+        &self,
+        (history_latents, history_actions): (&Tensor, &Tensor),
+        candidates: &Tensor,
+        mut rollout: impl FnMut((&Tensor, &Tensor), &Tensor) -> Tensor,
+    ) -> Tensor {
+        let b = candidates.size()[0];
+        let chunks = self.candidate_chunks(b);
+        if chunks.len() == 1 {
+            return rollout((history_latents, history_actions), candidates);
+        }
+        let per_candidate = history_latents.size()[0] == b;
+        let parts: Vec<Tensor> = chunks
+            .into_iter()
+            .map(|(start, len)| {
+                let own = |t: &Tensor| match per_candidate {
+                    true => t.narrow(0, start, len),
+                    false => t.shallow_clone(),
+                };
+                let (latents, actions) = (own(history_latents), own(history_actions));
+                rollout((&latents, &actions), &candidates.narrow(0, start, len))
+            })
+            .collect();
+        Tensor::cat(&parts, 0)
+    }
+
+    /// The candidate ranges `(start, len)` an inference rollout of `b`
+    /// candidates runs as: on a CPU, balanced chunks of at most
+    /// [`CPU_STEP_ROWS`] token rows per imagined step (at least 2
+    /// candidates each), elsewhere one. Every candidate's rollout is
+    /// computed on its own rows, so chunking changes no result where
+    /// libtorch computes a row of a matrix product independently of the
+    /// others (its fp32 CPU kernels do with one thread).
+    fn candidate_chunks(&self, b: i64) -> Vec<(i64, i64)> {
+        let rows_per_candidate = self.cfg.tokens_per_state as i64 + 1;
+        let capacity = match self.device {
+            Device::Cpu => (CPU_STEP_ROWS / rows_per_candidate).max(2),
+            _ => b,
+        };
+        let count = ((b + capacity - 1) / capacity).max(1);
+        (0..count)
+            .map(|i| {
+                let (start, end) = (i * b / count, (i + 1) * b / count);
+                (start, end - start)
+            })
+            .collect()
     }
 
     /// [`Predictor::rollout_scores`] of several histories at once (lockstep
@@ -748,8 +814,10 @@ impl Predictor {
     /// history `g` (`B` = their sum), scored against `targets[g]`. Each
     /// history runs on its own (at batch 1, as in `rollout`), its cache and
     /// last state are repeated `groups[g]` times, and every imagined step
-    /// runs all `B` candidates at once; each group's rows are scored on their
-    /// own. Bit-identical to [`Predictor::rollout_scores`] of each history
+    /// runs all `B` candidates at once (on a CPU, a chunk of at most
+    /// [`CPU_STEP_ROWS`] rows at a time: [`Predictor::candidate_chunks`],
+    /// a group cut by a chunk's edge running its history once per chunk);
+    /// each group's rows are scored on their own. Bit-identical to [`Predictor::rollout_scores`] of each history
     /// alone with its candidates, where libtorch computes a row of a matrix
     /// product independently of the others (its fp32 CPU kernels do with one
     /// thread: tested in `plannable-plan`'s lockstep module).
@@ -782,26 +850,49 @@ impl Predictor {
                 &candidates.narrow(0, start, n),
             );
         }
-        let mut scores: Vec<RunningScore> = targets
+        // Each chunk's groups (a contiguous run of them, the first and
+        // last possibly in part), then each group's parts concatenated.
+        let mut parts: Vec<Vec<Tensor>> = groups.iter().map(|_| Vec::new()).collect();
+        let mut group_start = 0;
+        let starts: Vec<i64> = groups
             .iter()
-            .map(|t| RunningScore::new(t, distance))
+            .map(|&n| {
+                group_start += n;
+                group_start - n
+            })
             .collect();
-        let visit = &mut |z: &Tensor| {
-            let mut start = 0;
-            for (j, &n) in scores.iter_mut().zip(groups) {
-                j.push(&z.narrow(0, start, n));
-                start += n;
+        for (start, len) in self.candidate_chunks(b) {
+            let end = start + len;
+            let first = starts.partition_point(|&s| s <= start) - 1;
+            let last = starts.partition_point(|&s| s < end) - 1;
+            let counts: Vec<i64> = (first..=last)
+                .map(|g| (starts[g] + groups[g]).min(end) - starts[g].max(start))
+                .collect();
+            let run = (last - first + 1) as i64;
+            let mut scores: Vec<RunningScore> = targets[first..=last]
+                .iter()
+                .map(|t| RunningScore::new(t, distance))
+                .collect();
+            let visit = &mut |z: &Tensor| {
+                let mut row = 0;
+                for (j, &n) in scores.iter_mut().zip(&counts) {
+                    j.push(&z.narrow(0, row, n));
+                    row += n;
+                }
+            };
+            self.rollout_steps(
+                &history_latents.narrow(0, first as i64, run),
+                &history_actions.narrow(0, first as i64, run),
+                &candidates.narrow(0, start, len),
+                Some(&counts),
+                None,
+                visit,
+            );
+            for (g, j) in (first..=last).zip(scores) {
+                parts[g].push(j.finish());
             }
-        };
-        self.rollout_steps(
-            history_latents,
-            history_actions,
-            candidates,
-            Some(groups),
-            None,
-            visit,
-        );
-        scores.into_iter().map(RunningScore::finish).collect()
+        }
+        parts.iter().map(|p| Tensor::cat(p, 0)).collect()
     }
 
     /// The KV-cached rollout: with `groups`, of one history per group (each

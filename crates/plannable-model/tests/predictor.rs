@@ -92,6 +92,85 @@ fn cached_rollout_equals_naive_recomputation() {
     );
 }
 
+/// A predictor whose state spans 512 token rows (511 visual tokens and the
+/// action's), so that an imagined step of more than 4 candidates exceeds
+/// the 2048 rows a CPU rollout runs at once and is cut into chunks.
+fn wide_state() -> PredictorConfig {
+    PredictorConfig {
+        width: 16,
+        depth: 2,
+        heads: 2,
+        ..PredictorConfig::baseline(4, 511)
+    }
+}
+
+/// Ten candidates run as chunks of 3, 3 and 4: the stacked rollout equals
+/// the naive recomputation (shared history and one per candidate), the
+/// scores equal those of the stacked states, and lockstep groups of 1, 6
+/// and 3 candidates (the second cut by both chunk edges) score as each
+/// history alone does.
+#[test]
+fn chunked_rollouts_equal_whole_ones() {
+    let mut ckpt = Checkpoint::random_init(wide_state(), 11, Device::Cpu).unwrap();
+    ckpt.vs.set_kind(Kind::Double);
+    let p = &ckpt.predictor;
+    let f64s = |shape: &[i64]| randn(shape).to_kind(Kind::Double);
+    let candidates = f64s(&[10, 3, 8]);
+    for rows in [1i64, 10] {
+        let (history, history_actions) = (f64s(&[rows, 4, 511, 4]), f64s(&[rows, 3, 8]));
+        let (chunked, naive) = tch::no_grad(|| {
+            (
+                p.rollout(&history, &history_actions, &candidates),
+                p.rollout_naive(&history, &history_actions, &candidates),
+            )
+        });
+        let diff = max_abs_diff(&chunked, &naive);
+        assert!(diff < 1e-10, "{rows} history rows: chunked vs naive {diff}");
+    }
+    let target = f64s(&[511, 4]);
+    let groups = [1i64, 6, 3];
+    let histories = f64s(&[3, 4, 511, 4]);
+    let actions = f64s(&[3, 3, 8]);
+    let targets: Vec<Tensor> = (0..3).map(|_| f64s(&[511, 4])).collect();
+    let target_refs: Vec<&Tensor> = targets.iter().collect();
+    let (scores, stacked, grouped) = tch::no_grad(|| {
+        let one = (&histories.narrow(0, 0, 1), &actions.narrow(0, 0, 1));
+        (
+            p.rollout_scores(one, &candidates, &target, Distance::Cosine),
+            score(
+                &p.rollout(one.0, one.1, &candidates),
+                &target,
+                Distance::Cosine,
+            ),
+            p.rollout_grouped_scores(
+                (&histories, &actions),
+                &candidates,
+                &groups,
+                (&target_refs, Distance::Cosine),
+            ),
+        )
+    });
+    assert!(max_abs_diff(&scores, &stacked) < 1e-12);
+    let mut start = 0;
+    for (g, &count) in groups.iter().enumerate() {
+        let alone = tch::no_grad(|| {
+            p.rollout_scores(
+                (
+                    &histories.narrow(0, g as i64, 1),
+                    &actions.narrow(0, g as i64, 1),
+                ),
+                &candidates.narrow(0, start, count),
+                &targets[g],
+                Distance::Cosine,
+            )
+        });
+        assert_eq!(grouped[g].size(), [count]);
+        let diff = max_abs_diff(&grouped[g], &alone);
+        assert!(diff < 1e-12, "group {g}: grouped vs alone {diff}");
+        start += count;
+    }
+}
+
 /// The rollout without gradients folds the readout into the next input
 /// projection from a cached matrix: a change of the weights in place (as an
 /// optimiser step or a load makes) must be seen by the next rollout, which

@@ -466,12 +466,20 @@ mod tests {
 
     /// The batched rows equal the rows alone bit for bit, for the tiny test
     /// model and the baseline predictor on pooled 1x1024 latents with the
-    /// protocol's 100 candidates x 5 steps, whatever else is in the batch.
+    /// protocol's 100 candidates x 5 steps and with 600 (4 episodes' 4800
+    /// rows per step run as 3 chunks of 800 candidates, cutting episodes 1
+    /// and 2: `Predictor::rollout_grouped_scores`), whatever else is in the
+    /// batch.
     #[test]
     fn batched_scores_are_bit_identical_to_one_episode_at_a_time() {
         let _serial = one_at_a_time();
         tch::set_num_threads(1);
-        for (cfg, n, k) in [(tiny(), 7, 3), (PredictorConfig::baseline(1024, 1), 100, 5)] {
+        let baseline = PredictorConfig::baseline(1024, 1);
+        for (cfg, n, k) in [
+            (tiny(), 7, 3),
+            (baseline.clone(), 100, 5),
+            (baseline, 600, 5),
+        ] {
             let model = Checkpoint::random_init(cfg.clone(), 0, Device::Cpu).unwrap();
             let p = &model.predictor;
             let distances: &[Distance] = match cfg.latent_dim {
