@@ -669,8 +669,8 @@ impl Predictor {
     /// With a history of its own for each of several candidates (training
     /// windows), the first imagined step runs within the history's pass
     /// instead (its state is known). On a CPU, more candidates than fit
-    /// 2048 token rows per step run as chunks, one after the other. Equal (to float rounding) to
-    /// [`Predictor::rollout_naive`].
+    /// 2048 token rows per step run as chunks, one after the other. Equal
+    /// (to float rounding) to [`Predictor::rollout_naive`].
     ///
     /// # Panics
     /// If the shapes disagree with each other or the configuration.
@@ -815,8 +815,8 @@ impl Predictor {
     /// last state are repeated `groups[g]` times, and every imagined step
     /// runs all `B` candidates at once (on a CPU, a chunk of at most 2048
     /// token rows at a time, a group cut by a chunk's edge running its
-    /// history once per chunk);
-    /// each group's rows are scored on their own. Bit-identical to [`Predictor::rollout_scores`] of each history
+    /// history once per chunk); each group's rows are scored on their own.
+    /// Bit-identical to [`Predictor::rollout_scores`] of each history
     /// alone with its candidates, where libtorch computes a row of a matrix
     /// product independently of the others (its fp32 CPU kernels do with one
     /// thread: tested in `plannable-plan`'s lockstep module).
