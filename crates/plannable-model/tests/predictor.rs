@@ -105,10 +105,10 @@ fn wide_state() -> PredictorConfig {
 }
 
 /// Ten candidates run as chunks of 3, 3 and 4: the stacked rollout equals
-/// the naive recomputation (shared history and one per candidate), the
-/// scores equal those of the stacked states, and lockstep groups of 1, 6
-/// and 3 candidates (the second cut by both chunk edges) score as each
-/// history alone does.
+/// the naive recomputation (shared history and one per candidate, f64),
+/// the scores equal those of the stacked states, and lockstep groups of 1,
+/// 6 and 3 candidates (the second cut by both chunk edges) score as each
+/// history alone does (to the f32 scores' rounding).
 #[test]
 fn chunked_rollouts_equal_whole_ones() {
     let mut ckpt = Checkpoint::random_init(wide_state(), 11, Device::Cpu).unwrap();
@@ -150,7 +150,10 @@ fn chunked_rollouts_equal_whole_ones() {
             ),
         )
     });
-    assert!(max_abs_diff(&scores, &stacked) < 1e-12);
+    // Scores are f32 (`plannable_model::score`), whatever the states' kind;
+    // their matrix-vector products round by batch shape.
+    let diff = max_abs_diff(&scores, &stacked);
+    assert!(diff < 1e-6, "running against stacked scores: {diff}");
     let mut start = 0;
     for (g, &count) in groups.iter().enumerate() {
         let alone = tch::no_grad(|| {
@@ -166,7 +169,7 @@ fn chunked_rollouts_equal_whole_ones() {
         });
         assert_eq!(grouped[g].size(), [count]);
         let diff = max_abs_diff(&grouped[g], &alone);
-        assert!(diff < 1e-12, "group {g}: grouped vs alone {diff}");
+        assert!(diff < 1e-6, "group {g}: grouped vs alone {diff}");
         start += count;
     }
 }
