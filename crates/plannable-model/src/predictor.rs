@@ -773,9 +773,12 @@ impl Predictor {
         let parts: Vec<Tensor> = chunks
             .into_iter()
             .map(|(start, len)| {
-                let own = |t: &Tensor| match per_candidate {
-                    true => t.narrow(0, start, len),
-                    false => t.shallow_clone(),
+                let own = |t: &Tensor| {
+                    if per_candidate {
+                        t.narrow(0, start, len)
+                    } else {
+                        t.shallow_clone()
+                    }
                 };
                 let (latents, actions) = (own(history_latents), own(history_actions));
                 rollout((&latents, &actions), &candidates.narrow(0, start, len))
@@ -841,8 +844,16 @@ impl Predictor {
             "rollout_grouped_scores: {g} histories, {} targets and {b} candidates do not match the groups {groups:?}",
             targets.len()
         );
-        for (i, &n) in groups.iter().enumerate() {
-            let start = groups[..i].iter().sum::<i64>();
+        // Where each group's candidates start.
+        let mut group_start = 0;
+        let starts: Vec<i64> = groups
+            .iter()
+            .map(|&n| {
+                group_start += n;
+                group_start - n
+            })
+            .collect();
+        for (i, (&start, &n)) in starts.iter().zip(groups).enumerate() {
             self.check_rollout(
                 &history_latents.narrow(0, i as i64, 1),
                 &history_actions.narrow(0, i as i64, 1),
@@ -852,14 +863,6 @@ impl Predictor {
         // Each chunk's groups (a contiguous run of them, the first and
         // last possibly in part), then each group's parts concatenated.
         let mut parts: Vec<Vec<Tensor>> = groups.iter().map(|_| Vec::new()).collect();
-        let mut group_start = 0;
-        let starts: Vec<i64> = groups
-            .iter()
-            .map(|&n| {
-                group_start += n;
-                group_start - n
-            })
-            .collect();
         for (start, len) in self.candidate_chunks(b) {
             let end = start + len;
             let first = starts.partition_point(|&s| s <= start) - 1;
